@@ -188,7 +188,7 @@ class Explorer:
         self.lidar = Lidar(scenario.sensor, seed)
         self.grid = OccupancyGrid(scenario.bounds_m, scenario.map)
         self.truth_free = self.world.truth_free_mask(scenario.bounds_m, scenario.map.resolution_m)
-        self.planner = Planner(scenario)
+        self.planner = self._make_planner()
         robot = scenario.robot
         self.follower = PathFollower(robot) if robot.kind == "car" else DiskFollower(robot)
         self.rng = np.random.default_rng(seed)
@@ -219,6 +219,9 @@ class Explorer:
         self.sink.log_walls(self.world.wall_segments())
         self._scan()
         self._log_state(force_map=True)
+
+    def _make_planner(self) -> Any:
+        return Planner(self.scenario)
 
     # -- sensing --------------------------------------------------------------------------
     def _scan(self) -> None:

@@ -19,6 +19,7 @@ from typing import Any
 from . import outputs
 from .config import load_scenario
 from .explore import SLOW_METHODS, Explorer
+from .ground import GroundExplorer
 
 
 @dataclass(frozen=True)
@@ -53,7 +54,8 @@ def run_trial(spec: TrialSpec) -> dict[str, Any]:
             f"{spec.method} is the slow numerical-integration baseline: expect long replans",
             stacklevel=2,
         )
-    explorer = Explorer(scenario, spec.method, spec.seed, duration_s=spec.duration_s,
+    cls = GroundExplorer if scenario.robot.kind == "ground" else Explorer
+    explorer = cls(scenario, spec.method, spec.seed, duration_s=spec.duration_s,
                         time_methods=spec.time_methods)
     run_dir = outputs.make_run_dir(
         Path(spec.out_dir), scenario.name, spec.method, spec.seed, force=spec.force
