@@ -67,18 +67,27 @@ def traverse_beam(prob, origin_xy, res, x, y, angle, range_m, stop_tolerance=0.0
 
 
 def update_scan(logodds, origin_xy, res, xs, ys, angles, ranges, is_max, range_m, map_cfg):
-    """Eq. (1) per beam: a copy of logodds after the scan."""
+    """Eq. (1) per beam: a copy of logodds after the scan. The hit cell is the cell containing
+    the hit point (if inside the grid); every other cell of the beam up to the hit is empty."""
     out = np.array(logodds, dtype=np.float64, copy=True)
+    ny, nx = out.shape
     l_emp, l_occ = math.log(map_cfg.delta_emp), math.log(map_cfg.delta_occ)
     for b in range(len(angles)):
         length = range_m if is_max[b] else ranges[b]
-        cells, edges, _ = traverse_beam(out, origin_xy, res, xs[b], ys[b], angles[b], length)
-        hit_inside = (not is_max[b]) and cells and edges[-1] >= length
-        for k, c in enumerate(cells):
-            if hit_inside and k == len(cells) - 1:
-                out.flat[c] = min(out.flat[c] + l_occ, map_cfg.logodds_max)
-            else:
+        cells, _, _ = traverse_beam(out, origin_xy, res, xs[b], ys[b], angles[b], length)
+        hit_cell = -1
+        if not is_max[b]:
+            hx = xs[b] + ranges[b] * math.cos(angles[b])
+            hy = ys[b] + ranges[b] * math.sin(angles[b])
+            ix = math.floor((hx - origin_xy[0]) / res)
+            iy = math.floor((hy - origin_xy[1]) / res)
+            if 0 <= ix < nx and 0 <= iy < ny:
+                hit_cell = iy * nx + ix
+        for c in cells:
+            if c != hit_cell:
                 out.flat[c] = max(out.flat[c] + l_emp, map_cfg.logodds_min)
+        if hit_cell >= 0:
+            out.flat[hit_cell] = min(out.flat[hit_cell] + l_occ, map_cfg.logodds_max)
     return out
 
 
