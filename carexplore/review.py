@@ -107,15 +107,17 @@ def render(run_dir: Path, map_doc: Mapping[str, Any], traj: Mapping[str, np.ndar
     )
     walls = map_doc.get("walls")
     if walls is not None and len(walls):
-        ax_map.add_collection(LineCollection(walls, colors="tab:blue", linewidths=0.8, alpha=0.7))
+        ax_map.add_collection(LineCollection(walls, colors="tab:orange", linewidths=1.5))
     t = traj["sim_time_s"]
     if len(t):
         ax_map.plot(traj["x_m"], traj["y_m"], color="tab:red", lw=1.2, label="trajectory")
         ax_map.plot(traj["x_m"][:1], traj["y_m"][:1], "o", color="tab:green", ms=5, label="start")
         ax_map.legend(loc="upper right", fontsize=7)
     ax_map.set_aspect("equal")
-    ax_map.set_xlim(x0, x0 + nx * res)
-    ax_map.set_ylim(y0, y0 + ny * res)
+    # A small margin so walls on the map's border stay visible.
+    pad = 0.02 * max(nx, ny) * res
+    ax_map.set_xlim(x0 - pad, x0 + nx * res + pad)
+    ax_map.set_ylim(y0 - pad, y0 + ny * res + pad)
     ax_map.set_xlabel("x [m]")
     ax_map.set_ylabel("y [m]")
     ax_map.set_title("final map")
