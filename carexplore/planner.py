@@ -1,0 +1,655 @@
+"""RRT* exploration trees in a Reeds-Shepp state space (§VI.C) — the project's only OMPL importer.
+
+The car plans with RRT* [20] using Reeds-Shepp curves [21] as the steering function. There is no
+goal: the tree grows from the car's pose until it holds `PlannerConfig.node_limit` vertices (or
+`max_time_s` passes), then the whole tree is extracted and every root-to-vertex path is a
+candidate that the MI scorer rates at `MIConfig.pose_spacing_m` intervals along its arc length.
+
+Validity. A pose is valid when the car's body box inflated by `PlannerConfig.margin_m` (a disk of
+`radius_m + margin_m` for the ground robot) lies on known-free cells; unknown space is not free,
+so the car never plans into a wall it has not seen. The box is covered by `_N_CIRCLES` disks along
+the body axis and each disk is tested on a clearance map (Euclidean distance transform of the free
+mask) computed once per `grow` call. The test is conservative by one cell diagonal (half a
+diagonal for looking up the cell that holds the disk centre, half for the extent of the nearest
+blocked cell), so a valid pose has every cell that its inflated box touches free.
+
+Reproducibility. OMPL seeds every random generator it creates from one global seed generator.
+`ou.RNG.setSeed` reseeds that generator even after generators exist (it logs an error that we
+silence, because the message is about generators that already exist and we create all of ours
+afterwards). `Planner.grow` therefore reseeds with `seed` and then builds a fresh space,
+SpaceInformation, problem and planner, so the same (grid, start pose, seed, configuration) gives
+the same tree in any process and in any order of calls, provided growth ends on the node limit
+rather than on the wall-clock cap.
+
+ompl 2.0.x nanobind sharp edges handled here: the validity checker returns a Python `bool`;
+`pdef.getStartState(0)` is never called; each extraction uses a fresh `ob.PlannerData`; the
+validity-checking resolution is set before `si.setup()`; every OMPL object holding a Python
+callback is local to `grow`, so none is alive at interpreter exit ("leaked" warnings).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from ompl import base as ob
+from ompl import geometric as og
+from ompl import util as ou
+from scipy import ndimage as ndi
+
+from .config import PlannerConfig, Pose2, RobotConfig, Scenario
+
+ou.setLogLevel(ou.LOG_WARN)
+
+_N_CIRCLES = 3  # disks covering the car's inflated box along its axis (3: radius 1.14 x half-width)
+_SQRT2 = math.sqrt(2.0)
+_OMPL_SEED_MOD = 2**32 - 1  # OMPL seeds are uint32 and 0 is refused: seed -> seed % MOD + 1
+_CUSP_BISECTIONS = 24  # halvings of the interval holding a gear change (~1e-7 of an edge)
+
+
+@dataclass(frozen=True)
+class Tree:
+    """An exploration tree; vertices in breadth-first order from the root (parent[v] < v).
+
+    poses (V,3) vertex poses, vertex 0 = root = the robot; parent (V,) int64, -1 for the root;
+    cost_m (V,) Reeds-Shepp path length from the root along the tree [m]; samples (S,3) poses every
+    `spacing_m` of arc length from the root (sample 0 is the root pose); sample_vertex (S,) int64
+    the vertex whose incoming edge holds each sample; vertex_samples_start/count (V,) int64 the
+    contiguous, arc-length-ordered samples of each vertex's incoming edge; children as CSR:
+    child_index[child_start[v]:child_start[v+1]] are the children of v.
+    """
+
+    poses: NDArray[np.float64]
+    parent: NDArray[np.int64]
+    cost_m: NDArray[np.float64]
+    samples: NDArray[np.float64]
+    sample_vertex: NDArray[np.int64]
+    vertex_samples_start: NDArray[np.int64]
+    vertex_samples_count: NDArray[np.int64]
+    child_start: NDArray[np.int64]
+    child_index: NDArray[np.int64]
+
+
+@dataclass(frozen=True)
+class GrowStats:
+    """What the last `grow` call did (for benchmarks and logs)."""
+
+    vertices: int  # vertices in the returned tree
+    iterations: int  # RRT* iterations (samples drawn)
+    rounds: int  # solve() calls needed to reach the node limit
+    validity_calls: int  # Python validity-checker calls made by OMPL
+    solve_s: float  # [s] wall time inside RRT* (validity calls included)
+    extract_s: float  # [s] wall time extracting, re-checking and sampling the tree
+    pruned: int  # vertices dropped because the dense re-check failed (expected 0)
+    start_assumed_free: bool  # the start pose was invalid and its footprint was taken as free
+    hit_time_cap: bool  # growth ended on max_time_s, not on node_limit (then not reproducible)
+
+
+# -- footprint and clearance (pure functions on arrays) -----------------------------------------
+
+
+@dataclass(frozen=True)
+class Footprint:
+    """Disks covering the inflated body: centres at `offsets_m` along the body x axis from the
+    pose's reference point (rear axle for the car, centre for the ground robot), each of radius
+    `radius_m`. `box_m` = (x_min, x_max, half_width) of the inflated box in the body frame
+    (None for the ground robot's disk)."""
+
+    offsets_m: tuple[float, ...]
+    radius_m: float
+    box_m: tuple[float, float, float] | None
+
+
+def footprint(robot: RobotConfig, margin_m: float) -> Footprint:
+    """Covering disks of the car box (or the ground robot disk) inflated by `margin_m`."""
+    if robot.kind == "ground":
+        return Footprint((0.0,), robot.radius_m + margin_m, None)
+    x_min = -robot.rear_overhang_m - margin_m
+    x_max = robot.length_m - robot.rear_overhang_m + margin_m
+    half_w = 0.5 * robot.width_m + margin_m
+    piece = (x_max - x_min) / _N_CIRCLES
+    offsets = tuple(x_min + (i + 0.5) * piece for i in range(_N_CIRCLES))
+    radius = math.hypot(0.5 * piece, half_w)  # half-diagonal of each third: the thirds' union
+    return Footprint(offsets, radius, (x_min, x_max, half_w))
+
+
+@dataclass(frozen=True)
+class _OkGrid:
+    """Cells where a footprint disk may be centred, on the free mask padded by blocked cells so
+    every disk near the map edge sees the outside as blocked."""
+
+    ok: NDArray[np.bool_]  # (ny+2pad, nx+2pad)
+    x0: float  # [m] padded origin
+    y0: float
+    res: float  # [m]
+
+
+def _disk_need_m(fp: Footprint, res: float, extra_m: float) -> float:
+    """[m] clearance a disk's cell centre needs: radius + extra + one cell diagonal. For a disk
+    centre p in cell q and a blocked cell c, the distance from p to c's square is
+    >= |q-c| - |p-q| - res/sqrt2 >= EDT(q) - sqrt2*res, which must be >= radius (+ extra)."""
+    return fp.radius_m + extra_m + _SQRT2 * res
+
+
+def _ok_grids(free: NDArray[np.bool_], origin: NDArray[np.float64], res: float, fp: Footprint,
+              extras_m: tuple[float, ...]) -> list[_OkGrid]:
+    """One `_OkGrid` per extra clearance in `extras_m`, from one distance transform:
+    ok[cell] = clearance(cell centre) >= `_disk_need_m`, clearance = distance to the nearest
+    not-free cell centre [m] (scipy's exact Euclidean distance transform)."""
+    needs = [_disk_need_m(fp, res, e) for e in extras_m]
+    pad = int(math.ceil(max(needs) / res)) + 1
+    padded = np.zeros((free.shape[0] + 2 * pad, free.shape[1] + 2 * pad), dtype=bool)
+    padded[pad:-pad, pad:-pad] = free
+    clearance = ndi.distance_transform_edt(padded) * res  # [m], 0 on blocked cells
+    x0 = float(origin[0]) - pad * res
+    y0 = float(origin[1]) - pad * res
+    return [_OkGrid(clearance >= need, x0, y0, float(res)) for need in needs]
+
+
+def _ok_grid(free: NDArray[np.bool_], origin: NDArray[np.float64], res: float,
+             fp: Footprint) -> _OkGrid:
+    """The validity rule's grid (no extra clearance)."""
+    return _ok_grids(free, origin, res, fp, (0.0,))[0]
+
+
+def _poses_valid(poses: NDArray[np.float64], g: _OkGrid, fp: Footprint) -> NDArray[np.bool_]:
+    """(K,) bool: every footprint disk of each pose is centred on an ok cell (vectorised twin of
+    the OMPL callback in `_make_checker`, same floor-to-cell rule)."""
+    ny, nx = g.ok.shape
+    c = np.cos(poses[:, 2])
+    s = np.sin(poses[:, 2])
+    valid = np.ones(len(poses), dtype=bool)
+    for off in fp.offsets_m:
+        u = (poses[:, 0] + off * c - g.x0) / g.res
+        v = (poses[:, 1] + off * s - g.y0) / g.res
+        inside = (u >= 0.0) & (v >= 0.0) & (u < nx) & (v < ny)
+        iu = np.where(inside, u, 0.0).astype(np.int64)
+        iv = np.where(inside, v, 0.0).astype(np.int64)
+        valid &= inside & g.ok[iv, iu]
+    return valid
+
+
+def _assume_free_under(free: NDArray[np.bool_], origin: NDArray[np.float64], res: float,
+                       pose: NDArray[np.float64], fp: Footprint,
+                       extra_m: float = 0.0) -> NDArray[np.bool_]:
+    """A copy of `free` with the cells around `pose`'s footprint disks set free, wide enough that
+    the pose itself passes `_ok_grid`'s test: the robot stands there, so that space is free even
+    if the lidar (230 deg, blind behind) has not seen it."""
+    out = free.copy()
+    ny, nx = free.shape
+    reach = _disk_need_m(fp, res, extra_m) + 1.5 * res  # [m] from the centre of the disk's cell
+    r = int(math.ceil(reach / res))
+    for off in fp.offsets_m:
+        cx = pose[0] + off * math.cos(pose[2])
+        cy = pose[1] + off * math.sin(pose[2])
+        ix = int(math.floor((cx - origin[0]) / res))
+        iy = int(math.floor((cy - origin[1]) / res))
+        jy, jx = np.mgrid[iy - r: iy + r + 1, ix - r: ix + r + 1]
+        near = (jy - iy) ** 2 + (jx - ix) ** 2 <= (reach / res) ** 2
+        near &= (jy >= 0) & (jy < ny) & (jx >= 0) & (jx < nx)
+        out[jy[near], jx[near]] = True
+    return out
+
+
+def _make_checker(g: _OkGrid, fp: Footprint, counter: list[int]) -> Callable[[object], bool]:
+    """The OMPL validity callback: plain floats and a flat Python list, no numpy per call (OMPL
+    calls it tens of thousands of times per tree). Returns a Python bool (nanobind needs one)."""
+    ok = g.ok.ravel().tolist()
+    ny, nx = g.ok.shape
+    nxf, nyf = float(nx), float(ny)
+    x0, y0, inv = g.x0, g.y0, 1.0 / g.res
+    offsets = fp.offsets_m
+    cos, sin = math.cos, math.sin
+
+    def is_valid(state: object) -> bool:
+        counter[0] += 1
+        x = state.getX()  # type: ignore[attr-defined]
+        y = state.getY()  # type: ignore[attr-defined]
+        yaw = state.getYaw()  # type: ignore[attr-defined]
+        c = cos(yaw)
+        s = sin(yaw)
+        for off in offsets:
+            u = (x + off * c - x0) * inv
+            v = (y + off * s - y0) * inv
+            if u < 0.0 or v < 0.0 or u >= nxf or v >= nyf or not ok[int(v) * nx + int(u)]:
+                return False
+        return True
+
+    return is_valid
+
+
+# -- Reeds-Shepp curves -------------------------------------------------------------------------
+
+
+def _set(state: object, pose: NDArray[np.float64]) -> None:
+    state.setXY(float(pose[0]), float(pose[1]))  # type: ignore[attr-defined]
+    state.setYaw(float(pose[2]))  # type: ignore[attr-defined]
+
+
+def _get(state: object) -> tuple[float, float, float]:
+    return state.getX(), state.getY(), state.getYaw()  # type: ignore[attr-defined]
+
+
+class _Curves:
+    """Reeds-Shepp distance and interpolation on OMPL's space (no callbacks held)."""
+
+    def __init__(self, turning_radius_m: float, bounds: tuple[float, float, float, float]):
+        self.space = ob.ReedsSheppStateSpace(turning_radius_m)
+        b = ob.RealVectorBounds(2)
+        b.setLow(0, bounds[0])
+        b.setLow(1, bounds[1])
+        b.setHigh(0, bounds[2])
+        b.setHigh(1, bounds[3])
+        self.space.setBounds(b)
+        self.si = ob.SpaceInformation(self.space)
+        self.a = self.si.allocState()
+        self.b = self.si.allocState()
+        self.out = self.si.allocState()
+
+    def distance(self, a: NDArray[np.float64], b: NDArray[np.float64]) -> float:
+        _set(self.a, a)
+        _set(self.b, b)
+        return float(self.space.distance(self.a, self.b))
+
+    def _at(self, t: float) -> tuple[float, float, float]:
+        self.space.interpolate(self.a, self.b, t, self.out)
+        return _get(self.out)
+
+    def _gear_at(self, t: float, dt: float) -> int:
+        """+1 / -1: direction of motion just after fraction t (just before, at t = 1)."""
+        t1, t2 = (t, t + dt) if t + dt <= 1.0 else (t - dt, t)
+        p1 = self._at(t1)
+        p2 = self._at(t2)
+        along = (p2[0] - p1[0]) * math.cos(p1[2]) + (p2[1] - p1[1]) * math.sin(p1[2])
+        return 1 if along >= 0.0 else -1
+
+    def edge(self, a: NDArray[np.float64], b: NDArray[np.float64], length_m: float,
+             step_m: float) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
+        """Poses along the Reeds-Shepp curve a -> b at ceil(length/step) equal steps, ends exact,
+        plus the pose of every cusp (gear change) found between them; gears[k] is the direction of
+        motion from pose k to pose k+1 (+1 forward, -1 reverse; the last repeats the one before).
+        A gear change is found from the sign of the motion along the heading of consecutive
+        poses, then located by bisection: OMPL's Python bindings do not expose the path's
+        segment lengths."""
+        _set(self.a, a)
+        _set(self.b, b)
+        n = max(1, int(math.ceil(length_m / step_m - 1e-9)))
+        ts = [k / n for k in range(n + 1)]
+        pts = [tuple(a)] + [self._at(t) for t in ts[1:-1]] + [tuple(b)]
+        poses = np.asarray(pts, dtype=np.float64)
+        gears = _chord_gears(poses)
+        flips = np.flatnonzero(gears[1:-1] != gears[:-2]) if n > 1 else np.empty(0, np.int64)
+        if len(flips) == 0:
+            return poses, gears
+        dt = 1e-7 / max(length_m, 1e-3)
+        cusp_t: list[float] = []
+        for j in flips:  # the cusp lies in segment j or j + 1, so between ts[j] and ts[j+2]
+            lo, hi = ts[j], ts[j + 2]
+            g_lo = int(gears[j])
+            for _ in range(_CUSP_BISECTIONS):
+                mid = 0.5 * (lo + hi)
+                if self._gear_at(mid, dt) == g_lo:
+                    lo = mid
+                else:
+                    hi = mid
+            if all(abs(hi - t) > 1e-9 for t in ts) and all(abs(hi - t) > 1e-9 for t in cusp_t):
+                cusp_t.append(hi)
+        all_t = np.asarray(sorted(ts + cusp_t))
+        pts = [tuple(a)] + [self._at(float(t)) for t in all_t[1:-1]] + [tuple(b)]
+        poses = np.asarray(pts, dtype=np.float64)
+        return poses, _chord_gears(poses)
+
+
+def _chord_gears(poses: NDArray[np.float64]) -> NDArray[np.int8]:
+    """(K,) int8 direction of motion from each pose to the next: the sign of the chord along the
+    mean heading of its ends (on a circular arc the chord is parallel to it)."""
+    k = len(poses)
+    gears = np.ones(k, dtype=np.int8)
+    if k < 2:
+        return gears
+    d = np.diff(poses[:, :2], axis=0)
+    hx = np.cos(poses[:-1, 2]) + np.cos(poses[1:, 2])
+    hy = np.sin(poses[:-1, 2]) + np.sin(poses[1:, 2])
+    along = d[:, 0] * hx + d[:, 1] * hy
+    seg = np.where(along >= 0.0, 1, -1).astype(np.int8)
+    gears[:-1] = seg
+    gears[-1] = seg[-1]
+    return gears
+
+
+# -- input checks -------------------------------------------------------------------------------
+
+
+def _check_grid(free_mask: object, origin_xy_m: object, resolution_m: object,
+                ) -> tuple[NDArray[np.bool_], NDArray[np.float64], float]:
+    free = np.asarray(free_mask)
+    if free.ndim != 2 or free.dtype != np.bool_ or min(free.shape) < 1:
+        raise ValueError(f"free_mask: expected a (ny, nx) bool array, got {free.dtype} "
+                         f"{free.shape}; pass grid.free_mask()")
+    origin = np.asarray(origin_xy_m, dtype=np.float64).reshape(-1)
+    if origin.shape != (2,) or not np.all(np.isfinite(origin)):
+        raise ValueError(f"origin_xy_m: expected finite (x0, y0) [m], got {origin_xy_m!r}")
+    res = float(resolution_m)  # type: ignore[arg-type]
+    if not (math.isfinite(res) and res > 0.0):
+        raise ValueError(f"resolution_m: expected a positive cell size [m], got {resolution_m!r}")
+    return free, origin, res
+
+
+def _check_poses(poses: object, name: str) -> NDArray[np.float64]:
+    p = np.asarray(poses, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3 or not np.all(np.isfinite(p)):
+        raise ValueError(f"{name}: expected a finite (K, 3) array of x [m], y [m], yaw [rad], "
+                         f"got shape {p.shape}")
+    return p
+
+
+# -- the planner --------------------------------------------------------------------------------
+
+
+class Planner:
+    """RRT* in a Reeds-Shepp space on the current occupancy grid (§VI.C)."""
+
+    def __init__(self, scenario: Scenario):
+        self.robot: RobotConfig = scenario.robot
+        self.cfg: PlannerConfig = scenario.planner
+        cfg = self.cfg
+        if cfg.node_limit < 1:
+            raise ValueError(f"planner.node_limit: must be >= 1, got {cfg.node_limit}")
+        for name in ("range_m", "check_resolution_m", "max_time_s"):
+            if not getattr(cfg, name) > 0:
+                raise ValueError(f"planner.{name}: must be positive, got {getattr(cfg, name)}")
+        if cfg.margin_m < 0:
+            raise ValueError(f"planner.margin_m: must be >= 0, got {cfg.margin_m}")
+        # The ground robot turns in place; a tiny turning radius makes Reeds-Shepp curves nearly
+        # straight segments between headings (the §VI.B robot plans on the grid in ground.py).
+        self.turning_radius_m = (self.robot.turning_radius_m if self.robot.kind == "car"
+                                 else 1e-3)
+        self.footprint = footprint(self.robot, cfg.margin_m)
+        # RRT* checks poses check_resolution_m apart along each curve; a disk centre at offset d
+        # moves at most sqrt(1 + (d/rho)^2) per metre of rear-axle arc, so every pose in between
+        # (and every sample and cusp) has its disks within this distance of a checked pose's
+        # disks. RRT*'s checker widens the disks by it, so the continuous motion is clear.
+        d_max = max(abs(o) for o in self.footprint.offsets_m)
+        self.sweep_allowance_m = (0.5 * cfg.check_resolution_m
+                                  * math.hypot(1.0, d_max / self.turning_radius_m))
+        self._curves = _Curves(self.turning_radius_m, scenario.bounds_m)
+        self.last_stats: GrowStats | None = None
+
+    # -- public API ---------------------------------------------------------------------------
+
+    def grow(self, grid_free_mask: NDArray[np.bool_], origin_xy_m: NDArray[np.float64],
+             resolution_m: float, start_pose: Pose2, *, seed: int,
+             spacing_m: float = 0.2) -> Tree:
+        """Grow an RRT* tree from `start_pose` on `grid_free_mask` (unknown and occupied cells are
+        blocked) to `node_limit` vertices, and return it whole with samples every `spacing_m`
+        along each edge (§VI.C evaluates MI at 0.2 m intervals). Same inputs and seed, same tree."""
+        free, origin, res = _check_grid(grid_free_mask, origin_xy_m, resolution_m)
+        start = np.asarray(start_pose, dtype=np.float64).reshape(-1)
+        if start.shape != (3,) or not np.all(np.isfinite(start)):
+            raise ValueError(f"start_pose: expected finite (x, y, yaw), got {start_pose!r}")
+        ny, nx = free.shape
+        bounds = (float(origin[0]), float(origin[1]), float(origin[0] + nx * res),
+                  float(origin[1] + ny * res))
+        if not (bounds[0] <= start[0] < bounds[2] and bounds[1] <= start[1] < bounds[3]):
+            raise ValueError(f"start_pose: ({start[0]:.3f}, {start[1]:.3f}) is outside the grid "
+                             f"[{bounds[0]}, {bounds[2]}) x [{bounds[1]}, {bounds[3]})")
+        if not (isinstance(seed, int | np.integer) and seed >= 0):
+            raise ValueError(f"seed: expected an integer >= 0, got {seed!r}")
+        if not (math.isfinite(spacing_m) and spacing_m > 0):
+            raise ValueError(f"spacing_m: expected a positive spacing [m], got {spacing_m!r}")
+
+        fp = self.footprint
+        sweep = self.sweep_allowance_m
+        g, g_rrt = _ok_grids(free, origin, res, fp, (0.0, sweep))
+        assumed = not bool(_poses_valid(start[None, :], g_rrt, fp)[0])
+        if assumed:
+            free = _assume_free_under(free, origin, res, start, fp, sweep)
+            g, g_rrt = _ok_grids(free, origin, res, fp, (0.0, sweep))
+
+        t0 = time.perf_counter()
+        poses, parent, iterations, rounds, calls, capped = self._rrtstar(g_rrt, start, bounds,
+                                                                         seed)
+        t1 = time.perf_counter()
+        tree, pruned = self._assemble(poses, parent, g, spacing_m)
+        t2 = time.perf_counter()
+        self.last_stats = GrowStats(len(tree.poses), iterations, rounds, calls, t1 - t0, t2 - t1,
+                                    pruned, assumed, capped)
+        return tree
+
+    def path_to(self, tree: Tree, v: int, step_m: float = 0.05,
+                ) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
+        """Dense poses (K,3) along the Reeds-Shepp curves root -> v, at most `step_m` apart, plus
+        every cusp, and gears (K,) int8: the direction of motion from pose k to pose k+1 (+1
+        forward, -1 reverse; a cusp pose carries the new gear; the last repeats the one before).
+        With step_m = planner.check_resolution_m these are exactly the poses `grow` re-checked."""
+        n_v = len(tree.poses)
+        if not (isinstance(v, int | np.integer) and 0 <= v < n_v):
+            raise ValueError(f"v: expected a vertex index in 0..{n_v - 1}, got {v!r}")
+        if not (math.isfinite(step_m) and step_m > 0):
+            raise ValueError(f"step_m: expected a positive step [m], got {step_m!r}")
+        chain = []
+        u = int(v)
+        while u > 0:
+            chain.append(u)
+            u = int(tree.parent[u])
+        chain.reverse()
+        out_p = [tree.poses[0][None, :].copy()]
+        out_g = [np.ones(1, dtype=np.int8)]
+        for c in chain:
+            p = int(tree.parent[c])
+            length = float(tree.cost_m[c] - tree.cost_m[p])
+            poses, gears = self._curves.edge(tree.poses[p], tree.poses[c], length, step_m)
+            out_g[-1][-1] = gears[0]  # the junction pose leaves along this edge
+            out_p.append(poses[1:])
+            out_g.append(gears[1:])
+        return np.concatenate(out_p), np.concatenate(out_g)
+
+    def is_valid_path(self, poses: NDArray[np.float64], free_mask: NDArray[np.bool_],
+                      origin: NDArray[np.float64], res: float, *,
+                      assume_start_free: bool = True) -> bool:
+        """True when every pose's inflated footprint lies on free cells of the current map. The
+        first pose is where the robot stood when the path was planned; with assume_start_free
+        its footprint counts as free, as in `grow` (the lidar may never see under the car)."""
+        free, origin_a, res_f = _check_grid(free_mask, origin, res)
+        p = _check_poses(poses, "poses")
+        if len(p) == 0:
+            return True
+        fp = self.footprint
+        g = _ok_grid(free, origin_a, res_f, fp)
+        valid = _poses_valid(p, g, fp)
+        if assume_start_free and not valid[0]:
+            g = _ok_grid(_assume_free_under(free, origin_a, res_f, p[0], fp), origin_a, res_f,
+                         fp)
+            valid = _poses_valid(p, g, fp)
+        return bool(valid.all())
+
+    def poses_valid(self, poses: NDArray[np.float64], free_mask: NDArray[np.bool_],
+                    origin: NDArray[np.float64], res: float) -> NDArray[np.bool_]:
+        """(K,) bool per pose, the planner's validity rule on `free_mask` (no start exemption)."""
+        free, origin_a, res_f = _check_grid(free_mask, origin, res)
+        p = _check_poses(poses, "poses")
+        fp = self.footprint
+        return _poses_valid(p, _ok_grid(free, origin_a, res_f, fp), fp)
+
+    def rs_distance(self, a: Pose2, b: Pose2) -> float:
+        """[m] Reeds-Shepp path length from pose a to pose b."""
+        return self._curves.distance(np.asarray(a, np.float64), np.asarray(b, np.float64))
+
+    def rs_path(self, a: Pose2, b: Pose2, step_m: float = 0.05,
+                ) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
+        """Poses and gears along the shortest Reeds-Shepp curve a -> b (as in `path_to`)."""
+        a_ = np.asarray(a, np.float64)
+        b_ = np.asarray(b, np.float64)
+        return self._curves.edge(a_, b_, self._curves.distance(a_, b_), step_m)
+
+    # -- internals ----------------------------------------------------------------------------
+
+    def _rrtstar(self, g: _OkGrid, start: NDArray[np.float64],
+                 bounds: tuple[float, float, float, float], seed: int,
+                 ) -> tuple[NDArray[np.float64], NDArray[np.int64], int, int, int, bool]:
+        """Run RRT* to the node limit on `g` (the grid with the sweep allowance); vertex poses and
+        final parents in BFS order from the root. Every OMPL object is created here, after
+        reseeding, and dies on return."""
+        cfg = self.cfg
+        level = ou.getLogLevel()
+        ou.setLogLevel(ou.LOG_NONE)  # silences "Random number generation already started"
+        ou.RNG.setSeed(int(seed) % _OMPL_SEED_MOD + 1)
+        ou.setLogLevel(level)
+
+        space = ob.ReedsSheppStateSpace(self.turning_radius_m)
+        b = ob.RealVectorBounds(2)
+        b.setLow(0, bounds[0])
+        b.setLow(1, bounds[1])
+        b.setHigh(0, bounds[2])
+        b.setHigh(1, bounds[3])
+        space.setBounds(b)
+        si = ob.SpaceInformation(space)
+        counter = [0]
+        si.setStateValidityChecker(_make_checker(g, self.footprint, counter))
+        # A fraction of the space's maximum extent: RS motions are checked every check_resolution_m
+        # of arc length (validSegmentCount = ceil(RS distance / longest valid segment)).
+        si.setStateValidityCheckingResolution(cfg.check_resolution_m / si.getMaximumExtent())
+        si.setup()
+        root = si.allocState()
+        _set(root, start)
+        pdef = ob.ProblemDefinition(si)
+        pdef.addStartState(root)
+        # Exploration has no goal; RRT* needs one. A goal state with threshold 0 is never
+        # satisfied (distance < 0 is impossible) and, with goal bias 0, never sampled.
+        goal = ob.GoalState(si)
+        goal.setState(root)
+        goal.setThreshold(0.0)
+        pdef.setGoal(goal)
+        planner = og.RRTstar(si)
+        planner.setRange(cfg.range_m)
+        planner.setGoalBias(0.0)
+        planner.setProblemDefinition(pdef)
+        planner.setup()
+
+        # Each RRT* iteration adds at most one vertex, so solving for (limit - count) iterations
+        # cannot overshoot; repeat until the count is reached or time runs out.
+        deadline = time.perf_counter() + cfg.max_time_s
+        n_vertices = 1
+        rounds = 0
+        capped = False
+        data = None
+        while n_vertices < cfg.node_limit:
+            if time.perf_counter() >= deadline:
+                capped = True
+                break
+            budget = cfg.node_limit - n_vertices
+            count = [0]
+
+            def stop(count: list[int] = count, budget: int = budget) -> bool:
+                count[0] += 1
+                return count[0] > budget or time.perf_counter() >= deadline
+
+            planner.solve(ob.PlannerTerminationCondition(stop))
+            rounds += 1
+            data = ob.PlannerData(si)  # fresh each time: a reused one keeps stale vertices
+            planner.getPlannerData(data)
+            n_vertices = int(data.numVertices())
+        if data is None:
+            data = ob.PlannerData(si)
+            planner.getPlannerData(data)
+        poses, parent = _extract(data, start)
+        iterations = int(planner.numIterations())
+        return poses, parent, iterations, rounds, counter[0], capped
+
+    def _assemble(self, poses: NDArray[np.float64], parent: NDArray[np.int64], g: _OkGrid,
+                  spacing_m: float) -> tuple[Tree, int]:
+        """Costs as Reeds-Shepp lengths along the final parents, the dense re-check of every edge
+        (poses every check_resolution_m, cusps and samples: RRT* checked its motions at the same
+        step, so this is a guard against a sample or cusp between checked poses), samples."""
+        n = len(poses)
+        curves = self._curves
+        step = self.cfg.check_resolution_m
+        cost = np.zeros(n)
+        edge_samples: list[NDArray[np.float64]] = [poses[:1].copy()]
+        checked: list[NDArray[np.float64]] = [poses[:1]]
+        for v in range(1, n):
+            p = int(parent[v])
+            length = curves.distance(poses[p], poses[v])
+            cost[v] = cost[p] + length
+            dense, _ = curves.edge(poses[p], poses[v], length, step)
+            k0 = int(math.floor(cost[p] / spacing_m)) + 1
+            k1 = int(math.floor(cost[v] / spacing_m))
+            smp = np.empty((max(0, k1 - k0 + 1), 3))
+            for i, k in enumerate(range(k0, k1 + 1)):
+                t = min(1.0, max(0.0, (k * spacing_m - cost[p]) / max(length, 1e-12)))
+                smp[i] = curves._at(t)  # curves.edge left this edge's ends in curves.a / .b
+            edge_samples.append(smp)
+            checked.append(np.concatenate([dense, smp]))
+        owner = np.repeat(np.arange(n), [len(c) for c in checked])
+        bad = ~_poses_valid(np.concatenate(checked), g, self.footprint)
+        keep = np.bincount(owner[bad], minlength=n) == 0
+        for v in range(1, n):  # BFS order: a parent's verdict is final before its children's
+            keep[v] &= keep[parent[v]]
+        pruned = int(n - keep.sum())
+        new_index = np.cumsum(keep) - 1  # BFS order survives dropping whole subtrees
+        kept = np.flatnonzero(keep)
+        poses_k = poses[kept]
+        parent_k = np.where(parent[kept] >= 0, new_index[np.maximum(parent[kept], 0)], -1)
+        cost_k = cost[kept]
+        smp_k = [edge_samples[i] for i in kept]
+        counts = np.array([len(s) for s in smp_k], dtype=np.int64)
+        starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+        samples = np.concatenate(smp_k) if len(smp_k) else np.empty((0, 3))
+        sample_vertex = np.repeat(np.arange(len(kept), dtype=np.int64), counts)
+        child_start, child_index = _children_csr(parent_k)
+        arrays = (poses_k, parent_k.astype(np.int64), cost_k, samples, sample_vertex, starts,
+                  counts, child_start, child_index)
+        for a in arrays:
+            a.setflags(write=False)
+        return Tree(*arrays), pruned
+
+
+def _extract(data: object, start: NDArray[np.float64],
+             ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """Vertex poses and final parents (RRT* rewires; PlannerData's edges are the final ones),
+    renumbered breadth-first from the root, children in PlannerData order."""
+    n = int(data.numVertices())  # type: ignore[attr-defined]
+    raw = np.empty((n, 3))
+    par = np.full(n, -1, dtype=np.int64)
+    kids: list[list[int]] = []
+    for i in range(n):
+        raw[i] = _get(data.getVertex(i).getState())  # type: ignore[attr-defined]
+        k = [int(j) for j in data.getEdges(i)]  # type: ignore[attr-defined]
+        kids.append(k)
+        for j in k:
+            if par[j] != -1:
+                raise RuntimeError(f"RRT* tree: vertex {j} has two parents")
+            par[j] = i
+    roots = np.flatnonzero(par == -1)
+    if len(roots) != 1 or not np.allclose(raw[roots[0]], start, atol=1e-9):
+        raise RuntimeError(f"RRT* tree: expected one root at the start pose, got {len(roots)}")
+    order: list[int] = []
+    queue = deque([int(roots[0])])
+    while queue:
+        u = queue.popleft()
+        order.append(u)
+        queue.extend(kids[u])
+    if len(order) != n:
+        raise RuntimeError("RRT* tree: not every vertex is reachable from the root")
+    new = np.empty(n, dtype=np.int64)
+    new[np.asarray(order)] = np.arange(n)
+    poses = raw[order]
+    parent = np.where(par[order] >= 0, new[np.maximum(par[order], 0)], -1).astype(np.int64)
+    poses[0] = start  # bit-exact root
+    return poses, parent
+
+
+def _children_csr(parent: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """child_index[child_start[v]:child_start[v+1]] = children of v, increasing."""
+    n = len(parent)
+    kids = np.flatnonzero(parent >= 0).astype(np.int64)
+    order = np.argsort(parent[kids], kind="stable")
+    child_index = kids[order]
+    counts = np.bincount(parent[kids], minlength=n) if len(kids) else np.zeros(n, np.int64)
+    child_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    return child_start, child_index
