@@ -56,7 +56,8 @@ TRAJECTORY_COLUMNS = (
     "collisions",
 )
 
-_NAME_RE = re.compile(r"^[A-Za-z0-9_.\-]+$")
+# A folder-name part: anything printable but path separators (scenario names come from file stems).
+_NAME_RE = re.compile(r"^[^/\\\x00-\x1f\x7f]+$")
 
 
 # -- run folder ---------------------------------------------------------------------------------
@@ -71,9 +72,10 @@ def make_run_dir(
     (`..._seed3-2`, `-3`, ...). With `force=True` the old folder is emptied and reused instead.
     """
     for what, value in (("scenario", scenario), ("method", method)):
-        if not _NAME_RE.match(value):
+        if not isinstance(value, str) or not _NAME_RE.match(value) or value in (".", ".."):
             raise ValueError(
-                f"{what}: {value!r} cannot name a folder; use letters, digits, '_', '-' or '.'"
+                f"{what}: {value!r} cannot name a folder; use a name without '/', '\\' or "
+                "control characters"
             )
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
         raise ValueError(f"seed: expected an integer, got {seed!r}")

@@ -92,7 +92,6 @@ def blueprint() -> rrb.Blueprint:
             ),
             column_shares=[3, 2],
         ),
-        collapse_panels=True,
     )
 
 

@@ -30,6 +30,8 @@ def test_make_run_dir_never_clobbers(tmp_path: Path) -> None:
     assert (first / "summary.json").read_text() == "old"
     other = outputs.make_run_dir(tmp_path / "out", "maze", "approx-fsmi", 4)
     assert other.name == "maze_approx-fsmi_seed4"
+    spaced = outputs.make_run_dir(tmp_path / "out", "floor 1", "fsmi", np.int64(0))
+    assert spaced.name == "floor 1_fsmi_seed0"  # scenario names are file stems
 
 
 def test_make_run_dir_force_empties_the_old_run(tmp_path: Path) -> None:
@@ -42,7 +44,12 @@ def test_make_run_dir_force_empties_the_old_run(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(
     ("scenario", "method", "seed", "match"),
-    [("a/b", "fsmi", 0, "scenario"), ("maze", "fs mi", 0, "method"), ("maze", "fsmi", 1.5, "seed")],
+    [
+        ("a/b", "fsmi", 0, "scenario"),
+        ("..", "fsmi", 0, "scenario"),
+        ("maze", "fs\\mi", 0, "method"),
+        ("maze", "fsmi", 1.5, "seed"),
+    ],
 )
 def test_make_run_dir_rejects_bad_names(
     tmp_path: Path, scenario: str, method: str, seed: object, match: str
