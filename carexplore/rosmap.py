@@ -1,0 +1,253 @@
+"""ROS map_server maps (`map.yaml` + a PGM/PNG image) as simulator walls.
+
+map_server's convention (ROS wiki, map_server): pixel value x in [0, 255] (averaged over the colour
+channels), p = (255 - x) / 255 (or x / 255 with `negate: 1`); p > occupied_thresh is occupied,
+p < free_thresh is free, anything else unknown. The image's top row is the map's largest y; `origin`
+is the pose of the lower-left pixel's corner.
+
+The simulator needs a closed world, so every pixel that is not free (occupied or unknown) is solid:
+the walls are the pixel edges between a free pixel and a non-free one (or the image border),
+merged along each pixel row/column into maximal straight segments. That keeps the segment count to
+the number of straight runs of the free space's boundary (a few hundred for an office map).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+
+from carexplore.errors import ScenarioError
+
+_YAML_KEYS = ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh", "mode")
+_REQUIRED = ("image", "resolution", "origin", "occupied_thresh", "free_thresh")
+
+
+@dataclass(frozen=True)
+class RosMap:
+    """A loaded map. `free (ny, nx)` bool with row iy along +y (flipped from the image's rows)."""
+
+    source: Path
+    free: NDArray[np.bool_]
+    occupied: NDArray[np.bool_]
+    resolution_m: float  # [m] pixel size
+    origin_xy_m: tuple[float, float]  # [m] lower-left corner of pixel (0, 0)
+
+    @property
+    def bounds_m(self) -> tuple[float, float, float, float]:
+        ny, nx = self.free.shape
+        x0, y0 = self.origin_xy_m
+        return (x0, y0, x0 + nx * self.resolution_m, y0 + ny * self.resolution_m)
+
+
+def _yaml_value(text: str):
+    """A scalar or flat list of map_server's yaml: number, [a, b, c], bare or quoted string."""
+    text = text.strip()
+    if text.startswith("[") and text.endswith("]"):
+        return [_yaml_value(t) for t in text[1:-1].split(",") if t.strip()]
+    if len(text) >= 2 and text[0] == text[-1] and text[0] in "'\"":
+        return text[1:-1]
+    for cast in (int, float):
+        try:
+            return cast(text)
+        except ValueError:
+            pass
+    return text
+
+
+def _strip_comment(line: str) -> str:
+    """The line without a trailing `# comment` (a '#' inside quotes is kept)."""
+    quote = ""
+    for i, ch in enumerate(line):
+        if quote:
+            quote = "" if ch == quote else quote
+        elif ch in "'\"":
+            quote = ch
+        elif ch == "#":
+            return line[:i].rstrip()
+    return line.rstrip()
+
+
+def parse_map_yaml(path: Path) -> dict:
+    """map_server's yaml: flat `key: value` lines.
+
+    A tiny parser instead of PyYAML, which is not a dependency: map_server files hold only the
+    flat keys of `_YAML_KEYS` (scalars and one flat list), so nothing more of YAML is needed.
+    """
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as e:
+        raise ScenarioError(f"{path}: cannot read: {e.strerror}") from None
+    out: dict = {}
+    for n, raw in enumerate(lines, 1):
+        line = _strip_comment(raw)
+        if not line.strip() or line.strip() == "---":
+            continue
+        if ":" not in line or line[0].isspace():
+            raise ScenarioError(f"{path}: line {n}: expected a flat 'key: value' line, got {raw!r}")
+        key, value = line.split(":", 1)
+        key = key.strip()
+        if key not in _YAML_KEYS:
+            raise ScenarioError(f"{path}: {key}: unknown key (known: {', '.join(_YAML_KEYS)})")
+        out[key] = _yaml_value(value)
+    return out
+
+
+def _read_pgm(path: Path) -> NDArray[np.float64]:
+    """(H, W) grey values in [0, 1] of a binary (P5) or ASCII (P2) PGM, top row first."""
+    data = path.read_bytes()
+    tokens: list[bytes] = []
+    pos = 0
+    # Header: magic, width, height, maxval, separated by whitespace; '#' starts a comment.
+    while len(tokens) < 4:
+        while pos < len(data) and data[pos : pos + 1].isspace():
+            pos += 1
+        if data[pos : pos + 1] == b"#":
+            while pos < len(data) and data[pos : pos + 1] not in (b"\n", b"\r"):
+                pos += 1
+            continue
+        start = pos
+        while pos < len(data) and not data[pos : pos + 1].isspace():
+            pos += 1
+        if start == pos:
+            raise ValueError("truncated PGM header")
+        tokens.append(data[start:pos])
+    magic, w, h, maxval = tokens[0], int(tokens[1]), int(tokens[2]), int(tokens[3])
+    if magic == b"P5":
+        dtype = np.dtype(">u2") if maxval > 255 else np.dtype(np.uint8)
+        raw = np.frombuffer(data, dtype=dtype, count=w * h, offset=pos + 1)
+    elif magic == b"P2":
+        raw = np.array(data[pos:].split()[: w * h], dtype=np.int64)
+        if raw.size != w * h:
+            raise ValueError(f"expected {w * h} pixel values, got {raw.size}")
+    else:
+        raise ValueError(f"not a PGM (magic {magic!r}; expected P5 or P2)")
+    return raw.reshape(h, w).astype(np.float64) / maxval
+
+
+def _read_image(path: Path) -> NDArray[np.float64]:
+    """(H, W) grey values in [0, 1], top row first; colour channels averaged (alpha ignored)."""
+    if path.suffix.lower() in (".pgm", ".pnm"):
+        return _read_pgm(path)
+    import matplotlib.image as mpimg
+
+    img = np.asarray(mpimg.imread(path), dtype=np.float64)
+    if img.dtype.kind in "ui" or img.max() > 1.0:
+        img = img / 255.0
+    if img.ndim == 3:
+        img = img[..., :3].mean(axis=2) if img.shape[2] >= 3 else img[..., 0]
+    return img
+
+
+def load_ros_map(path: str | Path) -> RosMap:
+    """A ROS map_server map from its yaml; the image path is relative to the yaml's folder."""
+    path = Path(path)
+    meta = parse_map_yaml(path)
+    for k in _REQUIRED:
+        if k not in meta:
+            raise ScenarioError(f"{path}: {k}: missing (map_server needs {', '.join(_REQUIRED)})")
+
+    def number(key: str, lo: float, hi: float) -> float:
+        v = meta[key]
+        if isinstance(v, bool) or not isinstance(v, int | float) or not lo <= v <= hi:
+            raise ScenarioError(f"{path}: {key}: expected a number in [{lo:g}, {hi:g}], got {v!r}")
+        return float(v)
+
+    res = number("resolution", 1e-6, 1e6)
+    occ_th = number("occupied_thresh", 0.0, 1.0)
+    free_th = number("free_thresh", 0.0, 1.0)
+    if free_th >= occ_th:
+        raise ScenarioError(f"{path}: free_thresh: {free_th:g} must be < occupied_thresh {occ_th:g}")
+    negate = meta.get("negate", 0)
+    if negate not in (0, 1):
+        raise ScenarioError(f"{path}: negate: expected 0 or 1, got {negate!r}")
+    mode = meta.get("mode", "trinary")
+    if mode not in ("trinary", "scale"):
+        raise ScenarioError(f"{path}: mode: {mode!r} is not supported (use trinary or scale)")
+    origin = meta["origin"]
+    if (not isinstance(origin, list) or len(origin) != 3
+            or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in origin)):
+        raise ScenarioError(f"{path}: origin: expected [x, y, yaw], got {origin!r}")
+    if abs(origin[2]) > 1e-12:
+        # Walls are axis-aligned pixel edges and world bounds are an axis-aligned box; map_server
+        # itself ignores the yaw in most of ROS.
+        raise ScenarioError(f"{path}: origin: yaw {origin[2]!r} is not supported (use 0)")
+    if not isinstance(meta["image"], str):
+        raise ScenarioError(f"{path}: image: expected a file name, got {meta['image']!r}")
+    image_path = path.parent / meta["image"]
+    if not image_path.is_file():
+        raise ScenarioError(f"{path}: image: no such file {image_path}")
+    try:
+        grey = _read_image(image_path)
+    except (ValueError, OSError) as e:
+        raise ScenarioError(f"{path}: image: cannot read {image_path.name}: {e}") from None
+    p = grey if negate else 1.0 - grey  # occupancy probability of each pixel
+    p = p[::-1]  # row iy along +y
+    free = p < free_th
+    if not free.any():
+        raise ScenarioError(f"{path}: image: no free pixel (p < free_thresh {free_th:g})")
+    return RosMap(source=path, free=np.ascontiguousarray(free),
+                  occupied=np.ascontiguousarray(p > occ_th), resolution_m=res,
+                  origin_xy_m=(float(origin[0]), float(origin[1])))
+
+
+def _runs(mask: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Start and end (exclusive) indices of the runs of True in a 1-D mask."""
+    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+
+
+def free_boundary_segments(free: NDArray[np.bool_], origin_xy_m: tuple[float, float],
+                           resolution_m: float) -> NDArray[np.float64]:
+    """(S, 2, 2) segments [m]: the edges between free and non-free pixels, merged along lines.
+
+    `free (ny, nx)` with row iy along +y; outside the image counts as non-free."""
+    fp = np.pad(free, 1, constant_values=False)
+    x0, y0 = origin_xy_m
+    res = resolution_m
+    segs = []
+    ny, nx = free.shape
+    for j in range(ny + 1):  # the horizontal line y = y0 + j res, between rows j-1 and j
+        a, b = _runs(fp[j, 1:-1] != fp[j + 1, 1:-1])
+        y = y0 + j * res
+        segs.extend([[[x0 + s * res, y], [x0 + e * res, y]] for s, e in zip(a, b, strict=True)])
+    for i in range(nx + 1):  # the vertical line x = x0 + i res, between columns i-1 and i
+        a, b = _runs(fp[1:-1, i] != fp[1:-1, i + 1])
+        x = x0 + i * res
+        segs.extend([[[x, y0 + s * res], [x, y0 + e * res]] for s, e in zip(a, b, strict=True)])
+    return np.array(segs, dtype=np.float64).reshape(-1, 2, 2)
+
+
+def ros_map_walls(ros: RosMap) -> list[NDArray[np.float64]]:
+    """The map's walls as (2, 2) polylines, one per merged boundary segment."""
+    return list(free_boundary_segments(ros.free, ros.origin_xy_m, ros.resolution_m))
+
+
+def ros_map_start(ros: RosMap) -> tuple[float, float, float]:
+    """The start pose used when none is given: the centre of the free pixel farthest from any
+    non-free pixel (most clearance, by Euclidean distance transform), facing +x (yaw 0)."""
+    clearance = ndimage.distance_transform_edt(np.pad(ros.free, 1, constant_values=False))[1:-1, 1:-1]
+    iy, ix = np.unravel_index(int(np.argmax(clearance)), clearance.shape)
+    x0, y0 = ros.origin_xy_m
+    return (x0 + (ix + 0.5) * ros.resolution_m, y0 + (iy + 0.5) * ros.resolution_m, 0.0)
+
+
+def ros_pixel_free(ros: RosMap, x_m: float, y_m: float) -> bool:
+    """Whether the point lies on a free pixel of the map (outside the image: not free)."""
+    x0, y0 = ros.origin_xy_m
+    ix = math.floor((x_m - x0) / ros.resolution_m)
+    iy = math.floor((y_m - y0) / ros.resolution_m)
+    ny, nx = ros.free.shape
+    return bool(0 <= ix < nx and 0 <= iy < ny and ros.free[iy, ix])
+
+
+def free_pixel_edge_count(free: NDArray[np.bool_]) -> int:
+    """Number of unit pixel edges between a free pixel and a non-free one (or the border)."""
+    fp = np.pad(free, 1, constant_values=False)
+    return int((fp[1:, :] != fp[:-1, :]).sum() + (fp[:, 1:] != fp[:, :-1]).sum())
+
+

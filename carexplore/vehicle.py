@@ -1,0 +1,234 @@
+"""Robot motion: the kinematic bicycle model of the car, the unicycle of the ground robot, and the
+path followers that turn a planned pose sequence into steering and speed commands.
+
+The car's reference point is the centre of its rear axle (as for Reeds-Shepp curves): with
+wheelbase L and steering angle delta the path curvature is kappa = tan(delta) / L, so constant
+steering drives a circle of radius L / tan(delta). One step integrates that arc exactly.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from carexplore.config import Pose2, RobotConfig
+
+
+def wrap_angle(a: float) -> float:
+    """The angle in [-pi, pi) [rad]."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _arc_step(pose: Pose2, curvature: float, ds_m: float, dtheta: float) -> Pose2:
+    """Move along a circular arc (straight line when dtheta ~ 0): ds along the heading, turning by
+    dtheta. Exact for constant controls."""
+    x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
+    if abs(dtheta) < 1e-9 or abs(curvature) < 1e-12:
+        # Straight, with the midpoint heading so that tiny turns stay second-order accurate.
+        x += ds_m * math.cos(th + 0.5 * dtheta)
+        y += ds_m * math.sin(th + 0.5 * dtheta)
+    else:
+        r = 1.0 / curvature  # [m] signed radius, centre at (x - r sin th, y + r cos th)
+        x += r * (math.sin(th + dtheta) - math.sin(th))
+        y -= r * (math.cos(th + dtheta) - math.cos(th))
+    return np.array([x, y, wrap_angle(th + dtheta)])
+
+
+def bicycle_step(pose: Pose2, steer_rad: float, speed_mps: float, wheelbase_m: float,
+                 dt_s: float) -> Pose2:
+    """The kinematic bicycle model (rear-axle reference) over dt at constant steer and speed.
+
+    x' = v cos th, y' = v sin th, th' = v tan(delta) / L, integrated in closed form (an arc of
+    radius L / tan(delta)). Negative speed drives in reverse. Returns a new (3,) pose."""
+    curvature = math.tan(steer_rad) / wheelbase_m  # [1/m]
+    ds = speed_mps * dt_s  # [m] signed
+    return _arc_step(pose, curvature, ds, curvature * ds)
+
+
+def unicycle_step(pose: Pose2, yaw_rate_radps: float, speed_mps: float, dt_s: float) -> Pose2:
+    """The unicycle (ground robot, body-centre reference) over dt at constant yaw rate and speed:
+    x' = v cos th, y' = v sin th, th' = omega. Exact; speed 0 turns in place."""
+    dtheta = yaw_rate_radps * dt_s
+    ds = speed_mps * dt_s
+    if abs(ds) < 1e-15:
+        return np.array([float(pose[0]), float(pose[1]), wrap_angle(float(pose[2]) + dtheta)])
+    return _arc_step(pose, dtheta / ds, ds, dtheta)
+
+
+class _Tracker:
+    """Path bookkeeping shared by the followers: the path split at cusps into single-gear
+    segments, monotone progress along the current one, and a look-ahead point that continues
+    straight past the segment's end (so the robot lines up with the final direction)."""
+
+    def __init__(self, robot_cfg: RobotConfig) -> None:
+        self.cfg = robot_cfg
+        self.done = True  # no path yet
+        self._segments: list[tuple[NDArray[np.float64], int, NDArray[np.float64]]] = []
+        self._seg = 0
+        self._idx = 0  # polyline piece of the current segment holding the last projection
+
+    def set_path(self, poses: NDArray[np.float64], gears: NDArray[np.int8]) -> None:
+        """Follow `poses (K, 3)`; `gears[k]` (+1 forward, -1 reverse) is the gear of the motion
+        from pose k to k + 1 (the last entry repeats the one before)."""
+        p = np.asarray(poses, dtype=np.float64)
+        g = np.asarray(gears)
+        if p.ndim != 2 or p.shape[1] != 3 or p.shape[0] < 1:
+            raise ValueError(f"poses: expected shape (K, 3) with K >= 1, got {p.shape}")
+        if g.shape != (p.shape[0],):
+            raise ValueError(f"gears: expected shape ({p.shape[0]},) like poses, got {g.shape}")
+        if not np.all(np.isfinite(p)):
+            raise ValueError("poses: contains a non-finite value")
+        if not np.all((g == 1) | (g == -1)):
+            raise ValueError("gears: every entry must be +1 (forward) or -1 (reverse)")
+        motion = g[:-1] if p.shape[0] > 1 else g
+        cusps = [0] + [k for k in range(1, len(motion)) if motion[k] != motion[k - 1]]
+        cusps.append(p.shape[0] - 1)
+        self._segments = []
+        for a, b in zip(cusps[:-1], cusps[1:], strict=True):
+            seg = p[a : b + 1]
+            steps = np.hypot(*np.diff(seg[:, :2], axis=0).T)
+            keep = np.concatenate([[True], steps > 1e-9])  # drop repeated points
+            seg = seg[keep]
+            if seg.shape[0] >= 2:
+                s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(seg[:, :2], axis=0).T))])
+                self._segments.append((seg, int(motion[a]), s))
+        if not self._segments:  # a single point: drive to it (forward)
+            self._segments.append((np.vstack([p[-1], p[-1]]), 1, np.array([0.0, 0.0])))
+        self._seg = 0
+        self._idx = 0
+        self.done = False
+
+    @property
+    def gear(self) -> int:
+        """+1 / -1 of the segment being followed."""
+        return self._segments[self._seg][1] if self._segments else 1
+
+    def _project(self, xy: NDArray[np.float64]) -> tuple[float, float]:
+        """(arc length of the closest point, its distance) on the current segment, searching
+        forward from the last projection only, within look-ahead + 0.5 m (no jumping ahead to
+        a later pass near the same place)."""
+        seg, _, s = self._segments[self._seg]
+        best_d, best_s, best_i = math.inf, s[self._idx], self._idx
+        limit = s[self._idx] + self.cfg.lookahead_m + 0.5
+        for i in range(self._idx, seg.shape[0] - 1):
+            if s[i] > limit:
+                break
+            a, b = seg[i, :2], seg[i + 1, :2]
+            ab = b - a
+            t = min(max(float(np.dot(xy - a, ab) / np.dot(ab, ab)), 0.0), 1.0)
+            d = float(np.hypot(*(a + t * ab - xy)))
+            if d < best_d:
+                best_d, best_s, best_i = d, s[i] + t * (s[i + 1] - s[i]), i
+        self._idx = best_i
+        return best_s, best_d
+
+    def _point_at(self, s_m: float) -> NDArray[np.float64]:
+        """The point at arc length s on the current segment, continued straight past its end."""
+        seg, _, s = self._segments[self._seg]
+        if s_m >= s[-1]:
+            end, before = seg[-1, :2], seg[-2, :2]
+            d = end - before
+            return end + (s_m - s[-1]) * d / np.hypot(*d)
+        i = int(np.searchsorted(s, s_m, side="right")) - 1
+        t = (s_m - s[i]) / (s[i + 1] - s[i])
+        return seg[i, :2] + t * (seg[i + 1, :2] - seg[i, :2])
+
+    def _advance(self, xy: NDArray[np.float64]) -> tuple[float, float] | None:
+        """Move on to the next segment when the current one's end is reached (within the goal
+        tolerance, or passed: the robot is beyond the end in the direction of motion). Returns
+        (arc length, remaining length) on the segment now followed, None when the path is done."""
+        while True:
+            seg, _, s = self._segments[self._seg]
+            s_proj, _ = self._project(xy)
+            end, before = seg[-1, :2], seg[-2, :2]
+            to_end = end - xy
+            dist = float(np.hypot(*to_end))
+            passed = float(np.dot(to_end, end - before)) <= 0.0
+            if dist < self.cfg.goal_tolerance_m or passed:
+                if self._seg + 1 == len(self._segments):
+                    self.done = True
+                    return None
+                self._seg += 1
+                self._idx = 0
+                continue
+            return s_proj, s[-1] - s_proj
+
+    def _speed(self, remaining_m: float, v_max: float) -> float:
+        """[m/s] >= 0: full speed, braking at max_accel to stop at the segment's end (a cusp or
+        the goal), never below a creep speed that still reaches it."""
+        v_brake = math.sqrt(2.0 * self.cfg.max_accel_mps2 * max(remaining_m, 0.0))
+        return min(v_max, max(v_brake, 0.1 * v_max))
+
+
+class PathFollower(_Tracker):
+    """Pure pursuit for the car, forward and reverse, through cusps.
+
+    The look-ahead point lies `lookahead_m` along the path from the closest point; the steering
+    that puts the rear axle on the circle through it is delta = atan(2 L sin(alpha) / l_d), alpha
+    the bearing of the point from the direction of motion and l_d its distance (Coulter 1992). In
+    reverse the same construction is done in the frame turned by pi (the rear axle leads), with
+    the sign of the steering flipped. Speed brakes to a stop at each cusp and at the end, and
+    slows in tight turns.
+    """
+
+    def control(self, pose: Pose2) -> tuple[float, float]:
+        """(steer [rad], speed [m/s]) toward the path; negative speed is reverse; (0, 0) once done."""
+        if self.done:
+            return 0.0, 0.0
+        xy = np.asarray(pose[:2], dtype=np.float64)
+        prog = self._advance(xy)
+        if prog is None:
+            return 0.0, 0.0
+        s_proj, remaining = prog
+        gear = self.gear
+        target = self._point_at(s_proj + self.cfg.lookahead_m)
+        th = float(pose[2])
+        dx, dy = target - xy
+        lx = math.cos(th) * dx + math.sin(th) * dy  # [m] in the car's frame
+        ly = -math.sin(th) * dx + math.cos(th) * dy
+        if gear < 0:
+            lx, ly = -lx, -ly  # the frame of the direction of motion
+        ld = math.hypot(lx, ly)
+        kappa = 2.0 * ly / (ld * ld) if ld > 1e-9 else 0.0  # = 2 sin(alpha) / l_d
+        lim = self.cfg.max_steer_rad
+        steer = min(max(gear * math.atan(self.cfg.wheelbase_m * kappa), -lim), lim)
+        v_max = self.cfg.max_speed_mps if gear > 0 else self.cfg.max_reverse_mps
+        v = self._speed(remaining, v_max) * (1.0 - 0.5 * abs(steer) / lim)
+        return steer, gear * v
+
+
+class DiskFollower(_Tracker):
+    """The ground robot's follower: turn toward the look-ahead point, drive when facing it.
+
+    Same interface as PathFollower (gears are ignored: the disk always drives forward). The
+    first returned value is a yaw rate [rad/s] (what `World.step` takes for kind "ground"). The
+    speed never drops to 0 while a path is followed: the robot creeps (turning radius ~1 cm at
+    the creep speed) when it must turn sharply, so callers that skip zero-speed steps still turn.
+    """
+
+    def set_path(self, poses: NDArray[np.float64], gears: NDArray[np.int8]) -> None:
+        super().set_path(poses, np.ones(np.asarray(poses).shape[0], dtype=np.int8))
+        del gears  # ignored, see the class docstring
+
+    def control(self, pose: Pose2) -> tuple[float, float]:
+        """(yaw rate [rad/s], speed [m/s] >= 0); (0, 0) once done."""
+        if self.done:
+            return 0.0, 0.0
+        xy = np.asarray(pose[:2], dtype=np.float64)
+        prog = self._advance(xy)
+        if prog is None:
+            return 0.0, 0.0
+        s_proj, remaining = prog
+        target = self._point_at(s_proj + self.cfg.lookahead_m)
+        err = wrap_angle(math.atan2(target[1] - xy[1], target[0] - xy[0]) - float(pose[2]))
+        w_max = self.cfg.max_yaw_rate_radps
+        yaw_rate = min(max(2.0 * err, -w_max), w_max)  # [rad/s] proportional, gain 2 / s
+        v = self._speed(remaining, self.cfg.max_speed_mps) * max(math.cos(err), 0.0) ** 2
+        return yaw_rate, max(v, 0.02 * self.cfg.max_speed_mps)
+
+
+def make_follower(robot_cfg: RobotConfig) -> PathFollower | DiskFollower:
+    """The follower for the robot's kind: PathFollower (car) or DiskFollower (ground)."""
+    return PathFollower(robot_cfg) if robot_cfg.kind == "car" else DiskFollower(robot_cfg)
