@@ -122,11 +122,12 @@ def render(run_dir: Path, map_doc: Mapping[str, Any], traj: Mapping[str, np.ndar
     ax_map.set_ylabel("y [m]")
     ax_map.set_title("final map")
 
-    ax_h.plot(t, traj["entropy"], color="tab:purple")
+    marker = "." if len(t) < 30 else None  # a short (interrupted) run still shows its points
+    ax_h.plot(t, traj["entropy"], color="tab:purple", marker=marker)
     ax_h.set_xlabel("simulated time [s]")
     ax_h.set_ylabel("map entropy [nats]")
     ax_h.set_title("entropy")
-    ax_x.plot(t, traj["explored_fraction"], color="tab:green")
+    ax_x.plot(t, traj["explored_fraction"], color="tab:green", marker=marker)
     ax_x.set_xlabel("simulated time [s]")
     ax_x.set_ylabel("explored fraction")
     ax_x.set_ylim(0.0, 1.0)
