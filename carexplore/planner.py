@@ -136,8 +136,13 @@ def _disk_need_m(fp: Footprint, res: float, extra_m: float) -> float:
     return fp.radius_m + extra_m + _SQRT2 * res
 
 
-def _ok_grids(free: NDArray[np.bool_], origin: NDArray[np.float64], res: float, fp: Footprint,
-              extras_m: tuple[float, ...]) -> list[_OkGrid]:
+def _ok_grids(
+    free: NDArray[np.bool_],
+    origin: NDArray[np.float64],
+    res: float,
+    fp: Footprint,
+    extras_m: tuple[float, ...],
+) -> list[_OkGrid]:
     """One `_OkGrid` per extra clearance in `extras_m`, from one distance transform:
     ok[cell] = clearance(cell centre) >= `_disk_need_m`, clearance = distance to the nearest
     not-free cell centre [m] (scipy's exact Euclidean distance transform)."""
@@ -151,8 +156,9 @@ def _ok_grids(free: NDArray[np.bool_], origin: NDArray[np.float64], res: float, 
     return [_OkGrid(clearance >= need, x0, y0, float(res)) for need in needs]
 
 
-def _ok_grid(free: NDArray[np.bool_], origin: NDArray[np.float64], res: float,
-             fp: Footprint) -> _OkGrid:
+def _ok_grid(
+    free: NDArray[np.bool_], origin: NDArray[np.float64], res: float, fp: Footprint
+) -> _OkGrid:
     """The validity rule's grid (no extra clearance)."""
     return _ok_grids(free, origin, res, fp, (0.0,))[0]
 
@@ -174,9 +180,14 @@ def _poses_valid(poses: NDArray[np.float64], g: _OkGrid, fp: Footprint) -> NDArr
     return valid
 
 
-def _assume_free_under(free: NDArray[np.bool_], origin: NDArray[np.float64], res: float,
-                       pose: NDArray[np.float64], fp: Footprint,
-                       extra_m: float = 0.0) -> NDArray[np.bool_]:
+def _assume_free_under(
+    free: NDArray[np.bool_],
+    origin: NDArray[np.float64],
+    res: float,
+    pose: NDArray[np.float64],
+    fp: Footprint,
+    extra_m: float = 0.0,
+) -> NDArray[np.bool_]:
     """A copy of `free` with the cells around `pose`'s footprint disks set free, wide enough that
     the pose itself passes `_ok_grid`'s test: the robot stands there, so that space is free even
     if the lidar (230 deg, blind behind) has not seen it."""
@@ -189,7 +200,7 @@ def _assume_free_under(free: NDArray[np.bool_], origin: NDArray[np.float64], res
         cy = pose[1] + off * math.sin(pose[2])
         ix = int(math.floor((cx - origin[0]) / res))
         iy = int(math.floor((cy - origin[1]) / res))
-        jy, jx = np.mgrid[iy - r: iy + r + 1, ix - r: ix + r + 1]
+        jy, jx = np.mgrid[iy - r : iy + r + 1, ix - r : ix + r + 1]
         near = (jy - iy) ** 2 + (jx - ix) ** 2 <= (reach / res) ** 2
         near &= (jy >= 0) & (jy < ny) & (jx >= 0) & (jx < nx)
         out[jy[near], jx[near]] = True
@@ -268,8 +279,9 @@ class _Curves:
         along = (p2[0] - p1[0]) * math.cos(p1[2]) + (p2[1] - p1[1]) * math.sin(p1[2])
         return 1 if along >= 0.0 else -1
 
-    def edge(self, a: NDArray[np.float64], b: NDArray[np.float64], length_m: float,
-             step_m: float) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
+    def edge(
+        self, a: NDArray[np.float64], b: NDArray[np.float64], length_m: float, step_m: float
+    ) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
         """Poses along the Reeds-Shepp curve a -> b at ceil(length/step) equal steps, ends exact,
         plus the pose of every cusp (gear change) found between them; gears[k] is the direction of
         motion from pose k to pose k+1 (+1 forward, -1 reverse; the last repeats the one before).
@@ -325,12 +337,17 @@ def _chord_gears(poses: NDArray[np.float64]) -> NDArray[np.int8]:
 # -- input checks -------------------------------------------------------------------------------
 
 
-def _check_grid(free_mask: object, origin_xy_m: object, resolution_m: object,
-                ) -> tuple[NDArray[np.bool_], NDArray[np.float64], float]:
+def _check_grid(
+    free_mask: object,
+    origin_xy_m: object,
+    resolution_m: object,
+) -> tuple[NDArray[np.bool_], NDArray[np.float64], float]:
     free = np.asarray(free_mask)
     if free.ndim != 2 or free.dtype != np.bool_ or min(free.shape) < 1:
-        raise ValueError(f"free_mask: expected a (ny, nx) bool array, got {free.dtype} "
-                         f"{free.shape}; pass grid.free_mask()")
+        raise ValueError(
+            f"free_mask: expected a (ny, nx) bool array, got {free.dtype} "
+            f"{free.shape}; pass grid.free_mask()"
+        )
     origin = np.asarray(origin_xy_m, dtype=np.float64).reshape(-1)
     if origin.shape != (2,) or not np.all(np.isfinite(origin)):
         raise ValueError(f"origin_xy_m: expected finite (x0, y0) [m], got {origin_xy_m!r}")
@@ -343,8 +360,10 @@ def _check_grid(free_mask: object, origin_xy_m: object, resolution_m: object,
 def _check_poses(poses: object, name: str) -> NDArray[np.float64]:
     p = np.asarray(poses, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 3 or not np.all(np.isfinite(p)):
-        raise ValueError(f"{name}: expected a finite (K, 3) array of x [m], y [m], yaw [rad], "
-                         f"got shape {p.shape}")
+        raise ValueError(
+            f"{name}: expected a finite (K, 3) array of x [m], y [m], yaw [rad], "
+            f"got shape {p.shape}"
+        )
     return p
 
 
@@ -367,24 +386,31 @@ class Planner:
             raise ValueError(f"planner.margin_m: must be >= 0, got {cfg.margin_m}")
         # The ground robot turns in place; a tiny turning radius makes Reeds-Shepp curves nearly
         # straight segments between headings (the §VI.B robot plans on the grid in ground.py).
-        self.turning_radius_m = (self.robot.turning_radius_m if self.robot.kind == "car"
-                                 else 1e-3)
+        self.turning_radius_m = self.robot.turning_radius_m if self.robot.kind == "car" else 1e-3
         self.footprint = footprint(self.robot, cfg.margin_m)
         # RRT* checks poses check_resolution_m apart along each curve; a disk centre at offset d
         # moves at most sqrt(1 + (d/rho)^2) per metre of rear-axle arc, so every pose in between
         # (and every sample and cusp) has its disks within this distance of a checked pose's
         # disks. RRT*'s checker widens the disks by it, so the continuous motion is clear.
         d_max = max(abs(o) for o in self.footprint.offsets_m)
-        self.sweep_allowance_m = (0.5 * cfg.check_resolution_m
-                                  * math.hypot(1.0, d_max / self.turning_radius_m))
+        self.sweep_allowance_m = (
+            0.5 * cfg.check_resolution_m * math.hypot(1.0, d_max / self.turning_radius_m)
+        )
         self._curves = _Curves(self.turning_radius_m, scenario.bounds_m)
         self.last_stats: GrowStats | None = None
 
     # -- public API ---------------------------------------------------------------------------
 
-    def grow(self, grid_free_mask: NDArray[np.bool_], origin_xy_m: NDArray[np.float64],
-             resolution_m: float, start_pose: Pose2, *, seed: int,
-             spacing_m: float = 0.2) -> Tree:
+    def grow(
+        self,
+        grid_free_mask: NDArray[np.bool_],
+        origin_xy_m: NDArray[np.float64],
+        resolution_m: float,
+        start_pose: Pose2,
+        *,
+        seed: int,
+        spacing_m: float = 0.2,
+    ) -> Tree:
         """Grow an RRT* tree from `start_pose` on `grid_free_mask` (unknown and occupied cells are
         blocked) to `node_limit` vertices, and return it whole with samples every `spacing_m`
         along each edge (§VI.C evaluates MI at 0.2 m intervals). Same inputs and seed, same tree."""
@@ -393,11 +419,17 @@ class Planner:
         if start.shape != (3,) or not np.all(np.isfinite(start)):
             raise ValueError(f"start_pose: expected finite (x, y, yaw), got {start_pose!r}")
         ny, nx = free.shape
-        bounds = (float(origin[0]), float(origin[1]), float(origin[0] + nx * res),
-                  float(origin[1] + ny * res))
+        bounds = (
+            float(origin[0]),
+            float(origin[1]),
+            float(origin[0] + nx * res),
+            float(origin[1] + ny * res),
+        )
         if not (bounds[0] <= start[0] < bounds[2] and bounds[1] <= start[1] < bounds[3]):
-            raise ValueError(f"start_pose: ({start[0]:.3f}, {start[1]:.3f}) is outside the grid "
-                             f"[{bounds[0]}, {bounds[2]}) x [{bounds[1]}, {bounds[3]})")
+            raise ValueError(
+                f"start_pose: ({start[0]:.3f}, {start[1]:.3f}) is outside the grid "
+                f"[{bounds[0]}, {bounds[2]}) x [{bounds[1]}, {bounds[3]})"
+            )
         if not (isinstance(seed, int | np.integer) and seed >= 0):
             raise ValueError(f"seed: expected an integer >= 0, got {seed!r}")
         if not (math.isfinite(spacing_m) and spacing_m > 0):
@@ -412,17 +444,21 @@ class Planner:
             g, g_rrt = _ok_grids(free, origin, res, fp, (0.0, sweep))
 
         t0 = time.perf_counter()
-        poses, parent, iterations, rounds, calls, capped = self._rrtstar(g_rrt, start, bounds,
-                                                                         seed)
+        poses, parent, iterations, rounds, calls, capped = self._rrtstar(g_rrt, start, bounds, seed)
         t1 = time.perf_counter()
         tree, pruned = self._assemble(poses, parent, g, spacing_m)
         t2 = time.perf_counter()
-        self.last_stats = GrowStats(len(tree.poses), iterations, rounds, calls, t1 - t0, t2 - t1,
-                                    pruned, assumed, capped)
+        self.last_stats = GrowStats(
+            len(tree.poses), iterations, rounds, calls, t1 - t0, t2 - t1, pruned, assumed, capped
+        )
         return tree
 
-    def path_to(self, tree: Tree, v: int, step_m: float = 0.05,
-                ) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
+    def path_to(
+        self,
+        tree: Tree,
+        v: int,
+        step_m: float = 0.05,
+    ) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
         """Dense poses (K,3) along the Reeds-Shepp curves root -> v, at most `step_m` apart, plus
         every cusp, and gears (K,) int8: the direction of motion from pose k to pose k+1 (+1
         forward, -1 reverse; a cusp pose carries the new gear; the last repeats the one before).
@@ -449,9 +485,15 @@ class Planner:
             out_g.append(gears[1:])
         return np.concatenate(out_p), np.concatenate(out_g)
 
-    def is_valid_path(self, poses: NDArray[np.float64], free_mask: NDArray[np.bool_],
-                      origin: NDArray[np.float64], res: float, *,
-                      assume_start_free: bool = True) -> bool:
+    def is_valid_path(
+        self,
+        poses: NDArray[np.float64],
+        free_mask: NDArray[np.bool_],
+        origin: NDArray[np.float64],
+        res: float,
+        *,
+        assume_start_free: bool = True,
+    ) -> bool:
         """True when every pose's inflated footprint lies on free cells of the current map. The
         first pose is where the robot stood when the path was planned; with assume_start_free
         its footprint counts as free, as in `grow` (the lidar may never see under the car)."""
@@ -463,13 +505,18 @@ class Planner:
         g = _ok_grid(free, origin_a, res_f, fp)
         valid = _poses_valid(p, g, fp)
         if assume_start_free and not valid[0]:
-            g = _ok_grid(_assume_free_under(free, origin_a, res_f, p[0], fp), origin_a, res_f,
-                         fp)
+            assumed = _assume_free_under(free, origin_a, res_f, p[0], fp, self.sweep_allowance_m)
+            g = _ok_grid(assumed, origin_a, res_f, fp)  # the same exemption as grow's
             valid = _poses_valid(p, g, fp)
         return bool(valid.all())
 
-    def poses_valid(self, poses: NDArray[np.float64], free_mask: NDArray[np.bool_],
-                    origin: NDArray[np.float64], res: float) -> NDArray[np.bool_]:
+    def poses_valid(
+        self,
+        poses: NDArray[np.float64],
+        free_mask: NDArray[np.bool_],
+        origin: NDArray[np.float64],
+        res: float,
+    ) -> NDArray[np.bool_]:
         """(K,) bool per pose, the planner's validity rule on `free_mask` (no start exemption)."""
         free, origin_a, res_f = _check_grid(free_mask, origin, res)
         p = _check_poses(poses, "poses")
@@ -480,8 +527,12 @@ class Planner:
         """[m] Reeds-Shepp path length from pose a to pose b."""
         return self._curves.distance(np.asarray(a, np.float64), np.asarray(b, np.float64))
 
-    def rs_path(self, a: Pose2, b: Pose2, step_m: float = 0.05,
-                ) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
+    def rs_path(
+        self,
+        a: Pose2,
+        b: Pose2,
+        step_m: float = 0.05,
+    ) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
         """Poses and gears along the shortest Reeds-Shepp curve a -> b (as in `path_to`)."""
         a_ = np.asarray(a, np.float64)
         b_ = np.asarray(b, np.float64)
@@ -489,9 +540,13 @@ class Planner:
 
     # -- internals ----------------------------------------------------------------------------
 
-    def _rrtstar(self, g: _OkGrid, start: NDArray[np.float64],
-                 bounds: tuple[float, float, float, float], seed: int,
-                 ) -> tuple[NDArray[np.float64], NDArray[np.int64], int, int, int, bool]:
+    def _rrtstar(
+        self,
+        g: _OkGrid,
+        start: NDArray[np.float64],
+        bounds: tuple[float, float, float, float],
+        seed: int,
+    ) -> tuple[NDArray[np.float64], NDArray[np.int64], int, int, int, bool]:
         """Run RRT* to the node limit on `g` (the grid with the sweep allowance); vertex poses and
         final parents in BFS order from the root. Every OMPL object is created here, after
         reseeding, and dies on return."""
@@ -561,8 +616,9 @@ class Planner:
         iterations = int(planner.numIterations())
         return poses, parent, iterations, rounds, counter[0], capped
 
-    def _assemble(self, poses: NDArray[np.float64], parent: NDArray[np.int64], g: _OkGrid,
-                  spacing_m: float) -> tuple[Tree, int]:
+    def _assemble(
+        self, poses: NDArray[np.float64], parent: NDArray[np.int64], g: _OkGrid, spacing_m: float
+    ) -> tuple[Tree, int]:
         """Costs as Reeds-Shepp lengths along the final parents, the dense re-check of every edge
         (poses every check_resolution_m, cusps and samples: RRT* checked its motions at the same
         step, so this is a guard against a sample or cusp between checked poses), samples."""
@@ -602,15 +658,26 @@ class Planner:
         samples = np.concatenate(smp_k) if len(smp_k) else np.empty((0, 3))
         sample_vertex = np.repeat(np.arange(len(kept), dtype=np.int64), counts)
         child_start, child_index = _children_csr(parent_k)
-        arrays = (poses_k, parent_k.astype(np.int64), cost_k, samples, sample_vertex, starts,
-                  counts, child_start, child_index)
+        arrays = (
+            poses_k,
+            parent_k.astype(np.int64),
+            cost_k,
+            samples,
+            sample_vertex,
+            starts,
+            counts,
+            child_start,
+            child_index,
+        )
         for a in arrays:
             a.setflags(write=False)
         return Tree(*arrays), pruned
 
 
-def _extract(data: object, start: NDArray[np.float64],
-             ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+def _extract(
+    data: object,
+    start: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """Vertex poses and final parents (RRT* rewires; PlannerData's edges are the final ones),
     renumbered breadth-first from the root, children in PlannerData order."""
     n = int(data.numVertices())  # type: ignore[attr-defined]
@@ -653,3 +720,48 @@ def _children_csr(parent: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray
     counts = np.bincount(parent[kids], minlength=n) if len(kids) else np.zeros(n, np.int64)
     child_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     return child_start, child_index
+
+
+def _benchmark() -> None:
+    """`python -m carexplore.planner`: growth time, validity calls and their cost in an open,
+    known 8 m x 8 m map at 0.05 m cells (a table; nothing asserted)."""
+    from pathlib import Path
+
+    free = np.ones((160, 160), dtype=bool)
+    origin = np.zeros(2)
+    start = np.array([4.0, 4.0, 0.0])
+    print("node_limit  vertices  iterations  validity_calls  solve_s  extract_s  us/call(cb)")
+    for limit in (100, 300, 1000):
+        sc = Scenario(
+            "bench",
+            Path("."),
+            (0.0, 0.0, 8.0, 8.0),
+            (),
+            (4.0, 4.0, 0.0),
+            planner=PlannerConfig(node_limit=limit, max_time_s=60.0),
+        )
+        planner = Planner(sc)
+        rows = []
+        for seed in range(3):
+            planner.grow(free, origin, 0.05, start, seed=seed)
+            rows.append(planner.last_stats)
+        # the callback alone, on a stand-in state (OMPL's call overhead is not included)
+        g = _ok_grids(free, origin, 0.05, planner.footprint, (planner.sweep_allowance_m,))[0]
+        check = _make_checker(g, planner.footprint, [0])
+        state = planner._curves.out
+        _set(state, start)
+        n = 100_000
+        t = time.perf_counter()
+        for _ in range(n):
+            check(state)
+        per_call_us = 1e6 * (time.perf_counter() - t) / n
+        for s in rows:
+            assert s is not None
+            print(
+                f"{limit:10d}  {s.vertices:8d}  {s.iterations:10d}  {s.validity_calls:14d}  "
+                f"{s.solve_s:7.3f}  {s.extract_s:9.3f}  {per_call_us:11.2f}"
+            )
+
+
+if __name__ == "__main__":
+    _benchmark()

@@ -1,0 +1,149 @@
+"""Nearest-frontier exploration, the baseline of §VI.B (as in Charrow et al. [14]).
+
+Frontier cells are known-free cells with an unknown 4-neighbour (`OccupancyGrid.frontier_mask`).
+They are clustered by 8-connectivity and clusters smaller than a minimum size are dropped (single
+cells flicker with sensor noise). The robot drives to the nearest cluster by *path length*: of
+the planner's tree vertices from which some cluster would be in view (a cluster cell within
+`reach_m`, and inside the sensor's field of view when one is given), the one with the smallest
+tree cost is chosen, so the same planner and path follower drive to it.
+
+Pure functions on arrays; the grid class is not needed (pass the mask, origin and resolution).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage as ndi
+from scipy.spatial import cKDTree
+
+from .planner import Tree
+
+_EIGHT = np.ones((3, 3), dtype=bool)  # 8-connectivity structure for ndimage.label
+
+
+class FrontierCluster(NamedTuple):
+    """One cluster of frontier cells: centroid [m] (2,), size in cells, cell centres [m] (n,2)."""
+
+    centroid_xy: NDArray[np.float64]
+    n_cells: int
+    cell_xy: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class FrontierChoice:
+    """What `choose_frontier_vertex` picked: the cluster index into `clusters` (-1: none in view
+    from any vertex), the chosen vertex's tree cost [m] (inf if none) and every cluster."""
+
+    cluster: int
+    cost_m: float
+    clusters: list[FrontierCluster]
+
+
+def _check_mask(
+    frontier_mask: object,
+    origin_xy_m: object,
+    resolution_m: object,
+) -> tuple[NDArray[np.bool_], NDArray[np.float64], float]:
+    mask = np.asarray(frontier_mask)
+    if mask.ndim != 2 or mask.dtype != np.bool_:
+        raise ValueError(
+            f"frontier_mask: expected a (ny, nx) bool array, got {mask.dtype} "
+            f"{mask.shape}; pass grid.frontier_mask()"
+        )
+    origin = np.asarray(origin_xy_m, dtype=np.float64).reshape(-1)
+    if origin.shape != (2,) or not np.all(np.isfinite(origin)):
+        raise ValueError(f"origin_xy_m: expected finite (x0, y0) [m], got {origin_xy_m!r}")
+    res = float(resolution_m)  # type: ignore[arg-type]
+    if not (math.isfinite(res) and res > 0.0):
+        raise ValueError(f"resolution_m: expected a positive cell size [m], got {resolution_m!r}")
+    return mask, origin, res
+
+
+def frontier_clusters(
+    frontier_mask: NDArray[np.bool_],
+    origin_xy_m: NDArray[np.float64],
+    resolution_m: float,
+    min_cluster_cells: int = 1,
+) -> list[FrontierCluster]:
+    """8-connected clusters of frontier cells with at least `min_cluster_cells` cells, in
+    scipy.ndimage.label order (row-major by each cluster's first cell)."""
+    mask, origin, res = _check_mask(frontier_mask, origin_xy_m, resolution_m)
+    if not (isinstance(min_cluster_cells, int | np.integer) and min_cluster_cells >= 1):
+        raise ValueError(f"min_cluster_cells: expected an integer >= 1, got {min_cluster_cells!r}")
+    labels, n = ndi.label(mask, structure=_EIGHT)
+    if n == 0:
+        return []
+    iy, ix = np.nonzero(labels)
+    lab = labels[iy, ix] - 1
+    order = np.argsort(lab, kind="stable")
+    counts = np.bincount(lab, minlength=n)
+    bounds = np.concatenate([[0], np.cumsum(counts)])
+    xy = np.column_stack([origin[0] + (ix + 0.5) * res, origin[1] + (iy + 0.5) * res])[order]
+    out = []
+    for k in range(n):
+        if counts[k] < min_cluster_cells:
+            continue
+        cells = xy[bounds[k] : bounds[k + 1]]
+        out.append(FrontierCluster(cells.mean(axis=0), int(counts[k]), cells))
+    return out
+
+
+def choose_frontier_vertex(
+    tree: Tree,
+    frontier_mask: NDArray[np.bool_],
+    origin_xy_m: NDArray[np.float64],
+    resolution_m: float,
+    *,
+    reach_m: float,
+    min_cluster_cells: int,
+    fov_rad: float | None = None,
+    sensor_offset_m: float = 0.0,
+    min_cost_m: float = 0.0,
+) -> tuple[int, FrontierChoice]:
+    """The tree vertex with the smallest cost_m (path length from the root; ties: lowest index)
+    from which a frontier cluster would be in view, and what it sees; (-1, ...) if none.
+
+    In view: some cell of a cluster lies within `reach_m` of the sensor, at `sensor_offset_m`
+    ahead of the vertex pose along its heading, and, if `fov_rad` is given, within +-fov/2 of
+    the heading. The root (the robot itself) and vertices cheaper than `min_cost_m` are not
+    candidates: the robot is to go somewhere. The chosen cluster is the nearest one in view.
+    """
+    if not (math.isfinite(reach_m) and reach_m > 0):
+        raise ValueError(f"reach_m: expected a positive distance [m], got {reach_m!r}")
+    if fov_rad is not None and not (0 < fov_rad <= 2 * math.pi):
+        raise ValueError(f"fov_rad: expected 0 < fov <= 2 pi [rad], got {fov_rad!r}")
+    clusters = frontier_clusters(frontier_mask, origin_xy_m, resolution_m, min_cluster_cells)
+    none = (-1, FrontierChoice(-1, math.inf, clusters))
+    poses = np.asarray(tree.poses, dtype=np.float64)
+    cost = np.asarray(tree.cost_m, dtype=np.float64)
+    if not clusters or len(poses) < 2:
+        return none
+    cells = np.concatenate([c.cell_xy for c in clusters])
+    owner = np.repeat(np.arange(len(clusters)), [c.n_cells for c in clusters])
+    kd = cKDTree(cells)
+    sensor = poses[:, :2] + sensor_offset_m * np.column_stack(
+        [np.cos(poses[:, 2]), np.sin(poses[:, 2])]
+    )
+    candidates = np.flatnonzero((np.arange(len(poses)) > 0) & (cost >= min_cost_m))
+    candidates = candidates[np.argsort(cost[candidates], kind="stable")]  # cheapest first
+    for v in candidates:
+        near = kd.query_ball_point(sensor[v], reach_m)
+        if not near:
+            continue
+        near = np.asarray(near)
+        d = cells[near] - sensor[v]
+        if fov_rad is not None:
+            bearing = np.arctan2(d[:, 1], d[:, 0]) - poses[v, 2]
+            bearing = (bearing + math.pi) % (2 * math.pi) - math.pi
+            near = near[np.abs(bearing) <= 0.5 * fov_rad]
+            d = d[np.abs(bearing) <= 0.5 * fov_rad]
+            if len(near) == 0:
+                continue
+        k = int(owner[near[np.argmin(np.hypot(d[:, 0], d[:, 1]))]])
+        return int(v), FrontierChoice(k, float(cost[v]), clusters)
+    return none

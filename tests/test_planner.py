@@ -1,0 +1,412 @@
+"""carexplore.planner against truth: a brute-force footprint rasterisation, tree invariants,
+Reeds-Shepp closed forms, reproducibility, and maps that must not be crossed."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from carexplore.config import PlannerConfig, RobotConfig, Scenario
+from carexplore.planner import (
+    Planner,
+    Tree,
+    _make_checker,
+    _ok_grid,
+    _poses_valid,
+    footprint,
+)
+
+RES = 0.05  # [m]
+ORIGIN = np.zeros(2)
+
+
+def scenario(node_limit: int = 150, size_m: float = 8.0, **robot: float | str) -> Scenario:
+    return Scenario(
+        name="test",
+        source=Path("."),
+        bounds_m=(0.0, 0.0, size_m, size_m),
+        walls=(),
+        start_pose=(size_m / 2, size_m / 2, 0.0),
+        robot=RobotConfig(**robot),  # type: ignore[arg-type]
+        planner=PlannerConfig(node_limit=node_limit, max_time_s=60.0),
+    )
+
+
+def open_grid(size_m: float = 8.0) -> np.ndarray:
+    n = int(round(size_m / RES))
+    return np.ones((n, n), dtype=bool)
+
+
+# -- brute-force reference: every cell the inflated box touches ----------------------------
+
+
+def box_cells_free(free: np.ndarray, pose: np.ndarray, robot: RobotConfig, margin: float) -> bool:
+    """True iff every grid cell whose square overlaps the car's inflated box is free (cells off
+    the grid are not free). Separating-axis test of each nearby cell square against the box."""
+    ny, nx = free.shape
+    x_min = -robot.rear_overhang_m - margin
+    x_max = robot.length_m - robot.rear_overhang_m + margin
+    a = 0.5 * (x_max - x_min)  # half length
+    b = 0.5 * robot.width_m + margin  # half width
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    cx = pose[0] + 0.5 * (x_min + x_max) * c
+    cy = pose[1] + 0.5 * (x_min + x_max) * s
+    h = 0.5 * RES
+    r = a + b
+    ix = np.arange(int(math.floor((cx - r) / RES)) - 1, int(math.floor((cx + r) / RES)) + 2)
+    iy = np.arange(int(math.floor((cy - r) / RES)) - 1, int(math.floor((cy + r) / RES)) + 2)
+    gx, gy = np.meshgrid(ix, iy)
+    qx = (gx + 0.5) * RES - cx
+    qy = (gy + 0.5) * RES - cy
+    eps = 1e-9  # touching is not overlapping
+    sep = (np.abs(qx) >= h + a * abs(c) + b * abs(s) - eps) | (
+        np.abs(qy) >= h + a * abs(s) + b * abs(c) - eps
+    )
+    sep |= np.abs(qx * c + qy * s) >= a + h * (abs(c) + abs(s)) - eps
+    sep |= np.abs(-qx * s + qy * c) >= b + h * (abs(c) + abs(s)) - eps
+    hit_x, hit_y = gx[~sep], gy[~sep]
+    inside = (hit_x >= 0) & (hit_x < nx) & (hit_y >= 0) & (hit_y < ny)
+    if not inside.all():
+        return False
+    return bool(free[hit_y, hit_x].all())
+
+
+def all_tree_poses(planner: Planner, tree: Tree) -> np.ndarray:
+    """Vertices, samples and the dense path_to poses of every leaf (covers every edge)."""
+    leaves = np.flatnonzero(np.diff(tree.child_start) == 0)
+    dense = [planner.path_to(tree, int(v))[0] for v in leaves]
+    return np.concatenate([tree.poses, tree.samples, *dense])
+
+
+# -- fixtures: trees shared by several tests ------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def open_tree() -> tuple[Planner, Tree]:
+    planner = Planner(scenario(node_limit=150))
+    tree = planner.grow(open_grid(), ORIGIN, RES, np.array([4.0, 4.0, 0.3]), seed=11)
+    return planner, tree
+
+
+def wall_map() -> np.ndarray:
+    """8 m x 8 m, a wall along y in [3.9, 4.1) except a 1.5 m gap at x in [5.5, 7.0)."""
+    free = open_grid()
+    ys = slice(int(3.9 / RES), int(4.1 / RES))
+    free[ys, :] = False
+    free[ys, int(5.5 / RES) : int(7.0 / RES)] = True
+    return free
+
+
+@pytest.fixture(scope="module")
+def wall_tree() -> tuple[Planner, Tree]:
+    planner = Planner(scenario(node_limit=400))
+    tree = planner.grow(wall_map(), ORIGIN, RES, np.array([3.0, 2.0, 0.0]), seed=3)
+    return planner, tree
+
+
+# -- footprint and the validity rule ------------------------------------------------------
+
+
+def test_brute_force_reference_itself() -> None:
+    robot = RobotConfig()  # inflated box x in [-0.16, 0.49], y in [-0.2, 0.2] about the axle
+    free = open_grid(4.0)
+    pose = np.array([2.0, 2.0, 0.0])
+    assert box_cells_free(free, pose, robot, 0.05)
+    blocked = free.copy()
+    blocked[int(2.19 / RES), int(2.48 / RES)] = False  # cell under the front-left corner
+    assert not box_cells_free(blocked, pose, robot, 0.05)
+    beside = free.copy()
+    beside[int(2.0 / RES), int(2.50 / RES)] = False  # cell [2.50, 2.55): just past the front
+    assert box_cells_free(beside, pose, robot, 0.05)
+    # turned 0.3 rad left, the front edge sweeps over that cell (it reaches x = 2.513 at y = 2.0)
+    assert not box_cells_free(beside, np.array([2.0, 2.0, 0.3]), robot, 0.05)
+    assert not box_cells_free(free, np.array([0.1, 2.0, 0.0]), robot, 0.05)  # off the grid
+
+
+def test_covering_disks_cover_the_inflated_box() -> None:
+    robot = RobotConfig()
+    fp = footprint(robot, 0.05)
+    assert fp.box_m is not None
+    x_min, x_max, half_w = fp.box_m
+    assert x_min == pytest.approx(-robot.rear_overhang_m - 0.05)
+    assert x_max == pytest.approx(robot.length_m - robot.rear_overhang_m + 0.05)
+    assert half_w == pytest.approx(0.5 * robot.width_m + 0.05)
+    xs, ys = np.meshgrid(np.linspace(x_min, x_max, 201), np.linspace(-half_w, half_w, 61))
+    d = np.min([np.hypot(xs - o, ys) for o in fp.offsets_m], axis=0)
+    assert d.max() <= fp.radius_m + 1e-12
+    ground = footprint(RobotConfig(kind="ground"), 0.05)
+    assert ground.offsets_m == (0.0,) and ground.radius_m == pytest.approx(0.25)
+
+
+def test_validity_rule_implies_every_touched_cell_is_free() -> None:
+    """Random maps and poses: whatever the planner calls valid has its inflated box on free
+    cells; and the rule is not vacuous (it accepts many poses)."""
+    rng = np.random.default_rng(0)
+    robot = RobotConfig()
+    planner = Planner(scenario())
+    n_valid = 0
+    for trial in range(4):
+        free = open_grid(4.0)
+        for _ in range(12):  # random blocked rectangles
+            x, y = rng.integers(0, 80, 2)
+            w, h = rng.integers(1, 12, 2)
+            free[y : y + h, x : x + w] = False
+        poses = np.column_stack(
+            [rng.uniform(-0.2, 4.2, 3000), rng.uniform(-0.2, 4.2, 3000), rng.uniform(-4, 4, 3000)]
+        )
+        valid = planner.poses_valid(poses, free, ORIGIN, RES)
+        n_valid += int(valid.sum())
+        for p in poses[valid]:
+            assert box_cells_free(free, p, robot, planner.cfg.margin_m), (trial, p)
+    assert n_valid > 2000
+
+
+def test_ompl_callback_matches_vectorised_rule() -> None:
+    """The Python callback OMPL calls and the numpy rule used for re-checks agree."""
+
+    class FakeState:  # the callback only reads x, y, yaw
+        def __init__(self, p: np.ndarray):
+            self.p = p
+
+        def getX(self) -> float:  # noqa: N802 (OMPL's names)
+            return float(self.p[0])
+
+        def getY(self) -> float:  # noqa: N802
+            return float(self.p[1])
+
+        def getYaw(self) -> float:  # noqa: N802
+            return float(self.p[2])
+
+    rng = np.random.default_rng(1)
+    free = open_grid(4.0)
+    free[30:50, 10:60] = False
+    planner = Planner(scenario())
+    g = _ok_grid(free, ORIGIN, RES, planner.footprint)
+    counter = [0]
+    check = _make_checker(g, planner.footprint, counter)
+    poses = np.column_stack(
+        [rng.uniform(-0.5, 4.5, 4000), rng.uniform(-0.5, 4.5, 4000), rng.uniform(-4, 4, 4000)]
+    )
+    expected = _poses_valid(poses, g, planner.footprint)
+    got = [check(FakeState(p)) for p in poses]
+    assert all(type(v) is bool for v in got)  # nanobind needs a Python bool
+    assert np.array_equal(np.array(got), expected)
+    assert counter[0] == len(poses)
+    assert 0.2 < expected.mean() < 0.9
+
+
+# -- the tree ------------------------------------------------------------------------------------
+
+
+def test_open_box_grows_to_node_limit(open_tree: tuple[Planner, Tree]) -> None:
+    planner, tree = open_tree
+    stats = planner.last_stats
+    assert len(tree.poses) == 150
+    assert stats is not None and stats.pruned == 0 and not stats.hit_time_cap
+    assert stats.validity_calls > 0 and stats.iterations >= 149
+    assert np.array_equal(tree.poses[0], [4.0, 4.0, 0.3])
+
+
+def test_tree_structure(open_tree: tuple[Planner, Tree]) -> None:
+    _, tree = open_tree
+    v = len(tree.poses)
+    assert tree.parent[0] == -1
+    assert np.all(tree.parent[1:] >= 0) and np.all(tree.parent[1:] < np.arange(1, v))
+    assert tree.child_start.shape == (v + 1,) and tree.child_index.shape == (v - 1,)
+    for u in range(v):
+        kids = tree.child_index[tree.child_start[u] : tree.child_start[u + 1]]
+        assert np.all(tree.parent[kids] == u)
+    assert sorted(tree.child_index.tolist()) == list(range(1, v))
+    # samples: contiguous per vertex, sample_vertex consistent, root's sample is the root pose
+    assert tree.vertex_samples_count[0] == 1 and tree.vertex_samples_start[0] == 0
+    assert np.array_equal(tree.samples[0], tree.poses[0])
+    ends = tree.vertex_samples_start + tree.vertex_samples_count
+    assert np.array_equal(tree.vertex_samples_start[1:], ends[:-1])
+    assert ends[-1] == len(tree.samples)
+    assert np.array_equal(np.repeat(np.arange(v), tree.vertex_samples_count), tree.sample_vertex)
+    assert not tree.poses.flags.writeable
+
+
+def test_costs_are_reeds_shepp_lengths_along_the_tree(open_tree: tuple[Planner, Tree]) -> None:
+    planner, tree = open_tree
+    assert tree.cost_m[0] == 0.0
+    for v in range(1, len(tree.poses)):
+        p = tree.parent[v]
+        d = planner.rs_distance(tree.poses[p], tree.poses[v])
+        assert tree.cost_m[v] == pytest.approx(tree.cost_m[p] + d, abs=1e-9)
+
+
+def test_samples_every_spacing_along_arc_length(open_tree: tuple[Planner, Tree]) -> None:
+    """Along a fine path_to polyline (arc length = sum of tiny chords), sample k of a path sits at
+    arc length k * 0.2 from the root, and the polyline's length is the vertex's cost."""
+    planner, tree = open_tree
+    spacing = 0.2
+    for v in (len(tree.poses) - 1, len(tree.poses) // 2, 7):
+        fine, _ = planner.path_to(tree, v, step_m=0.002)
+        arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(fine[:, :2], axis=0).T))])
+        assert arc[-1] == pytest.approx(tree.cost_m[v], rel=2e-4)
+        chain = [v]
+        while chain[-1] > 0:
+            chain.append(int(tree.parent[chain[-1]]))
+        idx = np.concatenate(
+            [
+                np.arange(tree.vertex_samples_count[u]) + tree.vertex_samples_start[u]
+                for u in reversed(chain)
+            ]
+        )
+        samples = tree.samples[idx]
+        assert len(samples) == int(math.floor(tree.cost_m[v] / spacing)) + 1
+        for k, smp in enumerate(samples):
+            j = int(np.argmin(np.abs(arc - k * spacing)))
+            assert np.hypot(*(fine[j, :2] - smp[:2])) < 0.004, (v, k)
+
+
+def test_every_pose_of_the_tree_is_valid_brute_force(wall_tree: tuple[Planner, Tree]) -> None:
+    planner, tree = wall_tree
+    free = wall_map()
+    for p in all_tree_poses(planner, tree):
+        assert box_cells_free(free, p, planner.robot, planner.cfg.margin_m), p
+
+
+def test_path_to_starts_at_root_and_ends_at_vertex(open_tree: tuple[Planner, Tree]) -> None:
+    planner, tree = open_tree
+    for v in range(len(tree.poses)):
+        poses, gears = planner.path_to(tree, v)
+        assert np.array_equal(poses[0], tree.poses[0])
+        assert np.hypot(*(poses[-1, :2] - tree.poses[v, :2])) < 0.01
+        dyaw = (poses[-1, 2] - tree.poses[v, 2] + math.pi) % (2 * math.pi) - math.pi
+        assert abs(dyaw) < 0.01
+        assert gears.dtype == np.int8 and set(np.unique(gears)) <= {-1, 1}
+        assert len(gears) == len(poses)
+        if len(poses) > 1:
+            step = np.hypot(*np.diff(poses[:, :2], axis=0).T)
+            assert step.max() <= 0.05 + 1e-9  # a chord is never longer than its arc
+
+
+def test_gears_of_reeds_shepp_manoeuvres() -> None:
+    planner = Planner(scenario())
+    a = np.array([1.0, 1.0, 0.0])
+    poses, gears = planner.rs_path(a, np.array([0.0, 1.0, 0.0]))  # straight back 1 m
+    assert planner.rs_distance(a, np.array([0.0, 1.0, 0.0])) == pytest.approx(1.0)
+    assert np.all(gears == -1)
+    poses, gears = planner.rs_path(a, np.array([2.0, 1.0, 0.0]))
+    assert np.all(gears == 1)
+    # a half-circle forward to the left: length pi * rho
+    rho = planner.robot.turning_radius_m
+    b = np.array([1.0, 1.0 + 2 * rho, math.pi])
+    assert planner.rs_distance(a, b) == pytest.approx(math.pi * rho, rel=1e-6)
+    assert np.all(planner.rs_path(a, b)[1] == 1)
+    # a sideways shift needs cusps: compare with the signs of a very fine sampling
+    c = np.array([1.0, 1.4, 0.0])
+    coarse, g_coarse = planner.rs_path(a, c, step_m=0.05)
+    fine, g_fine = planner.rs_path(a, c, step_m=0.0005)
+    flips_fine = np.flatnonzero(np.diff(g_fine[:-1]) != 0) + 1
+    flips_coarse = np.flatnonzero(np.diff(g_coarse[:-1]) != 0) + 1
+    assert len(flips_fine) >= 1 and len(flips_coarse) == len(flips_fine)
+    assert set(np.unique(g_coarse)) == {-1, 1}
+    for i, j in zip(flips_coarse, flips_fine, strict=True):  # the cusp pose is in the path
+        assert np.hypot(*(coarse[i, :2] - fine[j, :2])) < 0.002
+        assert g_coarse[i] == g_fine[j]
+    # every coarse segment moves the way its gear says
+    d = np.diff(coarse[:, :2], axis=0)
+    along = d[:, 0] * np.cos(coarse[:-1, 2]) + d[:, 1] * np.sin(coarse[:-1, 2])
+    moving = np.abs(along) > 1e-6
+    assert np.all(np.sign(along[moving]) == g_coarse[:-1][moving])
+
+
+def test_unknown_space_is_never_entered() -> None:
+    """Known-free pocket 3 m x 2.5 m inside unknown space: every pose stays in the pocket."""
+    free = np.zeros((160, 160), dtype=bool)
+    free[int(2.5 / RES) : int(5.0 / RES), int(2.0 / RES) : int(5.0 / RES)] = True
+    planner = Planner(scenario(node_limit=120))
+    tree = planner.grow(free, ORIGIN, RES, np.array([3.0, 3.75, 0.0]), seed=5)
+    assert len(tree.poses) > 20
+    for p in all_tree_poses(planner, tree):
+        assert box_cells_free(free, p, planner.robot, planner.cfg.margin_m), p
+
+
+def test_same_seed_same_tree() -> None:
+    """Per-call reseeding: the same seed gives the same tree whatever ran in between."""
+    planner = Planner(scenario(node_limit=80))
+    start = np.array([4.0, 4.0, 0.0])
+    a = planner.grow(open_grid(), ORIGIN, RES, start, seed=21)
+    b = planner.grow(open_grid(), ORIGIN, RES, start, seed=22)
+    other = Planner(scenario(node_limit=80))
+    c = other.grow(open_grid(), ORIGIN, RES, start, seed=21)
+    for name in Tree.__dataclass_fields__:
+        assert np.array_equal(getattr(a, name), getattr(c, name)), name
+    assert not np.array_equal(a.poses, b.poses)
+
+
+def test_wall_is_crossed_only_through_the_gap(wall_tree: tuple[Planner, Tree]) -> None:
+    planner, tree = wall_tree
+    beyond = np.flatnonzero(tree.poses[:, 1] > 4.5)
+    assert len(beyond) > 0  # the tree found the gap
+    for v in beyond:
+        poses, _ = planner.path_to(tree, int(v), step_m=0.01)
+        crossing = (poses[:-1, 1] - 4.0) * (poses[1:, 1] - 4.0) <= 0
+        x = poses[:-1, 0][crossing]
+        assert len(x) > 0 and np.all((x > 5.5) & (x < 7.0)), v
+
+
+def test_start_on_unknown_cells_is_assumed_free() -> None:
+    """The lidar is blind behind the car: cells under it may be unknown. grow takes the start's
+    footprint as free, and is_valid_path exempts the path's first pose the same way."""
+    free = open_grid()
+    free[70:90, 70:90] = False  # unknown under the car at (4, 4)
+    planner = Planner(scenario(node_limit=60))
+    start = np.array([4.0, 4.0, 0.0])
+    tree = planner.grow(free, ORIGIN, RES, start, seed=2)
+    assert planner.last_stats is not None and planner.last_stats.start_assumed_free
+    assert len(tree.poses) == 60
+    v = int(np.argmax(tree.cost_m))
+    poses, _ = planner.path_to(tree, v)
+    assert planner.is_valid_path(poses, free, ORIGIN, RES)
+    assert not planner.is_valid_path(poses, free, ORIGIN, RES, assume_start_free=False)
+
+
+def test_is_valid_path_sees_new_obstacles() -> None:
+    planner = Planner(scenario())
+    free = open_grid()
+    poses, _ = planner.rs_path(np.array([1.0, 4.0, 0.0]), np.array([6.0, 4.0, 0.0]))
+    assert planner.is_valid_path(poses, free, ORIGIN, RES)
+    free[80, 70] = False  # one occupied cell on the way at (3.5, 4.0)
+    assert not planner.is_valid_path(poses, free, ORIGIN, RES)
+
+
+def test_bad_input_raises_value_error() -> None:
+    planner = Planner(scenario())
+    start = np.array([4.0, 4.0, 0.0])
+    with pytest.raises(ValueError, match="free_mask"):
+        planner.grow(open_grid().astype(np.uint8), ORIGIN, RES, start, seed=0)
+    with pytest.raises(ValueError, match="start_pose"):
+        planner.grow(open_grid(), ORIGIN, RES, np.array([9.0, 4.0, 0.0]), seed=0)
+    with pytest.raises(ValueError, match="seed"):
+        planner.grow(open_grid(), ORIGIN, RES, start, seed=-1)
+    with pytest.raises(ValueError, match="resolution_m"):
+        planner.grow(open_grid(), ORIGIN, 0.0, start, seed=0)
+
+
+def test_no_nanobind_leak_warnings_at_exit() -> None:
+    """A process that grows a tree and exits prints no nanobind 'leaked' warnings."""
+    code = (
+        "import numpy as np\n"
+        "from tests.test_planner import scenario, open_grid\n"
+        "from carexplore.planner import Planner\n"
+        "p = Planner(scenario(node_limit=30))\n"
+        "t = p.grow(open_grid(), np.zeros(2), 0.05, np.array([4.0, 4.0, 0.0]), seed=1)\n"
+        "p.path_to(t, len(t.poses) - 1)\n"
+        "print(len(t.poses))\n"
+    )
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=root, capture_output=True, text=True, timeout=120
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "30"
+    assert "leaked" not in out.stderr, out.stderr
