@@ -64,7 +64,9 @@ def _update_scan_kernel(
     for b in range(xs.shape[0]):
         hit = not is_max[b]
         length = ranges[b] if hit else range_m
-        n = _dda(ny, nx, x0, y0, res, xs[b], ys[b], angles[b], length, cells, edges)
+        n = _dda(
+            ny, nx, x0, y0, res, xs[b], ys[b], angles[b], length, None, 0.0, cells, edges, None
+        )
         # A hit inside the grid occupies the traversal's last cell; a beam cut by the grid edge
         # (edges[n] < length) ended before its hit cell, so all its cells are empty.
         occupied_last = hit and n > 0 and edges[n] >= length

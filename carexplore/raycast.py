@@ -56,37 +56,39 @@ class BeamBatch:
 
 
 @njit(cache=True)
-def _dda(ny, nx, x0, y0, res, x, y, angle, length, cells, edges):
-    """Amanatides–Woo traversal of one beam; writes cells[0:n], edges[0:n+1] and returns n.
+def _dda(ny, nx, x0, y0, res, x, y, angle, length, prob_flat, stop_tolerance, cells, edges, p):
+    """Amanatides–Woo traversal of one beam; writes cells[0:n], edges[0:n+1], p[0:n], returns n.
 
     The beam starts at (x, y) [m], points along `angle` [rad] and is `length` [m] long; it stops
-    early where it leaves the (ny, nx) grid with lower-left corner (x0, y0) and cell size res [m].
-    cells must hold at least n and edges n + 1 entries: n <= ceil(sqrt(2) * length / res) + 2
-    (a beam crosses at most |dx|/res + |dy|/res + 2 cells); if they are shorter the beam is cut.
+    early where it leaves the (ny, nx) grid with lower-left corner (x0, y0) and cell size res [m],
+    or after the first cell where prod(1 - p_i) < stop_tolerance. p comes from prob_flat (the grid's
+    occupancy probabilities, flat); prob_flat = p = None skips p and the stop test (pure geometry;
+    numba prunes the branch at compile time).
+    The buffers hold at most `cap` cells; n <= ceil(sqrt(2) * length / res) + 2 (a beam crosses
+    at most |dx|/res + |dy|/res + 2 cells), and a beam reaching the cap is cut there.
 
     Each boundary distance is computed directly from the cell index (not accumulated), so edges
     are exact to round-off. A boundary within `_SLIVER_FRACTION * res` of the end counts as the
     end: the last cell is the one the beam is in when it arrives there (the sensor's side).
     """
+    edges[0] = 0.0
     ix = int(math.floor((x - x0) / res))
     iy = int(math.floor((y - y0) / res))
-    if ix < 0 or ix >= nx or iy < 0 or iy >= ny or cells.shape[0] == 0:
-        edges[0] = 0.0
+    cap = min(cells.shape[0], edges.shape[0] - 1)
+    if ix < 0 or ix >= nx or iy < 0 or iy >= ny or cap == 0:
         return 0
     dx = math.cos(angle)
     dy = math.sin(angle)
     eps = _SLIVER_FRACTION * res
     step_x = 1 if dx > 0.0 else -1
     step_y = 1 if dy > 0.0 else -1
-    # 1/|d| is +inf along an axis; tmax_* stays +inf and that axis never steps.
     inv_dx = 1.0 / dx if dx != 0.0 else math.inf
     inv_dy = 1.0 / dy if dy != 0.0 else math.inf
-    cap = min(cells.shape[0], edges.shape[0] - 1)
     n = 0
     t_in = 0.0
-    edges[0] = 0.0
+    passes = 1.0
     while True:
-        # Distance to the next x and y boundaries of the current cell.
+        # Distance to the next x and y boundaries of the current cell (+inf along an axis).
         if dx != 0.0:
             bx = x0 + (ix + 1) * res if step_x > 0 else x0 + ix * res
             tmax_x = (bx - x) * inv_dx
@@ -99,14 +101,23 @@ def _dda(ny, nx, x0, y0, res, x, y, angle, length, cells, edges):
             tmax_y = math.inf
         t_out = min(tmax_x, tmax_y)
         if t_out >= length - eps:
-            cells[n] = iy * nx + ix
+            c = iy * nx + ix
+            cells[n] = c
             edges[n + 1] = length
+            if prob_flat is not None:
+                p[n] = prob_flat[c]
             return n + 1
-        if t_out - t_in > eps:
-            cells[n] = iy * nx + ix
+        if t_out - t_in > eps:  # else a sliver: skip the cell
+            c = iy * nx + ix
+            cells[n] = c
             edges[n + 1] = t_out
             n += 1
             t_in = t_out
+            if prob_flat is not None:
+                p[n - 1] = prob_flat[c]
+                passes *= 1.0 - prob_flat[c]
+                if passes < stop_tolerance:
+                    return n
             if n == cap:
                 return n
         # Step every axis whose boundary is (within eps) the nearest: diagonal through corners.
@@ -119,75 +130,105 @@ def _dda(ny, nx, x0, y0, res, x, y, angle, length, cells, edges):
 
 
 @njit(cache=True)
-def _fill_probabilities(prob_flat, stop_tolerance, n, p, cells, edges):
-    """Look up p for cells[0:n]; cut the beam after the first cell where the probability that it
-    passes every cell so far, prod(1 - p_i), drops below stop_tolerance. Returns the new n."""
+def _sample_uniform(
+    ny, nx, x0, y0, res, x, y, angle, n_steps, step_m, prob_flat, stop_tolerance, cells, edges, p
+):
+    """Constant-step sampling of one beam: cell k covers [k*step, (k+1)*step) and takes the grid
+    cell containing its midpoint; ends after n_steps cells, before the first midpoint outside the
+    grid, or after the first cell where prod(1 - p_i) < stop_tolerance. Returns n."""
+    edges[0] = 0.0
+    dx = math.cos(angle)
+    dy = math.sin(angle)
     passes = 1.0
-    for k in range(n):
-        pk = prob_flat[cells[k]]
-        p[k] = pk
-        passes *= 1.0 - pk
+    for k in range(min(n_steps, cells.shape[0])):
+        t_mid = (k + 0.5) * step_m
+        ix = int(math.floor((x + t_mid * dx - x0) / res))
+        iy = int(math.floor((y + t_mid * dy - y0) / res))
+        if ix < 0 or ix >= nx or iy < 0 or iy >= ny:
+            return k
+        c = iy * nx + ix
+        cells[k] = c
+        p[k] = prob_flat[c]
+        edges[k + 1] = (k + 1) * step_m
+        passes *= 1.0 - prob_flat[c]
         if passes < stop_tolerance:
             return k + 1
-    return n
+    return min(n_steps, cells.shape[0])
 
 
 @njit(cache=True)
-def _pad(n, p, cells, edges):
-    """Padding of one row past n: p = 0, cells = -1, edges repeat l_{n+1}."""
-    last = edges[n]
-    for k in range(n, p.shape[0]):
+def _pad_row(nb, p, edges, cells):
+    """Padding of one row past its n: p = 0, cells = -1, edges repeat l_{n+1}."""
+    last = edges[nb]
+    for k in range(nb, p.shape[0]):
         p[k] = 0.0
         cells[k] = -1
         edges[k + 1] = last
 
 
-@njit(cache=True)
-def _traverse_kernel(
-    prob, x0, y0, res, xs, ys, angles, range_m, stop_tolerance, p, edges, n, cells
-):
-    """Amanatides–Woo traversal of every beam b into row b of the preallocated outputs."""
-    ny, nx = prob.shape
-    prob_flat = prob.ravel()
-    for b in range(xs.shape[0]):
-        nb = _dda(ny, nx, x0, y0, res, xs[b], ys[b], angles[b], range_m, cells[b], edges[b])
-        nb = _fill_probabilities(prob_flat, stop_tolerance, nb, p[b], cells[b], edges[b])
-        n[b] = nb
-        _pad(nb, p[b], cells[b], edges[b])
+# The two batch kernels differ only in the per-beam function; one kernel choosing at run time was
+# measurably slower (~15%), so each has its own loop. With count_only, only n is wanted: p, edges
+# and cells are one scratch row that every beam reuses (the first pass that sizes the outputs).
 
 
 @njit(cache=True)
-def _traverse_uniform_kernel(
-    prob, x0, y0, res, xs, ys, angles, range_m, step_m, stop_tolerance, p, edges, n, cells
-):
-    """Constant-step sampling: cell k covers [k*step, (k+1)*step) and takes the grid cell that
-    contains its midpoint; the beam ends at the last full step within range_m, before the first
-    midpoint outside the grid, or by stop_tolerance."""
+def _dda_kernel(count_only, prob, x0, y0, res, xs, ys, angles, range_m, tol, p, edges, n, cells):
+    """`_dda` of beam b into row b of the outputs, padded."""
     ny, nx = prob.shape
-    prob_flat = prob.ravel()
-    n_steps = min(p.shape[1], int(math.floor(range_m / step_m + 1e-9)))
+    flat = prob.ravel()
     for b in range(xs.shape[0]):
-        dx = math.cos(angles[b])
-        dy = math.sin(angles[b])
-        edges[b, 0] = 0.0
-        passes = 1.0
-        nb = 0
-        for k in range(n_steps):
-            t_mid = (k + 0.5) * step_m
-            ix = int(math.floor((xs[b] + t_mid * dx - x0) / res))
-            iy = int(math.floor((ys[b] + t_mid * dy - y0) / res))
-            if ix < 0 or ix >= nx or iy < 0 or iy >= ny:
-                break
-            c = iy * nx + ix
-            cells[b, k] = c
-            p[b, k] = prob_flat[c]
-            edges[b, k + 1] = (k + 1) * step_m
-            nb = k + 1
-            passes *= 1.0 - prob_flat[c]
-            if passes < stop_tolerance:
-                break
+        r = 0 if count_only else b
+        nb = _dda(
+            ny,
+            nx,
+            x0,
+            y0,
+            res,
+            xs[b],
+            ys[b],
+            angles[b],
+            range_m,
+            flat,
+            tol,
+            cells[r],
+            edges[r],
+            p[r],
+        )
         n[b] = nb
-        _pad(nb, p[b], cells[b], edges[b])
+        if not count_only:
+            _pad_row(nb, p[b], edges[b], cells[b])
+
+
+@njit(cache=True)
+def _uniform_kernel(
+    count_only, prob, x0, y0, res, xs, ys, angles, range_m, step_m, tol, p, edges, n, cells
+):
+    """`_sample_uniform` of beam b into row b of the outputs, padded."""
+    ny, nx = prob.shape
+    flat = prob.ravel()
+    n_steps = int(math.floor(range_m / step_m + 1e-9))
+    for b in range(xs.shape[0]):
+        r = 0 if count_only else b
+        nb = _sample_uniform(
+            ny,
+            nx,
+            x0,
+            y0,
+            res,
+            xs[b],
+            ys[b],
+            angles[b],
+            n_steps,
+            step_m,
+            flat,
+            tol,
+            cells[r],
+            edges[r],
+            p[r],
+        )
+        n[b] = nb
+        if not count_only:
+            _pad_row(nb, p[b], edges[b], cells[b])
 
 
 def max_cells(range_m: float, resolution_m: float) -> int:
@@ -223,23 +264,29 @@ def _check_inputs(prob, origin_xy_m, resolution_m, x_m, y_m, angle_rad, range_m,
     return prob, x0, y0, res, xs, ys, angles
 
 
-def _allocate(n_beams: int, n_max: int):
-    p = np.empty((n_beams, n_max), dtype=np.float64)
-    edges = np.empty((n_beams, n_max + 1), dtype=np.float64)
+def _run(kernel, args, n_beams, stop_tolerance, n_max):
+    """Allocate and fill a BeamBatch with `kernel(count_only, *args, p, edges, n, cells)`.
+
+    Without stop_tolerance the width is the bound n_max; with it, a first pass counts each beam's
+    cells so that the width is the longest beam's (beams that stop early then cost no padding; a
+    second traversal is cheaper than writing everything and copying a trimmed part)."""
     n = np.empty(n_beams, dtype=np.int64)
-    cells = np.empty((n_beams, n_max), dtype=np.int64)
-    return p, edges, n, cells
-
-
-def _trimmed(p, edges, n, cells) -> BeamBatch:
-    """Drop padding columns no row uses (worth a copy only when it saves a good part)."""
-    used = int(n.max()) if n.size else 0
-    width = max(used, 1)
-    if width < 0.75 * p.shape[1]:
-        p = np.ascontiguousarray(p[:, :width])
-        edges = np.ascontiguousarray(edges[:, : width + 1])
-        cells = np.ascontiguousarray(cells[:, :width])
+    width = n_max
+    if stop_tolerance > 0.0 and n_beams > 0:
+        p, edges, cells = _allocate(1, n_max)
+        kernel(True, *args, p, edges, n, cells)
+        width = max(int(n.max()), 1)
+    p, edges, cells = _allocate(n_beams, width)
+    kernel(False, *args, p, edges, n, cells)
     return BeamBatch(p=p, edges=edges, n=n, cells=cells)
+
+
+def _allocate(n_beams, width):
+    return (
+        np.empty((n_beams, width), dtype=np.float64),
+        np.empty((n_beams, width + 1), dtype=np.float64),
+        np.empty((n_beams, width), dtype=np.int64),
+    )
 
 
 def traverse(
@@ -259,17 +306,16 @@ def traverse(
     x_m, y_m [m], angle_rad [rad]: (B,) sensor position and world-frame direction of each beam.
     A beam ends at range_m [m] or where it leaves the grid; with stop_tolerance > 0 it ends after
     the first cell where P(beam passes every cell so far) = prod(1 - p_i) < stop_tolerance.
-    Returns a BeamBatch whose width N is at most max_cells(range_m, resolution_m) (trimmed towards
-    the longest beam when that saves a quarter or more).
+    Returns a BeamBatch of width N = max_cells(range_m, resolution_m), or with stop_tolerance > 0
+    the longest beam's n.
     """
     prob, x0, y0, res, xs, ys, angles = _check_inputs(
         prob, origin_xy_m, resolution_m, x_m, y_m, angle_rad, range_m, stop_tolerance
     )
-    p, edges, n, cells = _allocate(xs.shape[0], max_cells(float(range_m), res))
-    _traverse_kernel(
-        prob, x0, y0, res, xs, ys, angles, float(range_m), float(stop_tolerance), p, edges, n, cells
-    )
-    return _trimmed(p, edges, n, cells)
+    n_max = max_cells(float(range_m), res)
+    tol = float(stop_tolerance)
+    args = (prob, x0, y0, res, xs, ys, angles, float(range_m), tol)
+    return _run(_dda_kernel, args, xs.shape[0], tol, n_max)
 
 
 def traverse_uniform(
@@ -298,21 +344,6 @@ def traverse_uniform(
     if not (step > 0.0 and step <= float(range_m)):
         raise ValueError(f"step_m: must be in (0, range_m = {range_m}], got {step_m}")
     n_max = max(int(math.floor(float(range_m) / step + 1e-9)), 1)
-    p, edges, n, cells = _allocate(xs.shape[0], n_max)
-    _traverse_uniform_kernel(
-        prob,
-        x0,
-        y0,
-        res,
-        xs,
-        ys,
-        angles,
-        float(range_m),
-        step,
-        float(stop_tolerance),
-        p,
-        edges,
-        n,
-        cells,
-    )
-    return _trimmed(p, edges, n, cells)
+    tol = float(stop_tolerance)
+    args = (prob, x0, y0, res, xs, ys, angles, float(range_m), step, tol)
+    return _run(_uniform_kernel, args, xs.shape[0], tol, n_max)

@@ -105,7 +105,7 @@ def test_traverse_matches_the_brute_force_reference_on_random_rays():
     ys[:4] = _centre(10, 10)[1]
     angles[:4] = [math.pi / 4, 3 * math.pi / 4, -math.pi / 4, math.pi / 2]
     batch = traverse(prob, ORIGIN, RES, xs, ys, angles, 3.0)
-    assert batch.p.shape[1] <= max_cells(3.0, RES)
+    assert batch.p.shape[1] == max_cells(3.0, RES) and batch.edges.shape[1] == batch.p.shape[1] + 1
     for b in range(len(xs)):
         cells, edges, p = _row(batch, b)
         ref_cells, ref_edges, ref_p = naive_grid.traverse_beam(
@@ -165,6 +165,7 @@ def test_stop_tolerance_matches_the_reference():
     prob = _random_prob(9) ** 4  # mostly low, a few high: beams stop at varied depths
     xs, ys, angles = _random_rays(10, 100)
     batch = traverse(prob, ORIGIN, RES, xs, ys, angles, 3.0, stop_tolerance=0.05)
+    assert batch.p.shape[1] == batch.n.max() < max_cells(3.0, RES)  # sized to the longest beam
     for b in range(len(xs)):
         cells, edges, _ = _row(batch, b)
         ref_cells, ref_edges, _ = naive_grid.traverse_beam(
@@ -179,7 +180,7 @@ def test_uniform_cells_have_equal_width_and_midpoint_cells():
     xs, ys, angles = _random_rays(12, 50)
     step = 0.04
     batch = traverse_uniform(prob, ORIGIN, RES, xs, ys, angles, 1.0, step)
-    assert batch.p.shape[1] <= 25
+    assert batch.p.shape[1] == 25
     for b in range(len(xs)):
         cells, edges, p = _row(batch, b)
         npt.assert_allclose(np.diff(edges), step, atol=1e-12)
