@@ -138,6 +138,11 @@ class OccupancyGrid:
         self.shape = (ny, nx)
         self.logodds = np.zeros((ny, nx), dtype=np.float64)
 
+    @property
+    def size(self) -> int:
+        """Number of cells ny * nx (flat indices run over 0..size-1)."""
+        return self.shape[0] * self.shape[1]
+
     def update_scan(self, x_m, y_m, angles_rad, ranges_m, is_max, range_m: float) -> None:
         """Fold one scan into the map (Eq. 1, per beam; see the module docstring).
 

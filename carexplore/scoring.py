@@ -192,7 +192,6 @@ def score_tree(
     beam_mi,
     beams_per_location: int,
     threshold: float,
-    *,
     n_cells: int | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
     """Path MI of every tree vertex under the beam-independence rule (module docstring).

@@ -27,7 +27,7 @@ def _room_scan(x, y, angles, room, range_m):
 
 def test_shape_follows_bounds_and_resolution():
     grid = OccupancyGrid((0.0, 0.0, 4.0, 3.0), MapConfig(resolution_m=0.05))
-    assert grid.shape == (60, 80) and grid.logodds.shape == (60, 80)
+    assert grid.shape == (60, 80) and grid.logodds.shape == (60, 80) and grid.size == 4800
     assert np.all(grid.logodds == 0.0)
     grid = OccupancyGrid((-1.0, 2.0, 0.01, 3.0), MapConfig(resolution_m=0.1))
     assert grid.shape == (10, 11)  # ceil(1.01 / 0.1) = 11 columns

@@ -179,6 +179,16 @@ def test_root_samples_count_first():
     npt.assert_array_equal(path_mi, [2.0, 2.0])
 
 
+def test_n_cells_sizes_the_accounted_array():
+    tree = _make_tree([-1, 0], [1, 1])
+    beam = ([0.7], [4])
+    default = score_tree(tree, _batch([beam, beam]), [2.0, 3.0], 1, 0.1)
+    sized = score_tree(tree, _batch([beam, beam]), [2.0, 3.0], 1, 0.1, 100)
+    npt.assert_array_equal(default[0], sized[0])
+    with pytest.raises(ValueError, match="n_cells"):
+        score_tree(tree, _batch([beam, beam]), [2.0, 3.0], 1, 0.1, 4)
+
+
 def test_location_batch_closed_form():
     samples = np.array([[1.0, 2.0, math.pi / 2], [0.0, 0.0, 0.0]])
     xs, ys, angles = location_batch(samples, (0.15, 0.05, 0.1), math.pi, 3)
