@@ -49,6 +49,7 @@ ou.setLogLevel(ou.LOG_WARN)
 _N_CIRCLES = 3  # disks covering the car's inflated box along its axis (3: radius 1.14 x half-width)
 _SQRT2 = math.sqrt(2.0)
 _OMPL_SEED_MOD = 2**32 - 1  # OMPL seeds are uint32 and 0 is refused: seed -> seed % MOD + 1
+_STALL_ITERATIONS = 2000  # RRT* iterations without a new vertex before growth gives up
 _CUSP_BISECTIONS = 24  # halvings of the interval holding a gear change (~1e-7 of an edge)
 
 
@@ -88,6 +89,7 @@ class GrowStats:
     pruned: int  # vertices dropped because the dense re-check failed (expected 0)
     start_assumed_free: bool  # the start pose was invalid and its footprint was taken as free
     hit_time_cap: bool  # growth ended on max_time_s, not on node_limit (then not reproducible)
+    stalled: bool  # growth ended after _STALL_ITERATIONS iterations added no vertex (boxed in)
 
 
 # -- footprint and clearance (pure functions on arrays) -----------------------------------------
@@ -418,6 +420,8 @@ class Planner:
         start = np.asarray(start_pose, dtype=np.float64).reshape(-1)
         if start.shape != (3,) or not np.all(np.isfinite(start)):
             raise ValueError(f"start_pose: expected finite (x, y, yaw), got {start_pose!r}")
+        # OMPL skips a start outside SO(2)'s [-pi, pi]: wrap the yaw (the root pose is wrapped).
+        start[2] = math.remainder(start[2], 2.0 * math.pi)
         ny, nx = free.shape
         bounds = (
             float(origin[0]),
@@ -444,12 +448,27 @@ class Planner:
             g, g_rrt = _ok_grids(free, origin, res, fp, (0.0, sweep))
 
         t0 = time.perf_counter()
-        poses, parent, iterations, rounds, calls, capped = self._rrtstar(g_rrt, start, bounds, seed)
+        if _poses_valid(start[None, :], g_rrt, fp)[0]:
+            poses, parent, iterations, rounds, calls, capped, stalled = self._rrtstar(
+                g_rrt, start, bounds, seed
+            )
+        else:  # only at the map's edge, where the outside cannot be assumed free
+            poses, parent = start[None, :].copy(), np.full(1, -1, dtype=np.int64)
+            iterations, rounds, calls, capped, stalled = 0, 0, 0, False, True
         t1 = time.perf_counter()
         tree, pruned = self._assemble(poses, parent, g, spacing_m)
         t2 = time.perf_counter()
         self.last_stats = GrowStats(
-            len(tree.poses), iterations, rounds, calls, t1 - t0, t2 - t1, pruned, assumed, capped
+            len(tree.poses),
+            iterations,
+            rounds,
+            calls,
+            t1 - t0,
+            t2 - t1,
+            pruned,
+            assumed,
+            capped,
+            stalled,
         )
         return tree
 
@@ -546,7 +565,7 @@ class Planner:
         start: NDArray[np.float64],
         bounds: tuple[float, float, float, float],
         seed: int,
-    ) -> tuple[NDArray[np.float64], NDArray[np.int64], int, int, int, bool]:
+    ) -> tuple[NDArray[np.float64], NDArray[np.int64], int, int, int, bool, bool]:
         """Run RRT* to the node limit on `g` (the grid with the sweep allowance); vertex poses and
         final parents in BFS order from the root. Every OMPL object is created here, after
         reseeding, and dies on return."""
@@ -587,15 +606,20 @@ class Planner:
         planner.setup()
 
         # Each RRT* iteration adds at most one vertex, so solving for (limit - count) iterations
-        # cannot overshoot; repeat until the count is reached or time runs out.
+        # cannot overshoot; repeat until the count is reached, time runs out, or a boxed-in start
+        # has added nothing for _STALL_ITERATIONS iterations.
         deadline = time.perf_counter() + cfg.max_time_s
         n_vertices = 1
         rounds = 0
-        capped = False
+        idle = 0
+        capped = stalled = False
         data = None
         while n_vertices < cfg.node_limit:
             if time.perf_counter() >= deadline:
                 capped = True
+                break
+            if idle >= _STALL_ITERATIONS:
+                stalled = True
                 break
             budget = cfg.node_limit - n_vertices
             count = [0]
@@ -608,13 +632,14 @@ class Planner:
             rounds += 1
             data = ob.PlannerData(si)  # fresh each time: a reused one keeps stale vertices
             planner.getPlannerData(data)
-            n_vertices = int(data.numVertices())
+            before, n_vertices = n_vertices, int(data.numVertices())
+            idle = idle + budget if n_vertices == before else 0
         if data is None:
             data = ob.PlannerData(si)
             planner.getPlannerData(data)
         poses, parent = _extract(data, start)
         iterations = int(planner.numIterations())
-        return poses, parent, iterations, rounds, counter[0], capped
+        return poses, parent, iterations, rounds, counter[0], capped, stalled
 
     def _assemble(
         self, poses: NDArray[np.float64], parent: NDArray[np.int64], g: _OkGrid, spacing_m: float
@@ -681,6 +706,8 @@ def _extract(
     """Vertex poses and final parents (RRT* rewires; PlannerData's edges are the final ones),
     renumbered breadth-first from the root, children in PlannerData order."""
     n = int(data.numVertices())  # type: ignore[attr-defined]
+    if n == 0:  # node_limit 1: RRT* adds its start only when it solves
+        return start[None, :].copy(), np.full(1, -1, dtype=np.int64)
     raw = np.empty((n, 3))
     par = np.full(n, -1, dtype=np.int64)
     kids: list[list[int]] = []

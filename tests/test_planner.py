@@ -410,3 +410,51 @@ def test_no_nanobind_leak_warnings_at_exit() -> None:
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "30"
     assert "leaked" not in out.stderr, out.stderr
+
+
+def disk_cells_free(free: np.ndarray, centre: np.ndarray, radius: float) -> bool:
+    """True iff every cell whose square overlaps the disk is free (off-grid cells are not)."""
+    ny, nx = free.shape
+    ix = np.arange(
+        int(math.floor((centre[0] - radius) / RES)) - 1,
+        int(math.floor((centre[0] + radius) / RES)) + 2,
+    )
+    iy = np.arange(
+        int(math.floor((centre[1] - radius) / RES)) - 1,
+        int(math.floor((centre[1] + radius) / RES)) + 2,
+    )
+    gx, gy = np.meshgrid(ix, iy)
+    dx = np.maximum(np.abs((gx + 0.5) * RES - centre[0]) - 0.5 * RES, 0.0)
+    dy = np.maximum(np.abs((gy + 0.5) * RES - centre[1]) - 0.5 * RES, 0.0)
+    hit = np.hypot(dx, dy) < radius - 1e-9
+    hx, hy = gx[hit], gy[hit]
+    if not ((hx >= 0) & (hx < nx) & (hy >= 0) & (hy < ny)).all():
+        return False
+    return bool(free[hy, hx].all())
+
+
+def test_ground_robot_disk_stays_in_known_free_space() -> None:
+    free = np.zeros((160, 160), dtype=bool)
+    free[40:110, 30:120] = True
+    free[70:75, 30:90] = False  # an occupied wall inside the pocket
+    planner = Planner(scenario(node_limit=80, kind="ground"))
+    tree = planner.grow(free, ORIGIN, RES, np.array([3.0, 2.8, 0.0]), seed=9)
+    assert len(tree.poses) == 80
+    r = planner.robot.radius_m + planner.cfg.margin_m
+    for p in all_tree_poses(planner, tree):
+        assert disk_cells_free(free, p[:2], r), p
+
+
+def test_boxed_in_start_and_tiny_limits_return_quickly() -> None:
+    """Unknown all round: the start's own footprint is taken as free, nothing else, so growth
+    stalls (it does not spin until max_time_s); node_limit 1 is the root alone."""
+    planner = Planner(scenario(node_limit=50))
+    start = np.array([4.0, 4.0, 7.0])  # yaw outside [-pi, pi]: wrapped
+    tree = planner.grow(np.zeros((160, 160), bool), ORIGIN, RES, start, seed=1)
+    stats = planner.last_stats
+    assert stats is not None and stats.stalled and stats.start_assumed_free
+    assert not stats.hit_time_cap and len(tree.poses) < 50
+    assert tree.poses[0, 2] == pytest.approx(7.0 - 2 * math.pi)
+    one = Planner(scenario(node_limit=1)).grow(open_grid(), ORIGIN, RES, start, seed=1)
+    assert len(one.poses) == 1 and one.parent.tolist() == [-1] and len(one.samples) == 1
+    assert one.child_start.tolist() == [0, 0] and len(one.child_index) == 0
