@@ -11,7 +11,13 @@ so the car never plans into a wall it has not seen. The box is covered by `_N_CI
 the body axis and each disk is tested on a clearance map (Euclidean distance transform of the free
 mask) computed once per `grow` call. The test is conservative by one cell diagonal (half a
 diagonal for looking up the cell that holds the disk centre, half for the extent of the nearest
-blocked cell), so a valid pose has every cell that its inflated box touches free.
+blocked cell), so a valid pose has every cell that its inflated box touches free. RRT* checks
+its motions every `check_resolution_m` of arc length with disks widened by the distance a disk
+can move in half a step (`Planner.sweep_allowance_m`), so the whole continuous curve is clear;
+after extraction every edge is re-checked with the plain rule at that step, with its cusps and
+its samples (a vertex that fails is dropped with its subtree; counted in `GrowStats.pruned`).
+The robot's own footprint at the start counts as free when the map has not seen it (the lidar
+is blind behind the car); `is_valid_path` exempts a path's first pose the same way.
 
 Reproducibility. OMPL seeds every random generator it creates from one global seed generator.
 `ou.RNG.setSeed` reseeds that generator even after generators exist (it logs an error that we
