@@ -1,0 +1,565 @@
+"""``python -m carexplore.bench beam``: single-beam accuracy and speed of every MI method.
+
+Reproduces Fig. 2 / §VI.A of Zhang et al. (ICRA 2019): a 10 m beam of 0.1 m cells, occupancy
+uniform at random, sigma = 0.05 m, delta_occ = 1 / delta_emp = 1.5; then the same at 50 cells
+(5 m, the §VI.B beams). Every method is timed in one process through :func:`carexplore.mi.evaluate`
+on whole batches (time per beam = batch time / batch size), after a JIT warm-up, single thread.
+
+Ground truth: the exact Theorem 1 double sum with Phi from math.erf and f evaluated exactly
+(the dz -> 0 limit of Julian et al.'s integral, tests/test_mi.py shows the convergence), because
+Julian et al. at dz = 10 um would take ~2 minutes per beam here. Uniform-FSMI and CSQMI are
+different quantities from Shannon MI under Gaussian noise, so each is compared with its own exact
+reference: Uniform-FSMI with the Theorem 4 double sum, CSQMI and Approx-CSQMI with the exact
+Eq. 3 double sum (corrected w_l, exp from math.exp).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from . import mi
+
+SIGMA = 0.05  # [m]
+DELTA_OCC = 1.5
+RES = 0.1  # [m] cell size
+DELTA = 3  # [cells] Gaussian truncation of the approximate methods
+H = 1  # [cells] half-width of the uniform noise (Uniform-FSMI)
+JULIAN_DZ = 0.01  # [m] the paper's lambda_z for the original algorithm
+
+# §VI.A and §VI.B, for the table
+PAPER_RATIOS = {
+    "fsmi / julian": (">1000", 1000.0),
+    "approx-fsmi / fsmi": ("7", 7.0),
+    "approx-fsmi / approx-csqmi": ("1.7", 1.7),
+    "uniform-fsmi / approx-csqmi": ("3", 3.0),
+}
+PAPER_US_5M = {"approx-csqmi": 12.4, "approx-fsmi": 8.3, "uniform-fsmi": 4.9}  # §VI.B, Xeon E5-2695
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--trials", type=int, default=10_000, help="random beams per cell count (default 10000)"
+    )
+    parser.add_argument(
+        "--julian-trials",
+        type=int,
+        default=20,
+        help="beams for the slow original algorithm (default 20; ~0.1 s each at 100 cells)",
+    )
+    parser.add_argument(
+        "--cells", default="100,50", help="comma list of cell counts (default 100,50)"
+    )
+    parser.add_argument(
+        "--repeats", type=int, default=7, help="timed whole-batch calls per method (default 7)"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--out", default="bench_out", help="output folder (default bench_out/)")
+
+
+# ---------------------------------------------------------------------------------------------
+# Exact references (no lookup tables); tests/test_mi.py checks them against tests/naive.py
+# ---------------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _exact_fsmi_kernel(p, edges, n, sigma, d_occ, d_emp, out):
+    for r in range(p.shape[0]):
+        nr = n[r]
+        P = np.empty(nr + 1)
+        C = np.empty(nr + 1)
+        e = 1.0
+        q = 0.0
+        for k in range(nr):
+            P[k + 1] = e * p[r, k]
+            e *= 1.0 - p[r, k]
+            C[k + 1] = q + mi._f_exact(d_occ, p[r, k])
+            q += mi._f_exact(d_emp, p[r, k])
+        total = e * q
+        s2 = sigma * math.sqrt(2.0)
+        for j in range(1, nr + 1):
+            mu = 0.5 * (edges[r, j - 1] + edges[r, j])
+            for k in range(1, nr + 1):
+                g = 0.5 * (
+                    math.erf((edges[r, k] - mu) / s2) - math.erf((edges[r, k - 1] - mu) / s2)
+                )
+                total += P[j] * C[k] * g
+        out[r] = total
+
+
+@njit(cache=True)
+def _exact_csqmi_kernel(p, edges, n, sigma, out):
+    """Eq. 3 as printed (w_l corrected to prod_{j>l}), exact Gaussians."""
+    for r in range(p.shape[0]):
+        nr = n[r]
+        P = np.empty(nr + 1)
+        s = np.empty(nr + 1)
+        w = np.empty(nr + 1)
+        loc = np.empty(nr + 1)
+        e = 1.0
+        for k in range(nr):
+            o = p[r, k]
+            P[k + 1] = e * o
+            e *= 1.0 - o
+            s[k + 1] = o * o + (1.0 - o) * (1.0 - o)
+            loc[k + 1] = 0.5 * (edges[r, k] + edges[r, k + 1])
+        P[0] = e
+        loc[0] = edges[r, nr]
+        suffix = 1.0
+        for k in range(nr, 0, -1):
+            w[k] = P[k] * P[k] * suffix
+            suffix *= s[k]
+        big_pi = suffix
+        w[0] = P[0] * P[0]
+        var2 = 2.0 * sigma * sigma
+        norm = 1.0 / math.sqrt(2.0 * math.pi * var2)
+        t1 = 0.0
+        t2 = 0.0
+        t3 = 0.0
+        for j in range(nr + 1):
+            t1 += w[j] * norm
+            for k in range(nr + 1):
+                d = loc[k] - loc[j]
+                g = norm * math.exp(-0.5 * d * d / var2)
+                t2 += P[j] * P[k] * g
+                t3 += P[j] * w[k] * g
+        out[r] = math.log(t1) + math.log(big_pi * t2) - 2.0 * math.log(t3)
+
+
+@njit(cache=True)
+def _exact_uniform_kernel(p, n, h, d_occ, d_emp, out):
+    for r in range(p.shape[0]):
+        nr = n[r]
+        P = np.empty(nr + 1)
+        C = np.empty(nr + 1)
+        e = 1.0
+        q = 0.0
+        for k in range(nr):
+            P[k + 1] = e * p[r, k]
+            e *= 1.0 - p[r, k]
+            C[k + 1] = q + mi._f_exact(d_occ, p[r, k])
+            q += mi._f_exact(d_emp, p[r, k])
+        total = e * q
+        for j in range(1, nr + 1):
+            for k in range(1, nr + 1):
+                if abs(k - j) <= h:
+                    total += P[j] * C[k] / (2 * h + 1)
+        out[r] = total
+
+
+def exact_fsmi(p, edges, n, sigma, delta_occ=DELTA_OCC, delta_emp=None):
+    """Theorem 1 double sum, exact Phi (math.erf) and exact f, per row of a padded batch."""
+    out = np.empty(p.shape[0])
+    d_emp = 1.0 / delta_occ if delta_emp is None else delta_emp
+    _exact_fsmi_kernel(
+        np.ascontiguousarray(p, float),
+        np.ascontiguousarray(edges, float),
+        np.asarray(n, np.int64),
+        float(sigma),
+        float(delta_occ),
+        float(d_emp),
+        out,
+    )
+    return out
+
+
+def exact_csqmi(p, edges, n, sigma):
+    """Eq. 3 (w_l corrected), exact Gaussians, per row of a padded batch."""
+    out = np.empty(p.shape[0])
+    _exact_csqmi_kernel(
+        np.ascontiguousarray(p, float),
+        np.ascontiguousarray(edges, float),
+        np.asarray(n, np.int64),
+        float(sigma),
+        out,
+    )
+    return out
+
+
+def exact_uniform(p, n, h, delta_occ=DELTA_OCC, delta_emp=None):
+    """Theorem 4 as a double sum with exact f, per row of a padded batch."""
+    out = np.empty(p.shape[0])
+    d_emp = 1.0 / delta_occ if delta_emp is None else delta_emp
+    _exact_uniform_kernel(
+        np.ascontiguousarray(p, float),
+        np.asarray(n, np.int64),
+        int(h),
+        float(delta_occ),
+        float(d_emp),
+        out,
+    )
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Beams
+# ---------------------------------------------------------------------------------------------
+
+
+def paper_beams(rng: np.random.Generator, trials: int, cells: int):
+    p = rng.uniform(0.0, 1.0, (trials, cells))
+    edges = np.tile(np.arange(cells + 1) * RES, (trials, 1))
+    return p, edges, np.full(trials, cells, dtype=np.int64)
+
+
+def grid_ray_beams(rng: np.random.Generator, trials: int, length_m: float):
+    """Rays of length_m from a random point at a random angle through a RES grid (uneven cells)."""
+    rows = []
+    for _ in range(trials):
+        x0, y0 = rng.uniform(0.0, RES, 2)
+        ang = rng.uniform(0.0, 2.0 * math.pi)
+        cuts = [np.array([0.0, length_m])]
+        for start, d in ((x0, math.cos(ang)), (y0, math.sin(ang))):
+            if abs(d) > 1e-12:
+                ks = np.arange(-int(length_m / RES) - 2, int(length_m / RES) + 3)
+                t = (ks * RES - start) / d
+                cuts.append(t[(t > 0.0) & (t < length_m)])
+        rows.append(np.unique(np.concatenate(cuts)))
+    n = np.array([r.size - 1 for r in rows], dtype=np.int64)
+    width = int(n.max())
+    edges = np.empty((trials, width + 1))
+    for i, r in enumerate(rows):
+        edges[i, : r.size] = r
+        edges[i, r.size :] = r[-1]
+    p = rng.uniform(0.0, 1.0, (trials, width))
+    p[np.arange(width)[None, :] >= n[:, None]] = 0.0
+    return p, edges, n
+
+
+# ---------------------------------------------------------------------------------------------
+# Timing
+# ---------------------------------------------------------------------------------------------
+
+
+def _time(method: str, p, edges, n, params: dict, repeats: int) -> tuple[float, float, np.ndarray]:
+    """(median, best) us per beam over `repeats` whole-batch calls of mi.evaluate, and the values."""
+    mi.evaluate(method, p[:2], edges[:2], n[:2], **params)  # JIT compile / cache load
+    times = []
+    values = np.empty(0)
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        values = mi.evaluate(method, p, edges, n, **params)
+        times.append(time.perf_counter() - t0)
+    scale = 1e6 / p.shape[0]
+    return float(np.median(times)) * scale, float(np.min(times)) * scale, values
+
+
+def _time_small_batches(method: str, p, edges, n, params: dict, batch: int, calls: int) -> float:
+    """us per mi.evaluate call on batches of `batch` beams (the app's beams per pose)."""
+    mi.evaluate(method, p[:batch], edges[:batch], n[:batch], **params)
+    best = math.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for c in range(calls):
+            s = (c * batch) % max(1, p.shape[0] - batch)
+            mi.evaluate(method, p[s : s + batch], edges[s : s + batch], n[s : s + batch], **params)
+        best = min(best, (time.perf_counter() - t0) / calls)
+    return best * 1e6
+
+
+def _rel_err(values: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
+    err = np.abs(values - ref) / np.abs(ref)
+    return float(err.mean()), float(err.max())
+
+
+def _cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
+def _run_cells(
+    cells: int, args: argparse.Namespace, rng: np.random.Generator
+) -> tuple[list[dict], dict]:
+    trials = args.trials
+    p, edges, n = paper_beams(rng, trials, cells)
+    length = cells * RES
+    pu, eu, nu = grid_ray_beams(rng, trials, length)
+    t0 = time.perf_counter()
+    truth = exact_fsmi(p, edges, n, SIGMA)
+    truth_u = exact_fsmi(pu, eu, nu, SIGMA)
+    truth_cs = exact_csqmi(p, edges, n, SIGMA)
+    truth_cs_u = exact_csqmi(pu, eu, nu, SIGMA)
+    truth_unif = exact_uniform(p, n, H)
+    ref_s = time.perf_counter() - t0
+    gauss = {"sigma": SIGMA}
+    fam = {"delta_occ": DELTA_OCC}
+    ref_mi = "exact Thm 1 double sum"
+    jt = max(1, min(args.julian_trials, trials))
+    specs = [
+        (
+            "julian",
+            f"dz={JULIAN_DZ:g} m",
+            (p[:jt], edges[:jt], n[:jt]),
+            {**gauss, **fam, "dz": JULIAN_DZ},
+            truth[:jt],
+            ref_mi,
+            max(1, min(args.repeats, 3)),
+        ),
+        ("fsmi", "", (p, edges, n), {**gauss, **fam}, truth, ref_mi, args.repeats),
+        (
+            "approx-fsmi",
+            f"D={DELTA}",
+            (p, edges, n),
+            {**gauss, **fam, "delta": DELTA},
+            truth,
+            ref_mi,
+            args.repeats,
+        ),
+        (
+            "uniform-fsmi",
+            f"H={H}",
+            (p, edges, n),
+            {**fam, "H": H},
+            truth_unif,
+            "own: Thm 4 double sum",
+            args.repeats,
+        ),
+        ("csqmi", "", (p, edges, n), gauss, truth_cs, "own: exact Eq. 3 CSQMI", args.repeats),
+        (
+            "approx-csqmi",
+            f"D={DELTA}",
+            (p, edges, n),
+            {**gauss, "delta": DELTA},
+            truth_cs,
+            "own: exact Eq. 3 CSQMI",
+            args.repeats,
+        ),
+        (
+            "approx-fsmi",
+            f"D={DELTA} uneven",
+            (pu, eu, nu),
+            {**gauss, **fam, "delta": DELTA},
+            truth_u,
+            ref_mi,
+            args.repeats,
+        ),
+        (
+            "approx-csqmi",
+            f"D={DELTA} uneven",
+            (pu, eu, nu),
+            {**gauss, "delta": DELTA},
+            truth_cs_u,
+            "own: exact Eq. 3 CSQMI",
+            args.repeats,
+        ),
+    ]
+    rows = []
+    for method, variant, (pp, ee, nn), params, ref, ref_name, reps in specs:
+        med, best, values = _time(method, pp, ee, nn, params, reps)
+        mean_err, max_err = _rel_err(values, ref)
+        rows.append(
+            {
+                "cells": cells,
+                "beam_m": length,
+                "method": method,
+                "variant": variant,
+                "mean_cells": float(nn.mean()),
+                "beams": int(pp.shape[0]),
+                "reference": ref_name,
+                "mean_rel_err": mean_err,
+                "max_rel_err": max_err,
+                "us_per_beam_median": med,
+                "us_per_beam_best": best,
+            }
+        )
+    extra = {"ref_seconds": ref_s}
+    small = min(50, trials)
+    for method, params in (
+        ("approx-fsmi", {**gauss, **fam, "delta": DELTA}),
+        ("uniform-fsmi", {**fam, "H": H}),
+        ("approx-csqmi", {**gauss, "delta": DELTA}),
+    ):
+        extra[f"{method} per call of {small}"] = _time_small_batches(
+            method, p, edges, n, params, small, 200
+        )
+    return rows, extra
+
+
+def _ratios(rows: list[dict]) -> list[dict]:
+    out = []
+    for cells in sorted({r["cells"] for r in rows}, reverse=True):
+        best = {
+            r["method"]: r["us_per_beam_best"]
+            for r in rows
+            if r["cells"] == cells and "uneven" not in r["variant"]
+        }
+        med = {
+            r["method"]: r["us_per_beam_median"]
+            for r in rows
+            if r["cells"] == cells and "uneven" not in r["variant"]
+        }
+        uneven = {
+            r["method"]: r["us_per_beam_best"]
+            for r in rows
+            if r["cells"] == cells and "uneven" in r["variant"]
+        }
+        for name, (paper_text, paper_val) in PAPER_RATIOS.items():
+            slow, fast = name.split(" / ")[1], name.split(" / ")[0]
+            ratio = best[slow] / best[fast]
+            entry = {
+                "cells": cells,
+                "ratio": f"{fast} faster than {slow}",
+                "ours_best": ratio,
+                "ours_median": med[slow] / med[fast],
+                "paper": paper_text,
+                "met": ratio >= paper_val,
+            }
+            if slow in uneven and fast in uneven:
+                entry["ours_uneven"] = uneven[slow] / uneven[fast]
+            out.append(entry)
+    return out
+
+
+def _print_table(rows: list[dict], ratios: list[dict], extras: dict[int, dict], args) -> str:
+    lines = [
+        "Single-beam MI (Zhang et al. ICRA 2019, Fig. 2 / §VI.A): sigma = 0.05 m, delta_occ = 1/delta_emp = 1.5,",
+        "p ~ U(0, 1), 0.1 m cells. Times through mi.evaluate on whole batches, 1 thread, after JIT warm-up;",
+        f"best and median of {args.repeats} calls (julian: of {min(args.repeats, 3)}), divided by the batch size.",
+        f"CPU: {_cpu_name()} (shared 2-core machine: timings are noisy, ratios measured side by side).",
+        "Shannon-MI rows are compared with the exact Theorem 1 double sum (erf, exact f; the dz -> 0 limit of",
+        "julian). 'own:' rows are different quantities, compared with their own exact reference.",
+        "'uneven' rows: rays at random angles through a 0.1 m grid (uneven cells, the general code path).",
+        "",
+    ]
+    head = f"{'cells':>5} {'method':<13} {'variant':<14} {'beams':>6} {'reference':<24} {'mean rel err':>12} {'max rel err':>11} {'us/beam best':>12} {'median':>8}"
+    lines.append(head)
+    lines.append("-" * len(head))
+    for r in rows:
+        variant = r["variant"] + (f" ({r['mean_cells']:.0f})" if "uneven" in r["variant"] else "")
+        lines.append(
+            f"{r['cells']:>5} {r['method']:<13} {variant:<14} {r['beams']:>6} {r['reference']:<24} "
+            f"{r['mean_rel_err']:>12.2e} {r['max_rel_err']:>11.2e} {r['us_per_beam_best']:>12.3f} {r['us_per_beam_median']:>8.3f}"
+        )
+    lines.append("")
+    lines.append("(uneven: mean cells per beam in parentheses)")
+    lines.append("")
+    head = f"{'cells':>5} {'speed-up':<42} {'ours (best)':>11} {'(median)':>9} {'uneven':>7} {'paper':>6}  met"
+    lines.append(head)
+    lines.append("-" * len(head))
+    for q in ratios:
+        unev = f"{q['ours_uneven']:.2f}" if "ours_uneven" in q else "-"
+        lines.append(
+            f"{q['cells']:>5} {q['ratio']:<42} {q['ours_best']:>11.2f} {q['ours_median']:>9.2f} {unev:>7} {q['paper']:>6}  "
+            f"{'yes' if q['met'] else 'NO'}"
+        )
+    lines.append("")
+    for cells, extra in extras.items():
+        bits = ", ".join(f"{k}: {v:.1f} us" for k, v in extra.items() if k != "ref_seconds")
+        lines.append(f"{cells} cells, app-sized calls ({bits})")
+    if 50 in extras:
+        got = {
+            r["method"]: r["us_per_beam_best"]
+            for r in rows
+            if r["cells"] == 50 and not r["variant"].endswith("uneven")
+        }
+        paper = ", ".join(
+            f"{m} {v} us (ours {got[m]:.2f})" for m, v in PAPER_US_5M.items() if m in got
+        )
+        lines.append(f"§VI.B, 5 m beams on a Xeon E5-2695: {paper}")
+    return "\n".join(lines)
+
+
+def _plot(rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    floor = 1e-17
+    fig, ax = plt.subplots(figsize=(8, 5.5))
+    markers = {
+        "julian": "s",
+        "fsmi": "o",
+        "approx-fsmi": "^",
+        "uniform-fsmi": "D",
+        "csqmi": "v",
+        "approx-csqmi": "<",
+    }
+    colors = {100: "tab:blue", 50: "tab:orange"}
+    for r in rows:
+        x = r["us_per_beam_best"]
+        y = max(r["mean_rel_err"], floor)
+        hollow = "uneven" in r["variant"]
+        c = colors.get(r["cells"], "tab:gray")
+        ax.scatter(
+            [x],
+            [y],
+            marker=markers[r["method"]],
+            s=60,
+            facecolors="none" if hollow else c,
+            edgecolors=c,
+        )
+        label = (
+            r["method"]
+            + (" uneven" if hollow else "")
+            + ("*" if r["reference"].startswith("own") else "")
+        )
+        ax.annotate(label, (x, y), textcoords="offset points", xytext=(5, 4), fontsize=7)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("time per beam [us] (best of repeated whole-batch calls, 1 thread)")
+    ax.set_ylabel("mean relative error")
+    ax.set_title(
+        "Single-beam MI: error vs time (cf. Fig. 2); blue 100 cells, orange 50; hollow: uneven cells\n"
+        "* against its own exact reference; errors of 0 drawn at 1e-17",
+        fontsize=9,
+    )
+    ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def run(args: argparse.Namespace) -> int:
+    import numba
+
+    numba.set_num_threads(1)  # the kernels have no prange; this keeps it that way if one is added
+    if args.trials < 1 or args.julian_trials < 1 or args.repeats < 1:
+        raise SystemExit("bench beam: --trials, --julian-trials and --repeats must be >= 1")
+    try:
+        cell_counts = [int(c) for c in args.cells.split(",") if c.strip()]
+    except ValueError:
+        raise SystemExit(
+            f"bench beam: --cells must be a comma list of integers, got {args.cells!r}"
+        ) from None
+    if not cell_counts or min(cell_counts) < 1:
+        raise SystemExit(f"bench beam: --cells must list positive integers, got {args.cells!r}")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(args.seed)
+    rows: list[dict] = []
+    extras: dict[int, dict] = {}
+    for cells in cell_counts:
+        r, extra = _run_cells(cells, args, rng)
+        rows += r
+        extras[cells] = extra
+    ratios = _ratios(rows)
+    text = _print_table(rows, ratios, extras, args)
+    print(text)
+    with open(out / "beam.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    with open(out / "beam_ratios.csv", "w", newline="") as fh:
+        fields = ["cells", "ratio", "ours_best", "ours_median", "ours_uneven", "paper", "met"]
+        w = csv.DictWriter(fh, fieldnames=fields)
+        w.writeheader()
+        w.writerows(ratios)
+    (out / "beam.txt").write_text(text + "\n")
+    _plot(rows, out / "beam.png")
+    print(
+        f"\nwrote {out / 'beam.csv'}, {out / 'beam_ratios.csv'}, {out / 'beam.txt'}, {out / 'beam.png'}"
+    )
+    return 0

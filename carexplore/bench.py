@@ -1,0 +1,48 @@
+"""Benchmarks: ``python -m carexplore.bench SUBCOMMAND [options]``.
+
+Each subcommand lives in its own module, registered in :data:`SUBCOMMANDS` as
+``name -> (module, one-line help)``. The module defines ``add_arguments(parser)`` and
+``run(args) -> int``; it is imported only when its subcommand runs, so one benchmark's imports
+never slow down or break another. A benchmark prints a table and writes CSV (and figures) under
+``--out``; it never asserts a time.
+
+    python -m carexplore.bench beam [--trials N] [--out DIR]    # Fig. 2 / §VI.A, single beams
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "beam": (
+        "carexplore._bench_beam",
+        "accuracy and speed of every MI method on single beams (Fig. 2, §VI.A)",
+    ),
+}
+
+
+def build_parser(selected: str | None = None) -> argparse.ArgumentParser:
+    """The parser; only the `selected` subcommand's module is imported to add its options."""
+    parser = argparse.ArgumentParser(
+        prog="python -m carexplore.bench", description=__doc__.splitlines()[0]
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="SUBCOMMAND")
+    for name, (module, help_text) in SUBCOMMANDS.items():
+        sp = sub.add_parser(name, help=help_text, description=help_text)
+        if name == selected:
+            importlib.import_module(module).add_arguments(sp)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    selected = argv[0] if argv and argv[0] in SUBCOMMANDS else None
+    args = build_parser(selected).parse_args(argv)
+    module = importlib.import_module(SUBCOMMANDS[args.command][0])
+    return int(module.run(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
