@@ -284,7 +284,7 @@ def _unknown(path: Path, key: str, known: list[str]) -> ScenarioError:
 
 
 def _file_key(field_name: str) -> str:
-    """The key of a field in files: angles in degrees (`*_rad` -> `*_deg`, `*_radps` -> `*_degps`)."""
+    """A field's key in files, angles in degrees: `*_rad` -> `*_deg`, `*_radps` -> `*_degps`."""
     for rad, deg in (("_rad", "_deg"), ("_radps", "_degps")):
         if field_name.endswith(rad):
             return field_name[: -len(rad)] + deg
@@ -451,7 +451,8 @@ def _load_toml_scenario(path: Path) -> Scenario:
         for k in ("x", "y"):
             if k not in st:
                 raise _fail(path, f"start.{k}", "missing (the start position in metres)")
-        start = (_typed(path, "start.x", st["x"], "float"), _typed(path, "start.y", st["y"], "float"),
+        start = (_typed(path, "start.x", st["x"], "float"),
+                 _typed(path, "start.y", st["y"], "float"),
                  math.radians(_typed(path, "start.yaw_deg", st.get("yaw_deg", 0.0), "float")))
         if ros is not None and not ros_pixel_free(ros, start[0], start[1]):
             raise _fail(path, "start", (
@@ -505,7 +506,8 @@ def list_scenarios() -> list[str]:
 def load_scenario(name_or_path: str | Path) -> Scenario:
     """A `Scenario` from a name in `worlds/`, a path to a .toml file, or a ROS map .yaml.
 
-    A bare name (no directory, no suffix) is looked up in `worlds/`. Any problem raises
+    A bare name (no directory, no suffix) is looked up in `worlds/`; a relative path that does
+    not exist from the current directory is tried in `worlds/` too. Any problem raises
     `ScenarioError` with one line naming the file, the key and what is wrong.
     """
     text = str(name_or_path)
@@ -518,8 +520,10 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
                 f"(or give a path to a .toml or ROS map .yaml file)")
     else:
         path = p
+        if not path.is_file() and not p.is_absolute() and (WORLDS_DIR / p).is_file():
+            path = WORLDS_DIR / p  # e.g. "lab.toml" or "maps/office.yaml"
         if not path.is_file():
-            raise ScenarioError(f"{path}: no such scenario file")
+            raise ScenarioError(f"{path}: no such scenario file (nor in {WORLDS_DIR})")
     if path.suffix.lower() in (".yaml", ".yml"):
         return _load_yaml_scenario(path)
     if path.suffix.lower() != ".toml":

@@ -161,7 +161,8 @@ def load_ros_map(path: str | Path) -> RosMap:
     occ_th = number("occupied_thresh", 0.0, 1.0)
     free_th = number("free_thresh", 0.0, 1.0)
     if free_th >= occ_th:
-        raise ScenarioError(f"{path}: free_thresh: {free_th:g} must be < occupied_thresh {occ_th:g}")
+        raise ScenarioError(
+            f"{path}: free_thresh: {free_th:g} must be < occupied_thresh {occ_th:g}")
     negate = meta.get("negate", 0)
     if negate not in (0, 1):
         raise ScenarioError(f"{path}: negate: expected 0 or 1, got {negate!r}")
@@ -230,7 +231,8 @@ def ros_map_walls(ros: RosMap) -> list[NDArray[np.float64]]:
 def ros_map_start(ros: RosMap) -> tuple[float, float, float]:
     """The start pose used when none is given: the centre of the free pixel farthest from any
     non-free pixel (most clearance, by Euclidean distance transform), facing +x (yaw 0)."""
-    clearance = ndimage.distance_transform_edt(np.pad(ros.free, 1, constant_values=False))[1:-1, 1:-1]
+    padded = np.pad(ros.free, 1, constant_values=False)  # outside the image is not free
+    clearance = ndimage.distance_transform_edt(padded)[1:-1, 1:-1]
     iy, ix = np.unravel_index(int(np.argmax(clearance)), clearance.shape)
     x0, y0 = ros.origin_xy_m
     return (x0 + (ix + 0.5) * ros.resolution_m, y0 + (iy + 0.5) * ros.resolution_m, 0.0)

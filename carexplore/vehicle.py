@@ -94,7 +94,7 @@ class _Tracker:
             if seg.shape[0] >= 2:
                 s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(seg[:, :2], axis=0).T))])
                 self._segments.append((seg, int(motion[a]), s))
-        if not self._segments:  # a single point: drive to it (forward)
+        if not self._segments:  # a single point: nothing to drive, done at the first control()
             self._segments.append((np.vstack([p[-1], p[-1]]), 1, np.array([0.0, 0.0])))
         self._seg = 0
         self._idx = 0
@@ -117,7 +117,8 @@ class _Tracker:
                 break
             a, b = seg[i, :2], seg[i + 1, :2]
             ab = b - a
-            t = min(max(float(np.dot(xy - a, ab) / np.dot(ab, ab)), 0.0), 1.0)
+            ab2 = float(np.dot(ab, ab))
+            t = min(max(float(np.dot(xy - a, ab)) / ab2, 0.0), 1.0) if ab2 > 0 else 0.0
             d = float(np.hypot(*(a + t * ab - xy)))
             if d < best_d:
                 best_d, best_s, best_i = d, s[i] + t * (s[i + 1] - s[i]), i
@@ -130,7 +131,8 @@ class _Tracker:
         if s_m >= s[-1]:
             end, before = seg[-1, :2], seg[-2, :2]
             d = end - before
-            return end + (s_m - s[-1]) * d / np.hypot(*d)
+            n = float(np.hypot(*d))
+            return end + (s_m - s[-1]) * d / n if n > 0 else end.copy()
         i = int(np.searchsorted(s, s_m, side="right")) - 1
         t = (s_m - s[i]) / (s[i + 1] - s[i])
         return seg[i, :2] + t * (seg[i + 1, :2] - seg[i, :2])
@@ -174,7 +176,7 @@ class PathFollower(_Tracker):
     """
 
     def control(self, pose: Pose2) -> tuple[float, float]:
-        """(steer [rad], speed [m/s]) toward the path; negative speed is reverse; (0, 0) once done."""
+        """(steer [rad], speed [m/s]) toward the path; speed < 0 is reverse; (0, 0) once done."""
         if self.done:
             return 0.0, 0.0
         xy = np.asarray(pose[:2], dtype=np.float64)
@@ -183,7 +185,13 @@ class PathFollower(_Tracker):
             return 0.0, 0.0
         s_proj, remaining = prog
         gear = self.gear
-        target = self._point_at(s_proj + self.cfg.lookahead_m)
+        v_max = self.cfg.max_speed_mps if gear > 0 else self.cfg.max_reverse_mps
+        v = self._speed(remaining, v_max)
+        # The look-ahead shrinks with the braking speed (to half at a stop) and stays on the path
+        # until the last 0.15 m, so the robot tracks the end of a segment closely and arrives
+        # near its final heading (a point on the straight continuation would cut a final arc).
+        ld_m = max(min(self.cfg.lookahead_m * (0.5 + 0.5 * v / v_max), remaining), 0.15)
+        target = self._point_at(s_proj + ld_m)
         th = float(pose[2])
         dx, dy = target - xy
         lx = math.cos(th) * dx + math.sin(th) * dy  # [m] in the car's frame
@@ -194,9 +202,7 @@ class PathFollower(_Tracker):
         kappa = 2.0 * ly / (ld * ld) if ld > 1e-9 else 0.0  # = 2 sin(alpha) / l_d
         lim = self.cfg.max_steer_rad
         steer = min(max(gear * math.atan(self.cfg.wheelbase_m * kappa), -lim), lim)
-        v_max = self.cfg.max_speed_mps if gear > 0 else self.cfg.max_reverse_mps
-        v = self._speed(remaining, v_max) * (1.0 - 0.5 * abs(steer) / lim)
-        return steer, gear * v
+        return steer, gear * v * (1.0 - 0.5 * abs(steer) / lim)
 
 
 class DiskFollower(_Tracker):

@@ -1,0 +1,322 @@
+"""Scenario loading: the shipped worlds, the paper's defaults, degrees to radians, and every kind
+of bad file rejected with one line that names the file and the key."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from carexplore.config import (
+    MapConfig,
+    MIConfig,
+    RobotConfig,
+    SensorConfig,
+    box_polyline,
+    list_scenarios,
+    load_scenario,
+)
+from carexplore.errors import ScenarioError, UserError
+from carexplore.rosmap import parse_map_yaml
+
+MAPS = Path(__file__).resolve().parent.parent / "worlds" / "maps"
+
+GOOD = """\
+name = "tiny"
+duration_s = 60.0
+[world]
+bounds_m = [-0.5, -0.5, 5.5, 4.5]
+[[world.walls]]
+polyline = [[0.0, 0.0], [5.0, 0.0], [5.0, 4.0], [0.0, 4.0], [0.0, 0.0]]
+[[world.boxes]]
+center = [3.5, 2.0]
+size = [1.0, 1.0]
+yaw_deg = 45.0
+[start]
+x = 1.0
+y = 1.0
+yaw_deg = 90.0
+[sensor]
+fov_deg = 180.0
+range_m = 4.0
+[robot]
+max_steer_deg = 20.0
+"""
+
+
+def _write(tmp_path: Path, text: str, name: str = "w.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def _rejects(path, *fragments):
+    """Loading raises a one-line ScenarioError that names the file and each fragment."""
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    msg = str(info.value)
+    assert "\n" not in msg
+    assert str(path) in msg
+    for f in fragments:
+        assert f in msg, msg
+    return msg
+
+
+# --------------------------------------------------------------------------- good files
+
+def test_a_good_file_loads_with_degrees_converted(tmp_path):
+    sc = load_scenario(_write(tmp_path, GOOD))
+    assert sc.name == "tiny" and sc.duration_s == 60.0
+    assert sc.start_pose == pytest.approx((1.0, 1.0, math.pi / 2))
+    assert sc.sensor.fov_rad == pytest.approx(math.pi) and sc.sensor.range_m == 4.0
+    assert sc.robot.max_steer_rad == pytest.approx(math.radians(20.0))
+    assert len(sc.walls) == 2 and sc.solids == (1,)
+    assert np.array_equal(sc.walls[1][0], sc.walls[1][-1])  # boxes are closed polylines
+    assert sc.walls[1][:, 0].max() == pytest.approx(3.5 + math.sqrt(0.5))  # rotated 45 deg
+    assert sc.map == MapConfig() and sc.mi == MIConfig()  # untouched sections: defaults
+
+
+def test_name_defaults_to_the_file_stem_and_polygons_close(tmp_path):
+    text = GOOD.replace('name = "tiny"\n', "") + """
+[[world.polygons]]
+points = [[1.0, 2.5], [2.0, 2.5], [1.5, 3.5]]
+"""
+    sc = load_scenario(_write(tmp_path, text, "my_world.toml"))
+    assert sc.name == "my_world"
+    tri = sc.walls[-1]
+    assert tri.shape == (4, 2) and np.array_equal(tri[0], tri[-1])
+    assert sc.solids == (1, 2)
+
+
+def test_box_polyline_corners():
+    p = box_polyline((1.0, 2.0), (2.0, 1.0), math.pi / 2)
+    assert p.shape == (5, 2) and np.array_equal(p[0], p[-1])
+    assert np.allclose(np.sort(p[:4, 0]), [0.5, 0.5, 1.5, 1.5])
+    assert np.allclose(np.sort(p[:4, 1]), [1.0, 1.0, 3.0, 3.0])
+
+
+def test_lab_has_the_papers_values():
+    sc = load_scenario("lab")
+    assert sc.name == "lab" and sc.duration_s == 180.0
+    assert sc.sensor.fov_rad == pytest.approx(math.radians(230.0))
+    assert sc.sensor.range_m == 3.0 and sc.sensor.n_beams == 920
+    assert sc.map.resolution_m == 0.05
+    assert sc.map.delta_occ == 1.5 and sc.map.delta_emp == pytest.approx(1 / 1.5)
+    assert sc.mi.sigma_m == 0.05 and sc.mi.delta == 3 and sc.mi.beams_per_location == 50
+    assert sc.mi.pose_spacing_m == 0.2
+    r = sc.robot
+    assert r.kind == "car" and (r.length_m, r.width_m) == (0.55, 0.30)
+    assert r.wheelbase_m == 0.325 and r.max_steer_rad == pytest.approx(0.34, abs=1e-6)
+    assert r.turning_radius_m == pytest.approx(0.92, abs=0.01)
+    assert r.max_speed_mps == 1.0 and r.max_reverse_mps == 1.0
+
+
+def test_synthetic18_is_the_section_vi_b_setup():
+    sc = load_scenario("synthetic18")
+    assert sc.robot.kind == "ground"
+    assert sc.bounds_m == (0.0, 0.0, 18.0, 18.0) and sc.map.resolution_m == 0.1
+    s = sc.sensor
+    assert s.fov_rad == pytest.approx(2 * math.pi) and s.n_beams == 180 and s.range_m == 5.0
+    assert s.noise_std_m == 0.05 and sc.mi.sigma_m == 0.05
+    assert 0.0 < sc.stop_entropy_fraction < 1.0
+
+
+def test_the_dataclass_defaults_are_the_papers():
+    assert SensorConfig().fov_rad == pytest.approx(math.radians(230))
+    assert MIConfig().sigma_m == 0.05 and MapConfig().delta_occ == 1.5
+    assert RobotConfig().turning_radius_m == pytest.approx(0.92, abs=0.01)
+
+
+@pytest.mark.parametrize("name", list_scenarios())
+def test_every_shipped_world_loads(name):
+    sc = load_scenario(name)
+    assert sc.name == name and sc.source.is_file()
+    assert all(w.ndim == 2 and w.shape[1] == 2 and len(w) >= 2 for w in sc.walls)
+
+
+def test_a_path_and_a_name_give_the_same_scenario():
+    by_name = load_scenario("warehouse")
+    by_path = load_scenario(str(by_name.source))
+    assert by_path.start_pose == by_name.start_pose and len(by_path.walls) == len(by_name.walls)
+
+
+# --------------------------------------------------------------------------- bad files
+
+def test_unknown_scenario_name_lists_the_available_ones():
+    with pytest.raises(ScenarioError) as info:
+        load_scenario("no_such_world")
+    msg = str(info.value)
+    assert "no_such_world" in msg and "lab" in msg and "synthetic18" in msg
+    assert isinstance(info.value, UserError) and isinstance(info.value, ValueError)
+
+
+def test_missing_file(tmp_path):
+    _rejects(tmp_path / "gone.toml", "no such")
+
+
+def test_a_relative_path_also_looks_in_worlds():
+    assert load_scenario("lab.toml").name == "lab"
+    assert load_scenario("maps/office.yaml").name == "office"
+
+
+@pytest.mark.parametrize("text, key", [
+    (GOOD + "speeed = 1\n", "speeed"),  # lands in [robot]: robot.speeed
+    ("speeed = 1\n" + GOOD, "speeed"),
+    (GOOD.replace("range_m = 4.0", "rnage_m = 4.0"), "sensor.rnage_m"),
+    (GOOD.replace("center = [3.5, 2.0]", "centre = [3.5, 2.0]"), "world.boxes[0].centre"),
+    (GOOD.replace("[start]\n", "[start]\nz = 0.0\n"), "start.z"),
+    (GOOD + "[sensr]\nrange_m = 3.0\n", "sensr"),
+])
+def test_unknown_keys_are_rejected(tmp_path, text, key):
+    msg = _rejects(_write(tmp_path, text), key, "unknown key")
+    assert "known:" in msg
+
+
+def test_radian_keys_must_be_written_in_degrees(tmp_path):
+    _rejects(_write(tmp_path, GOOD.replace("fov_deg = 180.0", "fov_rad = 3.14")),
+             "sensor.fov_rad", "fov_deg")
+
+
+@pytest.mark.parametrize("old, new, key, words", [
+    ("range_m = 4.0", "range_m = -4.0", "sensor.range_m", "> 0"),
+    ("duration_s = 60.0", "duration_s = 0.0", "duration_s", "> 0"),
+    ("max_steer_deg = 20.0", "max_steer_deg = 95.0", "robot.max_steer_rad", "must be in"),
+    ("fov_deg = 180.0", "fov_deg = 400.0", "sensor.fov_rad", "must be in"),
+    ("[robot]", "[map]\ndelta_occ = 0.9\n[robot]", "map.delta_occ", "> 1"),
+    ("[robot]", "[mi]\nmethod = \"fastest\"\n[robot]", "mi.method", "approx-fsmi"),
+    ("[robot]", "[robot]\nkind = \"boat\"", "robot.kind", "car, ground"),
+    ("[robot]", "[robot]\nlength_m = 0.3", "robot.length_m", "shorter"),
+    ("[robot]", "[map]\np_free = 0.4\np_occupied = 0.6\n[robot]", "", "OK"),
+])
+def test_out_of_range_values_are_rejected(tmp_path, old, new, key, words):
+    text = GOOD.replace(old, new)
+    if words == "OK":  # a consistent edge case loads
+        load_scenario(_write(tmp_path, text))
+        return
+    _rejects(_write(tmp_path, text), key, words)
+
+
+@pytest.mark.parametrize("old, new, key, words", [
+    ("range_m = 4.0", 'range_m = "four"', "sensor.range_m", "expected a number"),
+    ("[robot]", "[sensor_extra]", "sensor_extra", "unknown key"),
+    ("[robot]", "[robot]\nkind = 3", "robot.kind", "expected a string"),
+    ('name = "tiny"', "seed = 1.5", "seed", "expected an integer"),
+    ('name = "tiny"', "seed = true", "seed", "expected an integer"),
+    ("range_m = 4.0", "n_beams = 10.5", "sensor.n_beams", "expected an integer"),
+    ("x = 1.0", 'x = "1"', "start.x", "expected a number"),
+    ("size = [1.0, 1.0]", "size = [1.0]", "world.boxes[0].size", "[x, y]"),
+    ("size = [1.0, 1.0]", "size = [1.0, -1.0]", "world.boxes[0].size", "positive"),
+    ("[[world.walls]]\npolyline = [[0.0, 0.0], [5.0, 0.0],",
+     "[[world.walls]]\npolyline = [[0.0, 0.0], [0.0, 0.0], [5.0, 0.0],",
+     "world.walls[0].polyline[1]", "zero-length"),
+    ("bounds_m = [-0.5, -0.5, 5.5, 4.5]", "bounds_m = [5.5, -0.5, -0.5, 4.5]", "world.bounds_m",
+     "xmin < xmax"),
+    ("bounds_m = [-0.5, -0.5, 5.5, 4.5]", "bounds_m = 3", "world.bounds_m", "expected"),
+    ('name = "tiny"', 'name = "tiny"\nmi = 3', "mi", "expected a table"),
+])
+def test_wrong_types_and_shapes_are_rejected(tmp_path, old, new, key, words):
+    assert old in GOOD
+    _rejects(_write(tmp_path, GOOD.replace(old, new)), key, words)
+
+
+def test_invalid_toml_is_rejected(tmp_path):
+    _rejects(_write(tmp_path, GOOD + "[start\n"), "not valid TOML")
+
+
+def test_missing_bounds_and_start(tmp_path):
+    _rejects(_write(tmp_path, GOOD.replace("bounds_m = [-0.5, -0.5, 5.5, 4.5]\n", "")),
+             "world.bounds_m", "missing")
+    no_start = GOOD.replace("[start]\nx = 1.0\ny = 1.0\nyaw_deg = 90.0\n", "")
+    _rejects(_write(tmp_path, no_start), "start", "missing")
+    _rejects(_write(tmp_path, GOOD.replace("y = 1.0\n", "")), "start.y", "missing")
+
+
+@pytest.mark.parametrize("x, y, yaw, words", [
+    (3.5, 2.0, 0.0, "inside a wall"),  # wholly inside the solid box
+    (4.9, 2.0, 0.0, "touches"),  # overlapping the room's outline
+    (3.0, 2.0, 0.0, "touches"),  # the car's front in the box
+    (9.0, 2.0, 0.0, "outside world.bounds_m"),
+])
+def test_a_start_inside_or_touching_a_wall_is_rejected(tmp_path, x, y, yaw, words):
+    text = GOOD.replace("x = 1.0\ny = 1.0\nyaw_deg = 90.0", f"x = {x}\ny = {y}\nyaw_deg = {yaw}")
+    _rejects(_write(tmp_path, text), "start", words)
+
+
+# --------------------------------------------------------------------------- ROS maps
+
+def _ros_toml(tmp_path, yaml_name="m.yaml", start="[start]\nx = 0.0\ny = 0.5\n"):
+    return _write(tmp_path, f'[world]\nmap = "{yaml_name}"\n{start}')
+
+
+def _copy_map(tmp_path, yaml_text=None):
+    (tmp_path / "office.pgm").write_bytes((MAPS / "office.pgm").read_bytes())
+    text = yaml_text if yaml_text is not None else (MAPS / "office.yaml").read_text()
+    (tmp_path / "m.yaml").write_text(text)
+    return tmp_path / "m.yaml"
+
+
+def test_a_companion_toml_loads_the_map_with_or_without_a_start(tmp_path):
+    _copy_map(tmp_path)
+    sc = load_scenario(_ros_toml(tmp_path))
+    assert sc.start_pose == (0.0, 0.5, 0.0) and sc.bounds_m == (-1.0, -0.5, 7.0, 5.5)
+    auto = load_scenario(_ros_toml(tmp_path, start=""))
+    assert auto.start_pose == load_scenario(tmp_path / "m.yaml").start_pose
+
+
+def test_a_missing_image_is_rejected(tmp_path):
+    y = _copy_map(tmp_path)
+    (tmp_path / "office.pgm").unlink()
+    _rejects(y, "image", "no such file", "office.pgm")
+    # through a companion TOML the message names the yaml that lacks its image
+    with pytest.raises(ScenarioError, match=r"m\.yaml: image: no such file"):
+        load_scenario(_ros_toml(tmp_path))
+
+
+def test_a_missing_map_yaml_is_rejected(tmp_path):
+    _rejects(_ros_toml(tmp_path, "nope.yaml"), "world.map", "no such file")
+
+
+def test_a_ros_start_on_a_non_free_pixel_is_rejected(tmp_path):
+    _copy_map(tmp_path)
+    # (-0.9, 0.5) is in the unknown band outside the walls: no wall touches a car there
+    _rejects(_ros_toml(tmp_path, start="[start]\nx = -0.9\ny = 2.5\nyaw_deg = 90.0\n"),
+             "start", "free pixel")
+
+
+@pytest.mark.parametrize("old, new, key", [
+    ("resolution: 0.05", "resolution: -0.05", "resolution"),
+    ("origin: [-1.0, -0.5, 0.0]", "origin: [-1.0, -0.5, 0.3]", "origin"),
+    ("origin: [-1.0, -0.5, 0.0]", "origin: [-1.0, 0.0]", "origin"),
+    ("negate: 0", "negate: 2", "negate"),
+    ("free_thresh: 0.196", "free_thresh: 0.9", "free_thresh"),
+    ("mode: trinary", "mode: raw", "mode"),
+    ("mode: trinary", "modus: trinary", "modus"),
+    ("resolution: 0.05\n", "", "resolution"),
+    ("resolution: 0.05", "resolution: fine", "resolution"),
+])
+def test_bad_map_yaml_is_rejected(tmp_path, old, new, key):
+    text = (MAPS / "office.yaml").read_text()
+    assert old in text
+    y = _copy_map(tmp_path, text.replace(old, new))
+    _rejects(y, key)
+
+
+def test_a_corrupt_image_is_rejected(tmp_path):
+    y = _copy_map(tmp_path)
+    (tmp_path / "office.pgm").write_bytes(b"P7\n1 1\n255\n\x00")
+    _rejects(y, "image", "cannot read")
+
+
+def test_parse_map_yaml_handles_comments_and_quotes(tmp_path):
+    p = tmp_path / "x.yaml"
+    p.write_text('# a map\nimage: "my #1 map.pgm"  # the image\nresolution: 0.1\n'
+                 "origin: [ -2, 3.5, 0 ]\nnegate: 0\n\nfree_thresh: 0.2\noccupied_thresh: 0.6\n")
+    d = parse_map_yaml(p)
+    assert d == {"image": "my #1 map.pgm", "resolution": 0.1, "origin": [-2, 3.5, 0],
+                 "negate": 0, "free_thresh": 0.2, "occupied_thresh": 0.6}
+
+
+def test_a_wrong_suffix_is_rejected(tmp_path):
+    _rejects(_write(tmp_path, GOOD, "w.json"), ".toml")

@@ -1,0 +1,215 @@
+"""Vehicle models against closed forms and numerical integration; path followers on feasible
+paths (straight, a min-radius arc, a cusp) end at the goal with bounded cross-track error."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from carexplore.config import RobotConfig
+from carexplore.vehicle import (
+    DiskFollower,
+    PathFollower,
+    bicycle_step,
+    make_follower,
+    unicycle_step,
+    wrap_angle,
+)
+
+CAR = RobotConfig()
+
+
+def _rk4(pose, f, t_s, n=4000):
+    """Reference: classical RK4 on the ODE pose' = f(pose)."""
+    p = np.array(pose, dtype=np.float64)
+    h = t_s / n
+    for _ in range(n):
+        k1 = f(p)
+        k2 = f(p + 0.5 * h * k1)
+        k3 = f(p + 0.5 * h * k2)
+        k4 = f(p + h * k3)
+        p = p + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return p
+
+
+@pytest.mark.parametrize("steer", [0.34, -0.2, 0.05])
+@pytest.mark.parametrize("speed", [0.8, -0.6])
+def test_constant_steer_drives_the_circle_of_radius_wheelbase_over_tan_steer(steer, speed):
+    L = CAR.wheelbase_m
+    R = L / math.tan(steer)  # signed: > 0 turns left
+    p0 = np.array([0.3, -0.7, 0.4])
+    centre = p0[:2] + R * np.array([-math.sin(p0[2]), math.cos(p0[2])])
+    p = p0.copy()
+    for k in range(1, 101):
+        p = bicycle_step(p, steer, speed, L, 0.05)
+        assert math.hypot(*(p[:2] - centre)) == pytest.approx(abs(R), abs=1e-9)
+        # heading turned by (arc length) / R, and stays tangent to the circle
+        assert wrap_angle(p[2] - p0[2] - speed * 0.05 * k / R) == pytest.approx(0.0, abs=1e-9)
+        radial = p[:2] - centre
+        assert np.dot(radial, [math.cos(p[2]), math.sin(p[2])]) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_bicycle_step_matches_the_ode_integrated_numerically():
+    L = CAR.wheelbase_m
+    for steer, speed in [(0.3, 1.0), (-0.1, -0.5), (0.0, 0.7), (1e-7, 0.4)]:
+        def f(p, steer=steer, speed=speed):
+            return np.array([speed * math.cos(p[2]), speed * math.sin(p[2]),
+                             speed * math.tan(steer) / L])
+
+        ref = _rk4([1.0, 2.0, -2.5], f, 1.3)
+        got = bicycle_step(np.array([1.0, 2.0, -2.5]), steer, speed, L, 1.3)
+        assert np.allclose(got[:2], ref[:2], atol=1e-9)
+        assert wrap_angle(got[2] - ref[2]) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_unicycle_step_matches_the_ode_and_turns_in_place_at_zero_speed():
+    for w, v in [(0.8, 0.5), (-1.5, 1.0), (0.0, 0.3)]:
+        ref = _rk4([0.0, 0.0, 0.3], lambda p, w=w, v=v: np.array(
+            [v * math.cos(p[2]), v * math.sin(p[2]), w]), 2.0)
+        got = unicycle_step(np.array([0.0, 0.0, 0.3]), w, v, 2.0)
+        assert np.allclose(got[:2], ref[:2], atol=1e-9)
+        assert wrap_angle(got[2] - ref[2]) == pytest.approx(0.0, abs=1e-9)
+    p = unicycle_step(np.array([1.0, 2.0, 0.0]), 1.0, 0.0, 0.5)
+    assert np.allclose(p, [1.0, 2.0, 0.5])
+
+
+def _cross_track(points, path_xy):
+    """Largest distance of the points (P, 2) to the polyline (K, 2)."""
+    a, b = path_xy[:-1], path_xy[1:]
+    ab = b - a
+    worst = 0.0
+    for q in points:
+        t = np.clip(((q - a) * ab).sum(1) / np.maximum((ab * ab).sum(1), 1e-12), 0, 1)
+        worst = max(worst, float(np.min(np.hypot(*(a + t[:, None] * ab - q).T))))
+    return worst
+
+
+def _drive(follower, poses, gears, start, cfg=CAR, ground=False, max_steps=3000):
+    """Close the loop with the exact vehicle model; returns the trajectory and the commands."""
+    follower.set_path(poses, gears)
+    p = np.array(start, dtype=np.float64)
+    traj, cmds = [p], []
+    for _ in range(max_steps):
+        u, v = follower.control(p)
+        if follower.done:
+            break
+        cmds.append((u, v))
+        if ground:
+            p = unicycle_step(p, u, v, cfg.control_dt_s)
+        else:
+            p = bicycle_step(p, u, v, cfg.wheelbase_m, cfg.control_dt_s)
+        traj.append(p)
+    assert follower.done, "the follower never finished"
+    return np.array(traj), np.array(cmds)
+
+
+def _check_end(traj, goal, pos_tol=0.1, yaw_tol=0.1):
+    assert math.hypot(*(traj[-1, :2] - goal[:2])) < pos_tol
+    assert abs(wrap_angle(traj[-1, 2] - goal[2])) < yaw_tol
+
+
+def _check_limits(cmds, cfg=CAR):
+    assert np.all(np.abs(cmds[:, 0]) <= cfg.max_steer_rad + 1e-12)
+    assert np.all(cmds[:, 1] <= cfg.max_speed_mps + 1e-12)
+    assert np.all(cmds[:, 1] >= -cfg.max_reverse_mps - 1e-12)
+
+
+def test_follows_a_straight_line_forward_and_in_reverse():
+    s = np.linspace(0.0, 3.0, 61)
+    line = np.stack([s, 0 * s, 0 * s], axis=1)
+    for gear, start in [(1, [0.0, 0.0, 0.0]), (-1, [3.0, 0.0, 0.0])]:
+        poses = line if gear > 0 else line[::-1]
+        traj, cmds = _drive(PathFollower(CAR), poses, np.full(61, gear, np.int8), start)
+        _check_end(traj, poses[-1])
+        _check_limits(cmds)
+        assert _cross_track(traj[:, :2], poses[:, :2]) < 1e-6
+        assert np.all(np.sign(cmds[:, 1]) == gear)
+        assert np.max(np.abs(cmds[:, 1])) == pytest.approx(1.0)  # cruises at the limit
+        assert abs(cmds[-1, 1]) < 0.4  # and brakes before the end
+
+
+def test_converges_to_a_line_from_an_offset_start():
+    s = np.linspace(0.0, 4.0, 81)
+    poses = np.stack([s, 0 * s, 0 * s], axis=1)
+    traj, cmds = _drive(PathFollower(CAR), poses, np.ones(81, np.int8), [0.0, 0.15, 0.2])
+    _check_end(traj, poses[-1])
+    _check_limits(cmds)
+    late = traj[traj[:, 0] > 2.5]
+    assert np.max(np.abs(late[:, 1])) < 0.02  # settled onto the line
+
+
+def test_follows_an_arc_of_the_minimum_turning_radius():
+    R = CAR.turning_radius_m
+    th = np.linspace(0.0, math.pi, 120)
+    poses = np.stack([R * np.sin(th), R * (1 - np.cos(th)), th], axis=1)
+    traj, cmds = _drive(PathFollower(CAR), poses, np.ones(120, np.int8), [0.0, 0.0, 0.0])
+    _check_end(traj, poses[-1])
+    _check_limits(cmds)
+    assert _cross_track(traj[:, :2], poses[:, :2]) < 0.02
+
+
+def test_follows_a_path_with_a_cusp_forward_then_reverse():
+    s = np.linspace(0.0, 1.5, 31)
+    fwd = np.stack([s, 0 * s, 0 * s], axis=1)
+    p, rev = fwd[-1].copy(), []
+    for _ in range(50):  # back up while steering: a feasible reverse arc
+        p = bicycle_step(p, 0.25, -1.0, CAR.wheelbase_m, 0.03)
+        rev.append(p)
+    poses = np.vstack([fwd, rev])
+    gears = np.array([1] * 30 + [-1] * 51, dtype=np.int8)
+    traj, cmds = _drive(PathFollower(CAR), poses, gears, [0.0, 0.0, 0.0])
+    _check_end(traj, poses[-1])
+    _check_limits(cmds)
+    assert _cross_track(traj[:, :2], poses[:, :2]) < 0.05
+    # forward first, then reverse, and the car slows down into the cusp
+    first_rev = int(np.argmax(cmds[:, 1] < 0))
+    assert first_rev > 0 and np.all(cmds[:first_rev, 1] > 0) and np.all(cmds[first_rev:, 1] < 0)
+    assert cmds[first_rev - 1, 1] < 0.5 * np.max(cmds[:first_rev, 1])
+    # it turned around at the cusp: the farthest point reached is near the cusp pose
+    assert np.max(traj[:, 0]) == pytest.approx(1.5, abs=0.1)
+
+
+def test_done_without_path_and_after_a_single_pose():
+    f = PathFollower(CAR)
+    assert f.done and f.control(np.zeros(3)) == (0.0, 0.0)
+    f.set_path(np.array([[0.02, 0.0, 0.0]]), np.array([1], np.int8))
+    assert f.control(np.zeros(3)) == (0.0, 0.0) and f.done
+
+
+def test_set_path_rejects_bad_input():
+    f = PathFollower(CAR)
+    with pytest.raises(ValueError, match="poses"):
+        f.set_path(np.zeros((3, 2)), np.ones(3, np.int8))
+    with pytest.raises(ValueError, match="gears"):
+        f.set_path(np.zeros((3, 3)), np.ones(2, np.int8))
+    with pytest.raises(ValueError, match="gears"):
+        f.set_path(np.zeros((3, 3)), np.array([1, 0, 1], np.int8))
+
+
+def test_disk_follower_drives_an_l_shaped_path_forward():
+    cfg = RobotConfig(kind="ground", lookahead_m=0.3)
+    a = np.linspace(0.0, 3.0, 31)
+    poses = np.vstack([np.stack([a, 0 * a, 0 * a], 1),
+                       np.stack([3.0 + 0 * a[1:], a[1:], np.full(30, math.pi / 2)], 1)])
+    gears = -np.ones(len(poses), np.int8)  # ignored by the disk
+    traj, cmds = _drive(DiskFollower(cfg), poses, gears, [0.0, 0.0, 0.0], cfg=cfg, ground=True)
+    assert math.hypot(*(traj[-1, :2] - poses[-1, :2])) < 0.1
+    assert _cross_track(traj[:, :2], poses[:, :2]) < 0.2
+    assert np.all(cmds[:, 1] > 0) and np.all(cmds[:, 1] <= cfg.max_speed_mps)
+    assert np.all(np.abs(cmds[:, 0]) <= cfg.max_yaw_rate_radps)
+
+
+def test_disk_follower_turns_around_to_a_goal_behind_it():
+    cfg = RobotConfig(kind="ground")
+    poses = np.array([[0.0, 0.0, 0.0], [-2.0, 0.0, math.pi]])
+    traj, _ = _drive(DiskFollower(cfg), poses, np.ones(2, np.int8), [0.0, 0.0, 0.0], cfg=cfg,
+                     ground=True)
+    assert math.hypot(*(traj[-1, :2] - poses[-1, :2])) < 0.1
+    assert np.max(traj[:, 0]) < 0.1  # turned (nearly) in place instead of driving away
+
+
+def test_make_follower_picks_by_kind():
+    assert isinstance(make_follower(CAR), PathFollower)
+    assert isinstance(make_follower(RobotConfig(kind="ground")), DiskFollower)

@@ -1,0 +1,377 @@
+"""The world: collisions on contact, the ground-truth free mask, rasterisation against a brute-force
+reference, the shipped worlds' drivability, and ROS map walls against the map's pixels."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import matplotlib.image as mpimg
+import numpy as np
+import pytest
+
+from carexplore.config import (
+    RobotConfig,
+    Scenario,
+    box_polyline,
+    list_scenarios,
+    load_scenario,
+)
+from carexplore.rosmap import free_pixel_edge_count, load_ros_map, ros_map_walls
+from carexplore.vehicle import PathFollower, bicycle_step
+from carexplore.world import World, car_outline, grid_shape, rasterize_segments
+
+MAPS = Path(__file__).resolve().parent.parent / "worlds" / "maps"
+
+
+def _scenario(walls, start=(0.0, 0.0, 0.0), robot=None, bounds=(-5.0, -5.0, 5.0, 5.0), solids=()):
+    return Scenario(name="t", source=Path("t.toml"), bounds_m=bounds,
+                    walls=tuple(np.asarray(w, dtype=np.float64) for w in walls),
+                    solids=tuple(solids), start_pose=start, robot=robot or RobotConfig())
+
+
+def _seg_dist(p, q):
+    """Distance between segments p and q, each (2, 2)."""
+    def pt(x, a, b):
+        ab = b - a
+        ab2 = np.dot(ab, ab)
+        t = np.clip(np.dot(x - a, ab) / ab2, 0.0, 1.0) if ab2 > 0 else 0.0
+        return float(np.hypot(*(a + t * ab - x)))
+
+    def cross(o, a, b):
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    a, b = p
+    c, d = q
+    if cross(a, b, c) * cross(a, b, d) < 0 and cross(c, d, a) * cross(c, d, b) < 0:
+        return 0.0
+    return min(pt(a, c, d), pt(b, c, d), pt(c, a, b), pt(d, a, b))
+
+
+def _poly_dist(p, q):
+    return min(_seg_dist(p[i:i + 2], q[j:j + 2]) for i in range(len(p) - 1)
+               for j in range(len(q) - 1))
+
+
+def _footprint(sc):
+    x, y, th = sc.start_pose
+    if sc.robot.kind != "car":
+        return None
+    o = car_outline(sc.robot)
+    o = np.vstack([o, o[:1]])
+    c, s = math.cos(th), math.sin(th)
+    return o @ np.array([[c, s], [-s, c]]) + [x, y]
+
+
+# --------------------------------------------------------------------------- shipped worlds
+
+def test_the_shipped_worlds_are_there():
+    assert {"lab", "synthetic18", "warehouse", "corridor", "office"} <= set(list_scenarios())
+
+
+@pytest.mark.parametrize("name", list_scenarios())
+def test_every_shipped_world_starts_collision_free_with_half_a_metre_of_clearance(name):
+    sc = load_scenario(name)
+    w = World(sc)
+    assert not w.collides(np.array(sc.start_pose))
+    segs = w.wall_segments()
+    if sc.robot.kind == "car":
+        fp = _footprint(sc)
+        clearance = min(_poly_dist(fp, s) for s in segs)
+    else:
+        clearance = min(_seg_dist(np.array([sc.start_pose[:2]] * 2), s) for s in segs)
+        clearance -= sc.robot.radius_m
+    assert clearance >= 0.5
+    # the start's free region is a large part of the map, not a pocket
+    free = w.truth_free_mask(sc.bounds_m, sc.map.resolution_m)
+    assert free.shape == grid_shape(sc.bounds_m, sc.map.resolution_m)
+    x0, y0, x1, y1 = sc.bounds_m
+    assert free.sum() * sc.map.resolution_m**2 > 0.6 * (x1 - x0) * (y1 - y0)
+
+
+@pytest.mark.parametrize("name", ["lab", "warehouse", "corridor"])
+def test_car_worlds_leave_lanes_of_at_least_1_2_m(name):
+    """Any two obstacles that do not touch are >= 1.2 m apart (the car's 0.3 m width and 0.92 m
+    turning radius need it); touching polylines (a partition on the outline) are one obstacle."""
+    walls = [np.asarray(w) for w in load_scenario(name).walls]
+    n = len(walls)
+    dist = np.array([[_poly_dist(walls[i], walls[j]) if i != j else 0.0 for j in range(n)]
+                     for i in range(n)])
+    group = list(range(n))
+
+    def root(i):
+        while group[i] != i:
+            i = group[i]
+        return i
+
+    for i in range(n):
+        for j in range(n):
+            if dist[i, j] < 1e-9:
+                group[root(i)] = root(j)
+    gaps = [dist[i, j] for i in range(n) for j in range(n) if root(i) != root(j)]
+    assert min(gaps) >= 1.2 - 1e-9
+
+
+def test_lab_is_the_papers_room():
+    sc = load_scenario("lab")
+    xs = np.concatenate([w[:, 0] for w in sc.walls])
+    ys = np.concatenate([w[:, 1] for w in sc.walls])
+    assert xs.max() - xs.min() < 8.0 and ys.max() - ys.min() < 8.0
+    assert len(sc.solids) >= 3  # boxes as obstacles
+
+
+# --------------------------------------------------------------------------- collisions
+
+def test_driving_into_a_wall_stops_the_car_counts_one_collision_and_never_penetrates():
+    wall_x = 2.0
+    w = World(_scenario([[[wall_x, -3.0], [wall_x, 3.0]]]))
+    front = RobotConfig().length_m - RobotConfig().rear_overhang_m
+    moved = [w.step(0.0, 1.0, 0.05) for _ in range(100)]
+    assert w.collisions == 1
+    assert not all(moved) and moved[0]
+    x = w.pose[0]
+    assert x + front < wall_x  # never touches
+    assert x + front > wall_x - 0.05 - 1e-9  # stopped within one step of the wall
+    assert not w.collides(w.pose)
+    # backing away clears the contact; driving in again is a second collision
+    for _ in range(10):
+        assert w.step(0.0, -1.0, 0.05)
+    for _ in range(20):
+        w.step(0.0, 1.0, 0.05)
+    assert w.collisions == 2
+
+
+def test_a_big_time_step_cannot_tunnel_through_a_thin_wall():
+    w = World(_scenario([[[1.0, -3.0], [1.0, 3.0]]]))
+    assert not w.step(0.0, 1.0, 3.0)  # 3 m in one call, across the wall at x = 1
+    assert w.collisions == 1
+    assert w.pose[0] + 0.44 < 1.0
+
+
+def test_turning_into_a_wall_is_caught_by_the_body_box():
+    # A wall beside the car: steering toward it at full lock swings the front corner into it.
+    w = World(_scenario([[[-3.0, 0.5], [3.0, 0.5]]]))
+    for _ in range(60):
+        w.step(0.34, 1.0, 0.05)
+    assert w.collisions == 1
+    corners = car_outline(RobotConfig())
+    c, s = math.cos(w.pose[2]), math.sin(w.pose[2])
+    world_corners = corners @ np.array([[c, s], [-s, c]]) + w.pose[:2]
+    assert world_corners[:, 1].max() < 0.5
+
+
+def test_ground_robot_stops_at_a_wall_but_can_still_turn():
+    robot = RobotConfig(kind="ground", radius_m=0.2)
+    w = World(_scenario([[[1.0, -3.0], [1.0, 3.0]]], robot=robot))
+    for _ in range(40):
+        w.step(0.0, 1.0, 0.05)
+    assert w.collisions == 1 and 0.75 <= w.pose[0] < 0.8
+    yaw = w.pose[2]
+    w.step(1.0, 1.0, 0.05)  # blocked, but turns in place
+    assert w.pose[2] == pytest.approx(yaw + 0.05)
+    w.set_pose(np.array([w.pose[0], w.pose[1], math.pi]))
+    assert w.step(0.0, 1.0, 0.05)  # facing away it drives again
+
+
+def test_collides_touching_inside_a_solid_and_out_of_bounds():
+    box = box_polyline((2.0, 0.0), (3.0, 3.0))
+    w = World(_scenario([box], solids=[0]))
+    assert not w.collides(np.array([-1.0, 0.0, 0.0]))
+    assert w.collides(np.array([0.2, 0.0, 0.0]))  # the front overlaps the box's edge
+    assert w.collides(np.array([2.0, 0.0, 0.3]))  # wholly inside the solid box
+    assert w.collides(np.array([-4.9, 0.0, 0.0]))  # the rear leaves the bounds
+    # a closed polyline that is not solid (a room) is only its outline
+    room = World(_scenario([box], solids=[]))
+    assert not room.collides(np.array([2.0, 0.0, 0.3]))
+
+
+def test_sensor_pose_composes_the_mount():
+    sc = _scenario([[[4.0, -1.0], [4.0, 1.0]]], start=(1.0, 2.0, math.pi / 2))
+    w = World(sc)
+    assert np.allclose(w.sensor_pose(), [1.0, 2.0 + sc.sensor.mount_x_m, math.pi / 2])
+
+
+def test_set_pose_and_pose_is_a_copy():
+    w = World(_scenario([[[4.0, -1.0], [4.0, 1.0]]]))
+    w.set_pose(np.array([0.5, -0.5, 3 * math.pi]))
+    p = w.pose
+    p[0] = 99.0
+    assert np.allclose(w.pose, [0.5, -0.5, -math.pi])
+    assert tuple(w.body.position) == pytest.approx((0.5, -0.5))
+    with pytest.raises(ValueError, match="pose"):
+        w.set_pose(np.array([0.0, np.nan, 0.0]))
+
+
+# --------------------------------------------------------------------------- ground truth
+
+def _naive_raster(segs, bounds, res):
+    """Reference: a cell is blocked if an end of the segment lies in its closed square or the
+    segment comes within 1e-10 m of one of the square's sides."""
+    ny, nx = grid_shape(bounds, res)
+    out = np.zeros((ny, nx), dtype=bool)
+    x0, y0 = bounds[0], bounds[1]
+    for (a, b) in segs:
+        for iy in range(ny):
+            for ix in range(nx):
+                lo = np.array([x0 + ix * res, y0 + iy * res])
+                hi = lo + res
+                sq = np.array([lo, [hi[0], lo[1]], hi, [lo[0], hi[1]], lo])
+                inside = np.all((a >= lo) & (a <= hi)) or np.all((b >= lo) & (b <= hi))
+                if inside or any(_seg_dist(np.array([a, b]), sq[k:k + 2]) <= 1e-10
+                                 for k in range(4)):
+                    out[iy, ix] = True
+    return out
+
+
+def test_rasterize_matches_a_brute_force_reference():
+    rng = np.random.default_rng(5)
+    bounds = (0.0, 0.0, 2.0, 1.5)
+    segs = rng.uniform([-0.2, -0.2], [2.2, 1.7], size=(12, 2, 2))
+    segs = np.concatenate([segs, [[[0.3, 0.2], [1.7, 0.2]], [[0.5, 0.1], [0.5, 1.3]]]])
+    got = rasterize_segments(segs, bounds, 0.1)
+    assert np.array_equal(got, _naive_raster(segs, bounds, 0.1))
+
+
+def test_truth_free_mask_of_a_box_room_counts_its_cells():
+    # Room [0, 4] x [0, 3] on a 0.1 m grid over [-1, 5] x [-1, 4]; walls on cell boundaries
+    # block the cells on both sides, so the free cells are the 38 x 28 inner ones, minus the
+    # 6 x 6 cells of a 0.5 m box over [1.85, 2.35] x [1.35, 1.85] (its sides lie inside cells).
+    room = np.array([[0, 0], [4, 0], [4, 3], [0, 3], [0, 0]], dtype=float)
+    box = box_polyline((2.1, 1.6), (0.5, 0.5))
+    w = World(_scenario([room, box], start=(0.5, 0.5, 0.0), solids=[1], bounds=(-1, -1, 5, 4)))
+    m = w.truth_free_mask((-1.0, -1.0, 5.0, 4.0), 0.1)
+    assert m.shape == (50, 60)
+    assert m.sum() == 38 * 28 - 6 * 6
+    assert not m[:10].any() and not m[:, :10].any()  # outside the room
+    assert m[12, 12] and not m[25, 30]  # inside the room; inside the box
+
+
+def test_truth_free_mask_does_not_leak_through_a_diagonal_wall():
+    # A closed diamond: the cells inside are reachable from its centre only.
+    d = np.array([[0, -1.5], [1.5, 0], [0, 1.5], [-1.5, 0], [0, -1.5]], dtype=float)
+    w = World(_scenario([d], start=(0.0, 0.0, 0.0), robot=RobotConfig(kind="ground", radius_m=0.1)))
+    m = w.truth_free_mask((-2.0, -2.0, 2.0, 2.0), 0.05)
+    ny, nx = m.shape
+    yc = -2.0 + (np.arange(ny) + 0.5) * 0.05
+    xc = -2.0 + (np.arange(nx) + 0.5) * 0.05
+    X, Y = np.meshgrid(xc, yc)
+    inside = np.abs(X) + np.abs(Y) < 1.5
+    assert not (m & ~inside).any()  # nothing outside the diamond
+    assert m.sum() > 0.9 * (inside.sum() - 4 * 1.5 / 0.05 * 2)  # most inner cells, bar the rim
+
+
+def test_truth_free_mask_joins_rooms_through_a_door_only():
+    walls = [[[0, 0], [6, 0], [6, 3], [0, 3], [0, 0]], [[3, 0], [3, 1.0]], [[3, 2.0], [3, 3]]]
+    sc = _scenario(walls, start=(1.0, 1.5, 0.0), bounds=(0, 0, 6, 3))
+    m = World(sc).truth_free_mask((0.0, 0.0, 6.0, 3.0), 0.1)
+    assert m[15, 10] and m[15, 50]  # both rooms
+    closed = _scenario([*walls, [[3, 1.0], [3, 2.0]]], start=(1.0, 1.5, 0.0), bounds=(0, 0, 6, 3))
+    m2 = World(closed).truth_free_mask((0.0, 0.0, 6.0, 3.0), 0.1)
+    assert m2[15, 10] and not m2[:, 31:].any()
+
+
+# --------------------------------------------------------------------------- ROS maps
+
+def _check_walls_on_pixel_edges(ros):
+    """Every wall segment lies on pixel edges with a free pixel on exactly one side along its
+    whole length, and the walls' total length is that of all free/non-free pixel edges."""
+    segs = np.array(ros_map_walls(ros))
+    res = ros.resolution_m
+    x0, y0 = ros.origin_xy_m
+    fp = np.pad(ros.free, 1, constant_values=False)
+
+    def free_at(x, y):
+        return fp[int(math.floor((y - y0) / res)) + 1, int(math.floor((x - x0) / res)) + 1]
+
+    total = 0.0
+    for a, b in segs:
+        length = float(np.hypot(*(b - a)))
+        total += length
+        d = (b - a) / length
+        normal = np.array([-d[1], d[0]])
+        for k in range(round(length / res)):
+            mid = a + (k + 0.5) * res * d
+            assert free_at(*(mid + 0.5 * res * normal)) != free_at(*(mid - 0.5 * res * normal))
+    assert total == pytest.approx(free_pixel_edge_count(ros.free) * res)
+    return segs
+
+
+def test_ros_map_walls_match_the_occupied_pixels():
+    ros = load_ros_map(MAPS / "office.yaml")
+    assert ros.free.shape == (120, 160) and ros.resolution_m == 0.05
+    assert ros.bounds_m == (-1.0, -0.5, 7.0, 5.5)
+    segs = _check_walls_on_pixel_edges(ros)
+    assert len(segs) < 200  # merged runs, not one segment per pixel edge
+    # the pixel at the pillar's centre (world (1.0, 2.5)) is occupied, the start's is free
+    assert ros.occupied[60, 40] and ros.free[20, 20]
+
+
+def test_ros_map_scenario_loads_its_walls_and_start(tmp_path):
+    sc = load_scenario("office")
+    ros = load_ros_map(MAPS / "office.yaml")
+    assert len(sc.walls) == len(ros_map_walls(ros))
+    assert sc.bounds_m == ros.bounds_m
+    # a yaml passed directly: default car, start at the free pixel of most clearance
+    direct = load_scenario(MAPS / "office.yaml")
+    assert direct.robot.kind == "car" and direct.name == "office"
+    w = World(direct)
+    assert not w.collides(np.array(direct.start_pose))
+    segs = w.wall_segments()
+    clearance = min(_seg_dist(np.array([direct.start_pose[:2]] * 2), s) for s in segs)
+    assert clearance > 1.0
+    # the truth mask of the ROS world is (about) the map's free pixels reachable from the start
+    m = w.truth_free_mask(ros.bounds_m, ros.resolution_m)
+    assert m.shape == ros.free.shape
+    assert not (m & ~ros.free).any()
+
+
+def test_ros_map_png_and_ascii_pgm_give_the_same_walls(tmp_path):
+    ros = load_ros_map(MAPS / "office.yaml")
+    grey = np.where(ros.free, 254, np.where(ros.occupied, 0, 205)).astype(np.uint8)[::-1]
+    yaml = (MAPS / "office.yaml").read_text()
+    mpimg.imsave(tmp_path / "office.png", np.stack([grey] * 3, axis=2))
+    (tmp_path / "png.yaml").write_text(yaml.replace("office.pgm", "office.png"))
+    h, w = grey.shape
+    body = "\n".join(" ".join(str(v) for v in row) for row in grey)
+    (tmp_path / "office_ascii.pgm").write_text(f"P2\n# ascii\n{w} {h}\n255\n{body}\n")
+    (tmp_path / "ascii.yaml").write_text(yaml.replace("office.pgm", "office_ascii.pgm"))
+    base = np.array(ros_map_walls(ros))
+    for name in ("png.yaml", "ascii.yaml"):
+        other = load_ros_map(tmp_path / name)
+        assert np.array_equal(other.free, ros.free)
+        assert np.allclose(np.array(ros_map_walls(other)), base)
+
+
+def _integrate(start, pieces, wheelbase, ds=0.02):
+    """Poses and gears of a path driven by (steer [rad], signed length [m]) pieces."""
+    p = np.array(start, dtype=np.float64)
+    poses, gears = [p], []
+    for steer, length in pieces:
+        n = max(1, round(abs(length) / ds))
+        for _ in range(n):
+            p = bicycle_step(p, steer, math.copysign(1.0, length), wheelbase, abs(length) / n)
+            poses.append(p)
+            gears.append(1 if length > 0 else -1)
+    gears.append(gears[-1])
+    return np.array(poses), np.array(gears, dtype=np.int8)
+
+
+def test_the_car_drives_from_the_lab_start_through_the_doorway_and_back_without_a_collision():
+    sc = load_scenario("lab")
+    r = sc.robot
+    steer = math.atan(r.wheelbase_m / 1.15)  # 1.15 m turns: left, then right through the door
+    quarter = 1.15 * math.pi / 2
+    poses, gears = _integrate(sc.start_pose, [(0.0, 1.9), (steer, quarter), (-steer, quarter),
+                                              (0.0, 1.6), (0.0, -1.0)], r.wheelbase_m)
+    w = World(sc)
+    assert not any(w.collides(p) for p in poses)  # the path itself is collision-free
+    f = PathFollower(r)
+    f.set_path(poses, gears)
+    for _ in range(2000):
+        u, v = f.control(w.pose)
+        if f.done:
+            break
+        w.step(u, v, r.control_dt_s)
+    assert f.done and w.collisions == 0
+    assert math.hypot(*(w.pose[:2] - poses[-1, :2])) < 0.1
+    assert w.pose[0] > 4.6 + 0.5  # in the right-hand room
