@@ -239,7 +239,7 @@ def grid_ray_beams(rng: np.random.Generator, trials: int, length_m: float):
 
 
 def _time(method: str, p, edges, n, params: dict, repeats: int) -> tuple[float, float, np.ndarray]:
-    """(median, best) us per beam over `repeats` whole-batch calls of mi.evaluate, and the values."""
+    """(median, best) us per beam over `repeats` whole-batch mi.evaluate calls, and the values."""
     mi.evaluate(method, p[:2], edges[:2], n[:2], **params)  # JIT compile / cache load
     times = []
     values = np.empty(0)
@@ -424,50 +424,55 @@ def _ratios(rows: list[dict]) -> list[dict]:
 
 def _print_table(rows: list[dict], ratios: list[dict], extras: dict[int, dict], args) -> str:
     lines = [
-        "Single-beam MI (Zhang et al. ICRA 2019, Fig. 2 / §VI.A): sigma = 0.05 m, delta_occ = 1/delta_emp = 1.5,",
-        "p ~ U(0, 1), 0.1 m cells. Times through mi.evaluate on whole batches, 1 thread, after JIT warm-up;",
-        f"best and median of {args.repeats} calls (julian: of {min(args.repeats, 3)}), divided by the batch size.",
-        f"CPU: {_cpu_name()} (shared 2-core machine: timings are noisy, ratios measured side by side).",
-        "Shannon-MI rows are compared with the exact Theorem 1 double sum (erf, exact f; the dz -> 0 limit of",
-        "julian). 'own:' rows are different quantities, compared with their own exact reference.",
-        "'uneven' rows: rays at random angles through a 0.1 m grid (uneven cells, the general code path).",
+        "Single-beam MI (Zhang et al. ICRA 2019, Fig. 2 / §VI.A): sigma = 0.05 m,",
+        "delta_occ = 1/delta_emp = 1.5, p ~ U(0, 1), 0.1 m cells. Times via mi.evaluate on whole",
+        f"batches, 1 thread, after JIT warm-up: best and median of {args.repeats} calls "
+        f"(julian: of {min(args.repeats, 3)}), divided by the batch size.",
+        f"CPU: {_cpu_name()} (shared 2-core machine: timings are noisy; ratios are side by side).",
+        "Shannon-MI rows are compared with the exact Theorem 1 double sum (erf, exact f: the",
+        "dz -> 0 limit of julian); 'own:' rows are other quantities, compared with their own exact",
+        "reference. 'uneven' rows: rays at random angles through a 0.1 m grid (the general code",
+        "path; mean cells per beam in parentheses).",
         "",
     ]
-    head = f"{'cells':>5} {'method':<13} {'variant':<14} {'beams':>6} {'reference':<24} {'mean rel err':>12} {'max rel err':>11} {'us/beam best':>12} {'median':>8}"
-    lines.append(head)
-    lines.append("-" * len(head))
+    head = (
+        f"{'cells':>5} {'method':<13} {'variant':<15} {'beams':>6} {'reference':<24} "
+        f"{'mean rel err':>12} {'max rel err':>11} {'us/beam best':>12} {'median':>9}"
+    )
+    lines += [head, "-" * len(head)]
     for r in rows:
         variant = r["variant"] + (f" ({r['mean_cells']:.0f})" if "uneven" in r["variant"] else "")
         lines.append(
-            f"{r['cells']:>5} {r['method']:<13} {variant:<14} {r['beams']:>6} {r['reference']:<24} "
-            f"{r['mean_rel_err']:>12.2e} {r['max_rel_err']:>11.2e} {r['us_per_beam_best']:>12.3f} {r['us_per_beam_median']:>8.3f}"
+            f"{r['cells']:>5} {r['method']:<13} {variant:<15} {r['beams']:>6} {r['reference']:<24} "
+            f"{r['mean_rel_err']:>12.2e} {r['max_rel_err']:>11.2e} "
+            f"{r['us_per_beam_best']:>12.3f} {r['us_per_beam_median']:>9.3f}"
         )
     lines.append("")
-    lines.append("(uneven: mean cells per beam in parentheses)")
-    lines.append("")
-    head = f"{'cells':>5} {'speed-up':<42} {'ours (best)':>11} {'(median)':>9} {'uneven':>7} {'paper':>6}  met"
-    lines.append(head)
-    lines.append("-" * len(head))
+    head = (
+        f"{'cells':>5} {'speed-up':<42} {'ours (best)':>11} {'(median)':>9} {'uneven':>7} "
+        f"{'paper':>6}  met"
+    )
+    lines += [head, "-" * len(head)]
     for q in ratios:
         unev = f"{q['ours_uneven']:.2f}" if "ours_uneven" in q else "-"
         lines.append(
-            f"{q['cells']:>5} {q['ratio']:<42} {q['ours_best']:>11.2f} {q['ours_median']:>9.2f} {unev:>7} {q['paper']:>6}  "
-            f"{'yes' if q['met'] else 'NO'}"
+            f"{q['cells']:>5} {q['ratio']:<42} {q['ours_best']:>11.2f} {q['ours_median']:>9.2f} "
+            f"{unev:>7} {q['paper']:>6}  {'yes' if q['met'] else 'NO'}"
         )
     lines.append("")
     for cells, extra in extras.items():
         bits = ", ".join(f"{k}: {v:.1f} us" for k, v in extra.items() if k != "ref_seconds")
-        lines.append(f"{cells} cells, app-sized calls ({bits})")
+        lines.append(f"{cells} cells, app-sized mi.evaluate calls ({bits})")
     if 50 in extras:
         got = {
             r["method"]: r["us_per_beam_best"]
             for r in rows
-            if r["cells"] == 50 and not r["variant"].endswith("uneven")
+            if r["cells"] == 50 and "uneven" not in r["variant"]
         }
         paper = ", ".join(
             f"{m} {v} us (ours {got[m]:.2f})" for m, v in PAPER_US_5M.items() if m in got
         )
-        lines.append(f"§VI.B, 5 m beams on a Xeon E5-2695: {paper}")
+        lines.append(f"§VI.B, 5 m beams, Xeon E5-2695: {paper}")
     return "\n".join(lines)
 
 
@@ -512,7 +517,8 @@ def _plot(rows: list[dict], path: Path) -> None:
     ax.set_xlabel("time per beam [us] (best of repeated whole-batch calls, 1 thread)")
     ax.set_ylabel("mean relative error")
     ax.set_title(
-        "Single-beam MI: error vs time (cf. Fig. 2); blue 100 cells, orange 50; hollow: uneven cells\n"
+        "Single-beam MI: error vs time (cf. Fig. 2); blue 100 cells, orange 50; "
+        "hollow: uneven cells\n"
         "* against its own exact reference; errors of 0 drawn at 1e-17",
         fontsize=9,
     )
@@ -560,6 +566,7 @@ def run(args: argparse.Namespace) -> int:
     (out / "beam.txt").write_text(text + "\n")
     _plot(rows, out / "beam.png")
     print(
-        f"\nwrote {out / 'beam.csv'}, {out / 'beam_ratios.csv'}, {out / 'beam.txt'}, {out / 'beam.png'}"
+        f"\nwrote {out / 'beam.csv'}, {out / 'beam_ratios.csv'}, {out / 'beam.txt'}, "
+        f"{out / 'beam.png'}"
     )
     return 0

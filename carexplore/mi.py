@@ -306,14 +306,15 @@ def _fsmi_window_beam(p, edges, n, inv_sigma, delta, phitab, phi_inv_h, ftab, P,
 
 
 @njit(cache=True, fastmath=_FM)
-def _approx_fsmi_uniform_beam(p, n, ws, delta, phitab, phi_inv_h, ftab, P, cpad, acc, g):
+def _approx_fsmi_uniform_beam(p, n, ws, delta, phitab, phi_inv_h, ftab, P, cpad, g):
     """Eq. 6 for a beam of constant cell width w (ws = w / sigma).
 
     Then G_{k,j} = g_{|k-j|} with g_d = Phi((d + 1/2) ws) - Phi((d - 1/2) ws), computed once per
-    beam, and the window sum is g_0 C_j + sum_{d=1}^{delta} g_d (C_{j+d} + C_{j-d}): with P(e_j) and
-    the product by it, the (delta + 3) n multiplications of Theorem 3. C is stored zero-padded by
-    delta cells on both sides (cpad[delta + k - 1] = C_k), which is exactly the clamp of the window
-    to cells 1..n, and the passes over j have no branches, so they vectorise.
+    beam, and Eq. 6 is
+    g_0 sum_j P(e_j) C_j + sum_{d=1}^{delta} g_d sum_j P(e_j) (C_{j+d} + C_{j-d}):
+    (delta + 1) n multiplications, plus the 2 n of P(e_j), as Theorem 3 counts. C is stored
+    zero-padded by delta cells on both sides (cpad[delta + k - 1] = C_k), which is exactly the
+    clamp of the window to cells 1..n, so each diagonal is one branch-free dot product.
     """
     for i in range(delta):
         cpad[i] = 0.0
@@ -321,45 +322,53 @@ def _approx_fsmi_uniform_beam(p, n, ws, delta, phitab, phi_inv_h, ftab, P, cpad,
     p0, qn = _pc_terms(p, n, ftab, P, cpad, delta)
     for d in range(delta + 1):
         g[d] = _phi(phitab, phi_inv_h, (d + 0.5) * ws) - _phi(phitab, phi_inv_h, (d - 0.5) * ws)
+    pm = P[1 : n + 1]
     mid = cpad[delta : delta + n]
-    g0 = g[0]
+    s0 = 0.0
     for j in range(n):
-        acc[j] = g0 * mid[j]
+        s0 += pm[j] * mid[j]
+    total = g[0] * s0
     for d in range(1, delta + 1):
-        gd = g[d]
         hi = cpad[delta + d : delta + d + n]
         lo = cpad[delta - d : delta - d + n]
+        sd = 0.0
         for j in range(n):
-            acc[j] += gd * (hi[j] + lo[j])
-    pj = P[1 : n + 1]
-    total = 0.0
-    for j in range(n):
-        total += pj[j] * acc[j]
+            sd += pm[j] * (hi[j] + lo[j])
+        total += g[d] * sd
     return max(total + p0 * qn, 0.0)
 
 
 @njit(cache=True, fastmath=_FM)
-def _uniform_fsmi_beam(p, n, H, ftab, P, D):
+def _uniform_fsmi_beam(p, n, H, ftab, P, dpad):
     """Theorem 4 / Algorithm 4: sum_j P(e_j) (D_{min(n, j+H)} - D_{max(0, j-H-1)}) / (2H + 1).
 
-    D[k] = D_k = sum_{i<=k} C_i (D_0 = 0), accumulated in the same pass as P and C. The j = 0
-    term is the max-range convention P(e_0) q_n, not Theorem 4's D_H / (2H + 1).
+    D_k = sum_{i<=k} C_i is accumulated in the same pass as P and C, into dpad padded so that the
+    clamps are free: dpad[h + 1 + k] = D_k for k = 0..n, zeros before (D_k = 0 for k <= 0), D_n
+    after, with h = min(H, n) (a wider window reads nothing more). The j = 0 term is the
+    max-range convention P(e_0) q_n, not Theorem 4's D_H / (2H + 1).
     """
+    h = min(H, n)
+    for i in range(h + 2):
+        dpad[i] = 0.0
     e = 1.0
     q = 0.0
     dsum = 0.0
-    D[0] = 0.0
     for k in range(n):
         o = p[k]
         focc, femp = _f_pair(ftab, o)
         dsum += q + focc
-        D[k + 1] = dsum
+        dpad[h + 2 + k] = dsum
         q += femp
         P[k + 1] = e * o
         e = e * (1.0 - o)
+    for i in range(h):
+        dpad[h + 2 + n + i] = dsum
+    pm = P[1 : n + 1]
+    hi = dpad[2 * h + 2 : 2 * h + 2 + n]  # D_{j+H}, j = 1..n
+    lo = dpad[1 : 1 + n]  # D_{j-H-1}
     acc = 0.0
-    for j in range(1, n + 1):
-        acc += P[j] * (D[min(n, j + H)] - D[max(0, j - H - 1)])
+    for j in range(n):
+        acc += pm[j] * (hi[j] - lo[j])
     return max(e * q + acc / (2 * H + 1), 0.0)
 
 
@@ -410,18 +419,20 @@ def _julian_beam(p, edges, n, sigma, dz, delta_occ, delta_emp, P):
 # CSQMI (Eq. 3, corrected)
 # ---------------------------------------------------------------------------------------------
 #
-# Charrow et al.: I_CS = log A + log B - 2 log C with A = int int p(m, z)^2, B = int int p(m)^2 p(z)^2,
+# Charrow et al.: I_CS = log A + log B - 2 log C with A = int int p(m, z)^2,
+# B = int int p(m)^2 p(z)^2,
 # C = int int p(m, z) p(m) p(z); P(m) is a product of Bernoullis and p(z | m) = N(z; mu_k, sigma^2)
 # around the first occupied cell k (mu_0 = l_{n+1} when none is). Summing over the 2^n maps by
 # their first occupied cell gives, with E_jl = N(mu_j - mu_l; 0, 2 sigma^2) and
 # s_i = o_i^2 + (1 - o_i)^2, Pi = prod_i s_i,
-#     A = E_00 sum_{k=0}^n w_k,   B = Pi sum_{j,l} P(e_j) P(e_l) E_jl,   C = sum_{j,l} P(e_j) w_l E_jl,
+#     A = E_00 sum_{k=0}^n w_k,  B = Pi sum_{j,l} P(e_j) P(e_l) E_jl,
+#     C = sum_{j,l} P(e_j) w_l E_jl,
 #     w_k = P(e_k)^2 prod_{i>k} s_i (k >= 1),  w_0 = P(e_0)^2
 # (the paper's transcription has prod_{j<l}: a typo; tests/naive.py enumerates maps to check).
 # Now w_k = Pi v_k where v is the first-hit distribution of the cells with o'_i = o_i^2 / s_i
 # (v_k = o'_k prod_{i<k} (1 - o'_i), v_0 = prod_i (1 - o'_i)), so sum_k v_k = 1, Pi cancels, and
 #     I_CS = log sum_{j,l} P(e_j) P(e_l) K_jl - 2 log sum_{j,l} P(e_j) v_l K_jl,
-# with the unnormalised kernel K_jl = exp(-(mu_j - mu_l)^2 / (4 sigma^2)) (the constants cancel too).
+# with the unnormalised kernel K_jl = exp(-(mu_j - mu_l)^2 / (4 sigma^2)) (constants cancel too).
 # This is the same number as Eq. 3 without its 2^-n underflow. Approx-CSQMI keeps the pairs with
 # index distance |j - l| <= delta in both double sums, e_0 taking index n + 1 (its return sits
 # at the beam's far end).
@@ -546,14 +557,13 @@ def _fsmi_batch(p, edges, n, sigma, delta, allow_uniform, phitab, ftab, out):
     C = np.empty(width + 2)
     s = np.empty(width + 1)
     cpad = np.empty(width + 2 * dmax + 1)
-    acc = np.empty(width + 1)
     g = np.empty(dmax + 1)
     for r in range(rows):
         nr = n[r]
         w = _uniform_width(edges[r], nr) if allow_uniform else -1.0
         if w > 0.0:
             out[r] = _approx_fsmi_uniform_beam(
-                p[r], nr, w * inv_sigma, min(delta, nr), phitab, phi_inv_h, ftab, P, cpad, acc, g
+                p[r], nr, w * inv_sigma, min(delta, nr), phitab, phi_inv_h, ftab, P, cpad, g
             )
         else:
             out[r] = _fsmi_window_beam(
@@ -565,9 +575,9 @@ def _fsmi_batch(p, edges, n, sigma, delta, allow_uniform, phitab, ftab, out):
 def _uniform_fsmi_batch(p, n, H, ftab, out):
     rows, width = p.shape
     P = np.empty(width + 1)
-    D = np.empty(width + 1)
+    dpad = np.empty(width + 2 * min(H, width) + 2)
     for r in range(rows):
-        out[r] = _uniform_fsmi_beam(p[r], n[r], H, ftab, P, D)
+        out[r] = _uniform_fsmi_beam(p[r], n[r], H, ftab, P, dpad)
 
 
 @njit(cache=True)
@@ -651,14 +661,15 @@ def _count(name: str, value: object, what: str) -> int:
 
 
 def _resolve(method: str, params: dict[str, object]) -> dict[str, object]:
-    """Check the scalar parameters of `method`, fill defaults; one-line ValueError naming the culprit."""
+    """Check the scalar parameters of `method` and fill defaults; ValueError names the culprit."""
     if method not in _PARAMS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
     allowed = _PARAMS[method]
     for key in params:
         if key not in allowed:
             raise ValueError(
-                f"parameter {key!r} does not apply to method {method!r} (it takes {', '.join(allowed)})"
+                f"parameter {key!r} does not apply to method {method!r} "
+                f"(it takes {', '.join(allowed)})"
             )
     for key in _REQUIRED[method]:
         if key not in params:
@@ -685,13 +696,17 @@ def _resolve(method: str, params: dict[str, object]) -> dict[str, object]:
 
 @njit(cache=True)
 def _count_bad(p, edges, n):
-    """Number of bad entries in the used part of each row (p[:n], edges[:n+1]) of a padded batch.
+    """Number of bad entries in the used part of each row (p[:n], edges[:n+1]) of a padded batch,
+    or -1 if some n lies outside [0, N].
 
     Branch-free sums, so the loops vectorise; `_first_bad` then locates one for the message.
     """
+    width = p.shape[1]
     bad = 0
     for r in range(p.shape[0]):
         nr = n[r]
+        if nr < 0 or nr > width:
+            return -1
         pr = p[r]
         er = edges[r]
         for c in range(nr):
@@ -740,11 +755,12 @@ def _check_batch(
     n_arr = np.ascontiguousarray(n_in, dtype=np.int64)
     if rows == 0:
         return p_arr, e_arr, n_arr
-    lo, hi = int(n_arr.min()), int(n_arr.max())
-    if lo < 0 or hi > width:
-        raise ValueError(f"n must lie in [0, N] = [0, {width}], got values in [{lo}, {hi}]")
-    if _count_bad(p_arr, e_arr, n_arr) == 0:
+    bad = _count_bad(p_arr, e_arr, n_arr)
+    if bad == 0:
         return p_arr, e_arr, n_arr
+    if bad < 0:
+        lo, hi = int(n_arr.min()), int(n_arr.max())
+        raise ValueError(f"n must lie in [0, N] = [0, {width}], got values in [{lo}, {hi}]")
     code, r, c = _first_bad(p_arr, e_arr, n_arr)
     if code == 1:
         raise ValueError(f"p must lie in [0, 1]; p[{r}, {c}] = {p_arr[r, c]!r}")
@@ -767,22 +783,27 @@ def _evaluate_unchecked(
     (B, N), (B, N+1), (B,) that :func:`evaluate` would accept. Scalar parameters are still checked
     (that costs a microsecond). Passing anything else is undefined behaviour, not an error.
     """
-    q = _resolve(method, params)
+    return _run(method, _resolve(method, params), p, edges, n)
+
+
+def _run(
+    method: str, q: dict, p: FloatArray, edges: FloatArray, n: NDArray[np.int64]
+) -> FloatArray:
     out = np.empty(p.shape[0])
     if p.shape[0] == 0:
         return out
-    if method == "fsmi" or method == "approx-fsmi":
+    if method == "approx-fsmi":
         ftab = _f_table(q["delta_occ"], q["delta_emp"])
-        if method == "fsmi":
-            _fsmi_batch(p, edges, n, q["sigma"], p.shape[1] + 1, False, _PHI_TAB, ftab, out)
-        else:
-            _fsmi_batch(p, edges, n, q["sigma"], q["delta"], True, _PHI_TAB, ftab, out)
+        _fsmi_batch(p, edges, n, q["sigma"], q["delta"], True, _PHI_TAB, ftab, out)
     elif method == "uniform-fsmi":
         _uniform_fsmi_batch(p, n, q["H"], _f_table(q["delta_occ"], q["delta_emp"]), out)
-    elif method == "csqmi":
-        _csqmi_batch(p, edges, n, q["sigma"], p.shape[1] + 2, False, _GAUSS_TAB, out)
     elif method == "approx-csqmi":
         _csqmi_batch(p, edges, n, q["sigma"], q["delta"], True, _GAUSS_TAB, out)
+    elif method == "fsmi":
+        ftab = _f_table(q["delta_occ"], q["delta_emp"])
+        _fsmi_batch(p, edges, n, q["sigma"], p.shape[1] + 1, False, _PHI_TAB, ftab, out)
+    elif method == "csqmi":
+        _csqmi_batch(p, edges, n, q["sigma"], p.shape[1] + 2, False, _GAUSS_TAB, out)
     else:  # julian
         _julian_batch(p, edges, n, q["sigma"], q["dz"], q["delta_occ"], q["delta_emp"], out)
     return out
@@ -808,9 +829,9 @@ def evaluate(method: str, p: object, edges: object, n: object, **params: object)
     Returns:
         (B,) MI per beam [nats], identical to the single-beam functions.
     """
-    _resolve(method, params)  # a bad method or parameter is named before the arrays are read
+    q = _resolve(method, params)  # a bad method or parameter is named before the arrays are read
     p_arr, e_arr, n_arr = _check_batch(p, edges, n)
-    return _evaluate_unchecked(method, p_arr, e_arr, n_arr, **params)
+    return _run(method, q, p_arr, e_arr, n_arr)
 
 
 def _single(method: str, p: object, edges: object, **params: object) -> float:
@@ -818,7 +839,7 @@ def _single(method: str, p: object, edges: object, **params: object) -> float:
     e_arr = np.asarray(edges, dtype=np.float64)
     if p_arr.ndim != 1:
         raise ValueError(
-            f"p must be a 1-D array of the n cells' occupancy probabilities, got shape {p_arr.shape}"
+            f"p must be a 1-D array of the cells' occupancy probabilities, got shape {p_arr.shape}"
         )
     if e_arr.shape != (p_arr.shape[0] + 1,):
         raise ValueError(
@@ -854,7 +875,7 @@ def fsmi(
     delta_occ: float = 1.5,
     delta_emp: float | None = None,
 ) -> float:
-    """FSMI, Algorithm 1 / Theorem 1: sum_j sum_k P(e_j) C_k G_{k,j}, O(n^2), Gaussian noise sigma [m]."""
+    """FSMI, Algorithm 1 / Theorem 1: sum_j sum_k P(e_j) C_k G_{k,j}, O(n^2); noise sigma [m]."""
     return _single("fsmi", p, edges, sigma=sigma, delta_occ=delta_occ, delta_emp=delta_emp)
 
 
@@ -886,10 +907,10 @@ def uniform_fsmi(
 
 
 def csqmi(p: object, edges: object, sigma: float) -> float:
-    """CSQMI of Charrow et al., Eq. 3 (with w_l corrected, see the comment above the kernels), O(n^2)."""
+    """CSQMI of Charrow et al., Eq. 3 (w_l corrected, see the comment above the kernels), O(n^2)."""
     return _single("csqmi", p, edges, sigma=sigma)
 
 
 def approx_csqmi(p: object, edges: object, sigma: float, *, delta: int = 3) -> float:
-    """Approx-CSQMI: Eq. 3 keeping the pairs with |j - l| <= delta cells in both double sums, O(n delta)."""
+    """Approx-CSQMI: Eq. 3 keeping the pairs |j - l| <= delta in both double sums, O(n delta)."""
     return _single("approx-csqmi", p, edges, sigma=sigma, delta=delta)

@@ -25,7 +25,7 @@ import numpy as np
 
 
 def f_r(delta: float, r: float) -> float:
-    """f(delta, r) exactly as printed in §II-B, as a function of the odds ratio r (r > 0, finite)."""
+    """f(delta, r) exactly as printed in §II-B, a function of the odds ratio r (r > 0, finite)."""
     return math.log((r + 1.0) / (r + 1.0 / delta)) - math.log(delta) / (r * delta + 1.0)
 
 
@@ -104,7 +104,7 @@ def fsmi(p, edges, sigma, delta_occ=1.5, delta_emp=None, window=None) -> float:
 
 
 def julian_integral(p, edges, sigma, dz, delta_occ=1.5, delta_emp=None) -> float:
-    """sum_i I(M_i; Z) of Eq. 4, each I(M_i; Z) = int P(z) f(delta_i(z), r_i) dz by the midpoint rule
+    """sum_i I(M_i; Z) of Eq. 4, each I(M_i; Z) = int P(z) f(delta_i(z), r_i) dz by midpoint rule
     on ceil(length / dz) equal steps over [l_1, l_{n+1}] (outside it delta_i(z) = 1, f = 0), plus
     the e_0 point mass P(e_0) f(delta_emp, r_i). Converges to `fsmi` as dz -> 0."""
     d_occ, d_emp = _deltas(delta_occ, delta_emp)
@@ -191,7 +191,8 @@ def csqmi_eq3(p, edges, sigma, window=None, paper_typo=False) -> float:
     w_0 = P(e_0)^2 (the print has prod_{j<l}: `paper_typo=True` reproduces it). mu_0 = l_{n+1}.
 
     With `window`, Approx-CSQMI: both double sums keep only the pairs with |j - l| <= window,
-    where e_0 takes index n + 1 (its return is at the far end of the beam).
+    where e_0 takes index n + 1 (its return is at the far end of the beam). The code spells the
+    paper's index l as m.
     """
     n = len(p)
     pe = first_hit(p)
@@ -200,28 +201,28 @@ def csqmi_eq3(p, edges, sigma, window=None, paper_typo=False) -> float:
     s = [None] + [p[i] ** 2 + (1 - p[i]) ** 2 for i in range(n)]
     big_pi = math.prod(s[1:])
     w = [pe[0] ** 2]
-    for l in range(1, n + 1):
-        rng = range(1, l) if paper_typo else range(l + 1, n + 1)
-        w.append(pe[l] ** 2 * math.prod(s[j] for j in rng))
+    for m in range(1, n + 1):
+        rng = range(1, m) if paper_typo else range(m + 1, n + 1)
+        w.append(pe[m] ** 2 * math.prod(s[j] for j in rng))
     var2 = 2.0 * sigma * sigma
 
     def idx(j: int) -> int:
         return n + 1 if j == 0 else j
 
-    def kept(j: int, l: int) -> bool:
-        return window is None or abs(idx(j) - idx(l)) <= window
+    def kept(j: int, m: int) -> bool:
+        return window is None or abs(idx(j) - idx(m)) <= window
 
-    t1 = sum(w[l] for l in range(n + 1)) * gauss_pdf(0.0, var2)
+    t1 = sum(w[m] for m in range(n + 1)) * gauss_pdf(0.0, var2)
     t2 = big_pi * sum(
-        pe[j] * pe[l] * gauss_pdf(loc[l] - loc[j], var2)
+        pe[j] * pe[m] * gauss_pdf(loc[m] - loc[j], var2)
         for j in range(n + 1)
-        for l in range(n + 1)
-        if kept(j, l)
+        for m in range(n + 1)
+        if kept(j, m)
     )
     t3 = sum(
-        pe[j] * w[l] * gauss_pdf(loc[l] - loc[j], var2)
+        pe[j] * w[m] * gauss_pdf(loc[m] - loc[j], var2)
         for j in range(n + 1)
-        for l in range(n + 1)
-        if kept(j, l)
+        for m in range(n + 1)
+        if kept(j, m)
     )
     return math.log(t1) + math.log(t2) - 2.0 * math.log(t3)

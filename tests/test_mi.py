@@ -1,4 +1,4 @@
-"""carexplore.mi against the brute-force references of tests/naive.py, closed forms and invariants."""
+"""carexplore.mi against the brute-force references of tests/naive.py, closed forms, invariants."""
 
 from __future__ import annotations
 
@@ -129,7 +129,7 @@ def test_naive_per_cell_integral_converges_to_theorem_1():
         abs(naive.julian_integral(p, edges, SIGMA, dz) - exact)
         for dz in (0.02, 0.005, 0.00125, 0.0003)
     ]
-    assert all(b < a for a, b in zip(errs, errs[1:]))
+    assert all(b < a for a, b in zip(errs, errs[1:], strict=False))
     assert errs[-1] < 1e-3 * exact
 
 
@@ -173,7 +173,7 @@ def test_approx_fsmi_converges_to_fsmi(beam):
     sigma = 0.3  # wide noise, so that the truncation error is visible for several delta
     exact = mi.fsmi(p, edges, sigma)
     errs = [abs(mi.approx_fsmi(p, edges, sigma, delta=d) - exact) for d in range(0, p.size + 2)]
-    assert all(b <= a + 1e-13 for a, b in zip(errs, errs[1:]))
+    assert all(b <= a + 1e-13 for a, b in zip(errs, errs[1:], strict=False))
     assert errs[0] > 1e-3 * exact
     assert errs[p.size - 1] < 1e-12 * exact  # the window covers the whole beam: Theorem 1
 
@@ -239,7 +239,7 @@ def test_julian_converges_to_fsmi_as_dz_shrinks():
     p, edges = paper_beam(17, 12)
     exact = naive.fsmi(p, edges, SIGMA)
     errs = [rel(mi.julian_mi(p, edges, SIGMA, dz=RES / 2**k), exact) for k in range(1, 8)]
-    assert all(3.5 < a / b < 4.5 for a, b in zip(errs, errs[1:]))
+    assert all(3.5 < a / b < 4.5 for a, b in zip(errs, errs[1:], strict=False))
     assert errs[-1] < 3e-6
     # uneven cells: a boundary falls inside a z step, so first order (and not monotone)
     p, edges = grid_ray(17, 0.8)
