@@ -2,11 +2,12 @@
 the car, or the 360 deg / 5 m / 180-beam lidar of §VI.B on the ground robot.
 
 Ranges are exact ray-segment intersections against the world's true wall segments. pymunk's
-`Space.segment_query_first` is the reference (`pymunk_ranges`), but a Python loop over 920 beams
-costs ~3-4 ms a scan; the numba kernel `_cast_kernel` does the same intersections for all beams in
-~0.03-0.05 ms on the lab (measured on the 2-core dev machine: 3.7 ms vs 0.035 ms per 920-beam
-scan), and `tests/test_lidar.py` checks that both agree to 1e-6 m on random scans. The robot's own
-body is not a wall, so it never blocks its lidar (the pymunk reference filters it out).
+`Space.segment_query_first` is the reference (`pymunk_ranges`), but its Python loop over 920 beams
+costs 2.6-5.7 ms a scan (lab, warehouse, corridor, office). The numba kernel `_cast_kernel` does
+the same ray-segment intersections for all beams in 0.023 ms on the lab (~150x faster; the whole
+`Lidar.scan` with angles and end points is ~0.06 ms), measured on the shared 2-core dev machine;
+`tests/test_lidar.py` checks that both agree to 1e-6 m on random scans. The robot's own body is
+not a wall, so it never blocks its lidar (the pymunk reference filters it out).
 """
 
 from __future__ import annotations

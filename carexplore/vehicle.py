@@ -83,7 +83,13 @@ class _Tracker:
         if not np.all((g == 1) | (g == -1)):
             raise ValueError("gears: every entry must be +1 (forward) or -1 (reverse)")
         motion = g[:-1] if p.shape[0] > 1 else g
-        cusps = [0] + [k for k in range(1, len(motion)) if motion[k] != motion[k - 1]]
+        # Split at gear changes, and where the path doubles back (turns by more than 90 deg
+        # between consecutive steps): there the two legs overlap and the closest point would be
+        # ambiguous, so each leg's end must be reached before the next leg starts.
+        d = np.diff(p[:, :2], axis=0)
+        back = np.einsum("ij,ij->i", d[:-1], d[1:]) < 0.0
+        cusps = [0] + [k for k in range(1, len(motion))
+                       if motion[k] != motion[k - 1] or back[k - 1]]
         cusps.append(p.shape[0] - 1)
         self._segments = []
         for a, b in zip(cusps[:-1], cusps[1:], strict=True):
@@ -139,7 +145,8 @@ class _Tracker:
 
     def _advance(self, xy: NDArray[np.float64]) -> tuple[float, float] | None:
         """Move on to the next segment when the current one's end is reached (within the goal
-        tolerance, or passed: the robot is beyond the end in the direction of motion). Returns
+        tolerance, or passed: the closest point is within the look-ahead of the end and the
+        robot is beyond the end in the direction of motion). Returns
         (arc length, remaining length) on the segment now followed, None when the path is done."""
         while True:
             seg, _, s = self._segments[self._seg]
@@ -147,7 +154,8 @@ class _Tracker:
             end, before = seg[-1, :2], seg[-2, :2]
             to_end = end - xy
             dist = float(np.hypot(*to_end))
-            passed = float(np.dot(to_end, end - before)) <= 0.0
+            near_end = s[-1] - s_proj < self.cfg.lookahead_m  # (a long segment may wind back)
+            passed = near_end and float(np.dot(to_end, end - before)) <= 0.0
             if dist < self.cfg.goal_tolerance_m or passed:
                 if self._seg + 1 == len(self._segments):
                     self.done = True

@@ -213,3 +213,33 @@ def test_disk_follower_turns_around_to_a_goal_behind_it():
 def test_make_follower_picks_by_kind():
     assert isinstance(make_follower(CAR), PathFollower)
     assert isinstance(make_follower(RobotConfig(kind="ground")), DiskFollower)
+
+
+def _polyline_path(corners, step=0.1):
+    pts = [np.asarray(corners[0], dtype=np.float64)]
+    for a, b in zip(corners[:-1], corners[1:], strict=True):
+        a, b = np.asarray(a, float), np.asarray(b, float)
+        n = max(1, int(round(np.hypot(*(b - a)) / step)))
+        pts.extend(a + (b - a) * k / n for k in range(1, n + 1))
+    xy = np.array(pts)
+    return np.column_stack([xy, np.zeros(len(xy))])
+
+
+def test_a_loop_whose_end_lies_behind_the_start_is_followed_to_the_end():
+    # The end (0, 0.5) is "behind" the start along the last leg's direction: only the end's
+    # neighbourhood may count as passing it, or the follower would stop at once.
+    cfg = RobotConfig(kind="ground", lookahead_m=0.3)
+    poses = _polyline_path([(0, 0), (2, 0), (2, 2), (0, 2), (0, 0.5)])
+    traj, _ = _drive(DiskFollower(cfg), poses, np.ones(len(poses), np.int8), [0, 0, 0], cfg=cfg,
+                     ground=True)
+    assert math.hypot(*(traj[-1, :2] - [0.0, 0.5])) < 0.1
+    assert traj[:, 0].max() > 1.8 and traj[:, 1].max() > 1.8  # it went round
+
+
+def test_a_path_that_doubles_back_is_followed_out_and_back():
+    cfg = RobotConfig(kind="ground", lookahead_m=0.3)
+    poses = _polyline_path([(0, 0), (2, 0), (0.5, 0)])  # out and back on the same line
+    traj, _ = _drive(DiskFollower(cfg), poses, np.ones(len(poses), np.int8), [0, 0, 0], cfg=cfg,
+                     ground=True)
+    assert traj[:, 0].max() == pytest.approx(2.0, abs=0.1)
+    assert math.hypot(*(traj[-1, :2] - [0.5, 0.0])) < 0.1
