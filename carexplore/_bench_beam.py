@@ -436,14 +436,14 @@ def _print_table(rows: list[dict], ratios: list[dict], extras: dict[int, dict], 
         "",
     ]
     head = (
-        f"{'cells':>5} {'method':<13} {'variant':<15} {'beams':>6} {'reference':<24} "
+        f"{'cells':>5} {'method':<13} {'variant':<17} {'beams':>6} {'reference':<24} "
         f"{'mean rel err':>12} {'max rel err':>11} {'us/beam best':>12} {'median':>9}"
     )
     lines += [head, "-" * len(head)]
     for r in rows:
         variant = r["variant"] + (f" ({r['mean_cells']:.0f})" if "uneven" in r["variant"] else "")
         lines.append(
-            f"{r['cells']:>5} {r['method']:<13} {variant:<15} {r['beams']:>6} {r['reference']:<24} "
+            f"{r['cells']:>5} {r['method']:<13} {variant:<17} {r['beams']:>6} {r['reference']:<24} "
             f"{r['mean_rel_err']:>12.2e} {r['max_rel_err']:>11.2e} "
             f"{r['us_per_beam_best']:>12.3f} {r['us_per_beam_median']:>9.3f}"
         )
@@ -483,7 +483,6 @@ def _plot(rows: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     floor = 1e-17
-    fig, ax = plt.subplots(figsize=(8, 5.5))
     markers = {
         "julian": "s",
         "fsmi": "o",
@@ -492,37 +491,46 @@ def _plot(rows: list[dict], path: Path) -> None:
         "csqmi": "v",
         "approx-csqmi": "<",
     }
-    colors = {100: "tab:blue", 50: "tab:orange"}
-    for r in rows:
-        x = r["us_per_beam_best"]
-        y = max(r["mean_rel_err"], floor)
-        hollow = "uneven" in r["variant"]
-        c = colors.get(r["cells"], "tab:gray")
-        ax.scatter(
-            [x],
-            [y],
-            marker=markers[r["method"]],
-            s=60,
-            facecolors="none" if hollow else c,
-            edgecolors=c,
-        )
-        label = (
-            r["method"]
-            + (" uneven" if hollow else "")
-            + ("*" if r["reference"].startswith("own") else "")
-        )
-        ax.annotate(label, (x, y), textcoords="offset points", xytext=(5, 4), fontsize=7)
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("time per beam [us] (best of repeated whole-batch calls, 1 thread)")
-    ax.set_ylabel("mean relative error")
-    ax.set_title(
-        "Single-beam MI: error vs time (cf. Fig. 2); blue 100 cells, orange 50; "
-        "hollow: uneven cells\n"
-        "* against its own exact reference; errors of 0 drawn at 1e-17",
-        fontsize=9,
+    colors = {
+        "julian": "tab:red",
+        "fsmi": "tab:blue",
+        "approx-fsmi": "tab:green",
+        "uniform-fsmi": "tab:purple",
+        "csqmi": "tab:orange",
+        "approx-csqmi": "tab:brown",
+    }
+    cell_counts = sorted({r["cells"] for r in rows}, reverse=True)
+    fig, axes = plt.subplots(
+        1, len(cell_counts), figsize=(6.5 * len(cell_counts), 5.2), sharey=True, squeeze=False
     )
-    ax.grid(True, which="both", alpha=0.3)
+    for ax, cells in zip(axes[0], cell_counts, strict=True):
+        for r in (r for r in rows if r["cells"] == cells):
+            hollow = "uneven" in r["variant"]
+            c = colors[r["method"]]
+            label = f"{r['method']} {r['variant']}".strip()
+            if r["reference"].startswith("own"):
+                label += " (vs own exact)"
+            ax.scatter(
+                [r["us_per_beam_best"]],
+                [max(r["mean_rel_err"], floor)],
+                marker=markers[r["method"]],
+                s=70,
+                facecolors="none" if hollow else c,
+                edgecolors=c,
+                label=label,
+            )
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("time per beam [us] (best of whole-batch calls, 1 thread)")
+        ax.set_title(f"{cells} cells of 0.1 m ({cells * RES:g} m beam)", fontsize=10)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+    axes[0][0].set_ylabel("mean relative error")
+    fig.suptitle(
+        "Single-beam MI: relative error vs time (cf. Fig. 2). Hollow: uneven cells (grid rays); "
+        "errors of 0 drawn at 1e-17",
+        fontsize=10,
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)

@@ -38,7 +38,10 @@ exact double sum. ``f(delta_emp, o)`` is read off the ``f(delta_occ, .)`` table 
 ``f(delta_emp, r) = f(delta_occ, 1/r)`` (i.e. o -> 1 - o) when ``delta_emp * delta_occ = 1``; other
 pairs get their own directly evaluated column. Approx-FSMI / Approx-CSQMI switch to a path that
 computes the Gaussian terms once per beam when the beam's cells all have the same width (the
-Theorem 3 operation count relies on it); uneven beams take the general path.
+Theorem 3 operation count relies on it); uneven beams (rays through a grid) take the general
+path, one table look-up per (boundary, cell) or (cell, cell) pair in the band, ordered by
+diagonal so that consecutive look-ups are independent. FSMI and CSQMI always take the general
+path (Algorithm 1 and Eq. 3 as written). Kernels are single-threaded (no prange).
 
 Use :func:`evaluate` for batches (the form all app code uses) and the single-beam functions for
 one beam; they give identical results.
@@ -306,6 +309,82 @@ def _fsmi_window_beam(p, edges, n, inv_sigma, delta, phitab, phi_inv_h, ftab, P,
 
 
 @njit(cache=True, fastmath=_FM)
+def _fsmi_exact_beam(p, edges, n, inv_sigma, phitab, phi_inv_h, ftab, P, C, s, m):
+    """Theorem 1 for one beam: sum_j P(e_j) sum_k C_k G_{k,j} over all j, k in 1..n.
+
+    Summed by parts over the cell boundaries, sum_b (C_{b-1} - C_b) sum_j P(e_j) Phi((l_b - mu_j)
+    / sigma) with C_0 = C_{n+1} = 0: one Phi look-up per (boundary, cell) pair, n (n + 1) in all,
+    each shared by the two cells the boundary separates. The inner loop over j has independent
+    iterations, so the look-ups overlap.
+    """
+    C[0] = 0.0
+    p0, qn = _pc_terms(p, n, ftab, P, C, 1)
+    C[n + 1] = 0.0
+    for b in range(n + 1):
+        s[b] = edges[b] * inv_sigma  # boundaries in units of sigma: no division per query
+    for j in range(n):
+        m[j] = 0.5 * (s[j] + s[j + 1])  # mu_{j+1} / sigma
+    pm = P[1 : n + 1]
+    total = 0.0
+    for b in range(n + 1):  # boundary l_{b+1}
+        acc = 0.0
+        sb = s[b]
+        for j in range(n):
+            acc += pm[j] * _phi(phitab, phi_inv_h, sb - m[j])
+        total += (C[b] - C[b + 1]) * acc
+    return max(total + p0 * qn, 0.0)
+
+
+@njit(cache=True, fastmath=_FM)
+def _approx_fsmi_diag_beam(
+    p, edges, n, inv_sigma, delta, phitab, phi_inv_h, ftab, P, cpad, spad, m
+):
+    """Eq. 6 on a beam of uneven cells, looping over diagonals b - j rather than over j.
+
+    The same sum by parts as `_fsmi_window_beam`, S_j = sum_b Phi((l_b - mu_j) / sigma) c_{b,j} over
+    the boundaries b = j - delta .. j + delta + 1, with c = C_{b-1} - C_b inside the window and
+    -C_{j-delta}, +C_{j+delta} at its two ends. C is zero-padded (cpad[delta + k] = C_k for
+    k = 1 - delta .. n + delta), so the clamp of the window to cells 1..n costs nothing and each
+    diagonal is one branch-free pass over j: the table look-ups of consecutive j are independent
+    and overlap, where the per-j loop waits on its accumulator. spad (the boundaries in units of
+    sigma, padded with the end values where the coefficient is 0) and m (mu_j / sigma) likewise.
+    """
+    for i in range(delta + 1):
+        cpad[i] = 0.0
+        cpad[delta + n + 1 + i] = 0.0
+    p0, qn = _pc_terms(p, n, ftab, P, cpad, delta + 1)
+    s_first = edges[0] * inv_sigma
+    s_last = edges[n] * inv_sigma
+    for i in range(delta + 1):
+        spad[i] = s_first
+        spad[delta + n + 2 + i] = s_last
+    for b in range(n + 1):
+        spad[delta + 1 + b] = edges[b] * inv_sigma  # spad[delta + b] = l_b / sigma, b = 1..n+1
+    for j in range(n):
+        m[j] = 0.5 * (spad[delta + 1 + j] + spad[delta + 2 + j])  # mu_{j+1} / sigma
+    pm = P[1 : n + 1]
+    total = 0.0
+    # boundary b = j - delta (window start): coefficient -C_{j-delta}
+    cb = cpad[1 : 1 + n]
+    sb = spad[1 : 1 + n]
+    for j in range(n):
+        total -= pm[j] * cb[j] * _phi(phitab, phi_inv_h, sb[j] - m[j])
+    # inside the window: b = j + d, coefficient C_{b-1} - C_b
+    for d in range(-delta + 1, delta + 1):
+        c_lo = cpad[delta + d : delta + d + n]  # C_{j+d-1}
+        c_hi = cpad[delta + d + 1 : delta + d + 1 + n]  # C_{j+d}
+        sb = spad[delta + d + 1 : delta + d + 1 + n]
+        for j in range(n):
+            total += pm[j] * (c_lo[j] - c_hi[j]) * _phi(phitab, phi_inv_h, sb[j] - m[j])
+    # boundary b = j + delta + 1 (window end): coefficient +C_{j+delta}
+    cb = cpad[2 * delta + 1 : 2 * delta + 1 + n]
+    sb = spad[2 * delta + 2 : 2 * delta + 2 + n]
+    for j in range(n):
+        total += pm[j] * cb[j] * _phi(phitab, phi_inv_h, sb[j] - m[j])
+    return max(total + p0 * qn, 0.0)
+
+
+@njit(cache=True, fastmath=_FM)
 def _approx_fsmi_uniform_beam(p, n, ws, delta, phitab, phi_inv_h, ftab, P, cpad, g):
     """Eq. 6 for a beam of constant cell width w (ws = w / sigma).
 
@@ -383,13 +462,10 @@ def _julian_beam(p, edges, n, sigma, dz, delta_occ, delta_emp, P):
     P(e_0) f(delta_emp, r_i) to each cell.
     """
     p0 = _first_hit(p, n, P)
-    if n == 0:
-        return 0.0
     length = edges[n] - edges[0]
-    if not length > 0.0:
-        return 0.0
-    steps = max(1, int(math.ceil(length / dz - 1e-9)))
-    h = length / steps
+    # a beam of zero length has no z to integrate over; its e_0 term remains
+    steps = max(1, int(math.ceil(length / dz - 1e-9))) if length > 0.0 else 0
+    h = length / steps if steps > 0 else 0.0
     norm = 1.0 / (sigma * math.sqrt(2.0 * math.pi))
     total = 0.0
     for i in range(n):
@@ -459,31 +535,39 @@ def _csq_weights(p, n, P, V):
 def _csqmi_window_beam(p, edges, n, inv_sigma, delta, gtab, g_inv_h, P, V, mu):
     """Eq. 3 (delta >= n + 1) or Approx-CSQMI (pairs with |j - l| <= delta) for one beam.
 
-    Each unordered pair {j, l} looks its kernel value up once and feeds both double sums.
+    Each unordered pair {j, l} looks its kernel value up once and feeds both double sums; the
+    pairs are visited diagonal by diagonal (l = j + d), so consecutive look-ups are independent.
     """
     _csq_weights(p, n, P, V)
     for j in range(1, n + 1):
         mu[j] = 0.5 * (edges[j - 1] + edges[j]) * inv_sigma
     mu[0] = edges[n] * inv_sigma
-    bsum = P[0] * P[0]
-    csum = P[0] * V[0]
-    for j in range(1, n + 1):
-        pj = P[j]
-        vj = V[j]
-        bsum += pj * pj
-        csum += pj * vj
-        bb = 0.0
-        cc = 0.0
-        for k in range(j + 1, min(n, j + delta) + 1):
-            e = _gauss(gtab, g_inv_h, mu[k] - mu[j])
-            bb += P[k] * e
-            cc += (pj * V[k] + P[k] * vj) * e
-        if n + 1 - j <= delta:  # the max-range event e_0, index n + 1
-            e = _gauss(gtab, g_inv_h, mu[0] - mu[j])
-            bb += P[0] * e
-            cc += (pj * V[0] + P[0] * vj) * e
-        bsum += 2.0 * pj * bb
-        csum += cc
+    pm = P[1 : n + 1]
+    vm = V[1 : n + 1]
+    mm = mu[1 : n + 1]
+    bsum = 0.0
+    csum = 0.0
+    for j in range(n):
+        bsum += pm[j] * pm[j]
+        csum += pm[j] * vm[j]
+    bb = 0.0
+    cc = 0.0
+    for d in range(1, min(delta, n - 1) + 1):
+        for j in range(n - d):
+            e = _gauss(gtab, g_inv_h, mm[j + d] - mm[j])
+            bb += pm[j] * pm[j + d] * e
+            cc += (pm[j] * vm[j + d] + pm[j + d] * vm[j]) * e
+    # pairs with the max-range event e_0, which takes index n + 1
+    p0 = P[0]
+    v0 = V[0]
+    b0 = 0.0
+    c0 = 0.0
+    for j in range(max(0, n - delta), n):  # cells j + 1 with n + 1 - (j + 1) <= delta
+        e = _gauss(gtab, g_inv_h, mu[0] - mm[j])
+        b0 += pm[j] * e
+        c0 += (p0 * vm[j] + v0 * pm[j]) * e
+    bsum += p0 * p0 + 2.0 * (bb + p0 * b0)
+    csum += p0 * v0 + cc + c0
     return max(math.log(bsum) - 2.0 * math.log(csum), 0.0)
 
 
@@ -548,7 +632,11 @@ def _approx_csqmi_uniform_beam(p, n, ws, delta, gtab, g_inv_h, P, V, ppad, vpad,
 
 @njit(cache=True)
 def _fsmi_batch(p, edges, n, sigma, delta, allow_uniform, phitab, ftab, out):
-    """FSMI (delta >= N, allow_uniform False) or Approx-FSMI (Eq. 6) over a batch of beams."""
+    """FSMI (allow_uniform False) or Approx-FSMI (Eq. 6, allow_uniform True) over a batch.
+
+    Approx-FSMI takes the constant-width path where a beam's cells allow it, the diagonal path
+    where the window is narrower than the beam, else the per-j window (a short beam).
+    """
     rows, width = p.shape
     dmax = min(delta, width)
     inv_sigma = 1.0 / sigma
@@ -556,14 +644,25 @@ def _fsmi_batch(p, edges, n, sigma, delta, allow_uniform, phitab, ftab, out):
     P = np.empty(width + 1)
     C = np.empty(width + 2)
     s = np.empty(width + 1)
-    cpad = np.empty(width + 2 * dmax + 1)
+    m = np.empty(width + 1)
+    cpad = np.empty(width + 2 * dmax + 2)
+    spad = np.empty(width + 2 * dmax + 3)
     g = np.empty(dmax + 1)
     for r in range(rows):
         nr = n[r]
+        dr = min(delta, nr)
         w = _uniform_width(edges[r], nr) if allow_uniform else -1.0
         if w > 0.0:
             out[r] = _approx_fsmi_uniform_beam(
-                p[r], nr, w * inv_sigma, min(delta, nr), phitab, phi_inv_h, ftab, P, cpad, g
+                p[r], nr, w * inv_sigma, dr, phitab, phi_inv_h, ftab, P, cpad, g
+            )
+        elif allow_uniform and 2 * dr + 2 <= nr:  # the window is narrower than the beam
+            out[r] = _approx_fsmi_diag_beam(
+                p[r], edges[r], nr, inv_sigma, dr, phitab, phi_inv_h, ftab, P, cpad, spad, m
+            )
+        elif not allow_uniform:  # FSMI
+            out[r] = _fsmi_exact_beam(
+                p[r], edges[r], nr, inv_sigma, phitab, phi_inv_h, ftab, P, C, s, m
             )
         else:
             out[r] = _fsmi_window_beam(

@@ -459,3 +459,41 @@ def test_bench_references_are_the_naive_ones():
         assert rel(bb.exact_fsmi(P, E, n, SIGMA)[0], naive.fsmi(p, edges, SIGMA)) < 1e-12
         assert rel(bb.exact_csqmi(P, E, n, SIGMA)[0], naive.csqmi_eq3(p, edges, SIGMA)) < 1e-10
         assert rel(bb.exact_uniform(P, n, 1)[0], naive.uniform_fsmi(p, 1)) < 1e-12
+
+
+def test_zero_length_beam_keeps_the_max_range_term():
+    """Cells of zero width (a ray through a grid corner) are allowed; with no length at all only
+    the e_0 term P(e_0) sum_i f(delta_emp, r_i) is left, in every FSMI-family method."""
+    p = np.array([0.3, 0.6, 0.2])
+    edges = np.full(4, 0.4)
+    want = 0.7 * 0.4 * 0.8 * sum(naive.f_o(1 / 1.5, o) for o in p)
+    for value in (
+        mi.julian_mi(p, edges, SIGMA),
+        mi.fsmi(p, edges, SIGMA),
+        mi.approx_fsmi(p, edges, SIGMA),
+        naive.fsmi(p, edges, SIGMA),
+        naive.julian_integral(p, edges, SIGMA, 0.01),
+    ):
+        assert value == pytest.approx(want, rel=1e-9)
+
+
+@pytest.mark.parametrize(
+    "beam,delta",
+    [
+        (paper_beam(22, 60), 3),  # constant width: g_d once per beam
+        (grid_ray(23, 4.0), 3),  # uneven, window narrower than the beam: diagonals
+        (grid_ray(24, 0.35), 3),  # uneven and short (2 delta + 2 > n): per-j window
+        (grid_ray(25, 4.0), 0),
+    ],
+    ids=["uniform", "diagonal", "per-j", "diagonal-0"],
+)
+def test_every_approx_path_is_eq_6(beam, delta):
+    p, edges = beam
+    n = p.size
+    uniform = mi._uniform_width(edges, n) > 0
+    assert uniform == (n == 60)
+    assert (2 * delta + 2 <= n) == (n > 10)
+    want = naive.fsmi(p, edges, SIGMA, window=delta)
+    assert rel(mi.approx_fsmi(p, edges, SIGMA, delta=delta), want) < 1e-8
+    want = naive.csqmi_eq3(p, edges, SIGMA, window=delta)
+    assert mi.approx_csqmi(p, edges, SIGMA, delta=delta) == pytest.approx(want, rel=1e-8)
