@@ -22,7 +22,7 @@ Conventions (every method follows them):
   ``P(e_0) * sum_i f(delta_emp, r_i)``: every cell is seen empty, which is how the mapper updates on
   a max-range return. The ``j >= 1`` terms are Theorem 1 with k = 1..n, so a measurement z outside
   ``[l_1, l_{n+1})`` carries no information (F(z) = 0 there). In CSQMI, ``e_0`` is a Gaussian
-  return at the beam's end, ``mu_0 = l_{n+1}``.
+  return at the beam's end, ``mu_0 = l_{n+1}``; in Approx-CSQMI's band it takes index n + 1.
 - ``p`` exactly 0 or 1 gives finite MI: f(delta, r) -> 0 as r -> 0 or r -> inf, and the kernels
   evaluate f as a function of o in [0, 1] so no odds ratio is ever formed. MI is never negative
   (results are clipped at 0, which only ever removes rounding noise or a truncation artefact).

@@ -169,7 +169,6 @@ def test_approx_fsmi_error_on_paper_beams():
 @pytest.mark.parametrize("beam", [paper_beam(5, 30), UNEVEN[2]], ids=["uniform", "uneven"])
 def test_approx_fsmi_converges_to_fsmi(beam):
     p, edges = beam
-    exact = mi.fsmi(p, edges, SIGMA)
     sigma = 0.3  # wide noise, so that the truncation error is visible for several delta
     exact = mi.fsmi(p, edges, sigma)
     errs = [abs(mi.approx_fsmi(p, edges, sigma, delta=d) - exact) for d in range(0, p.size + 2)]
