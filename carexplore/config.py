@@ -65,7 +65,7 @@ class RobotConfig:
     max_speed_mps: float = 1.0  # [m/s] maximum forward speed
     max_reverse_mps: float = 1.0  # [m/s] maximum reverse speed (car)
     radius_m: float = 0.2  # [m] body radius (ground robot)
-    lookahead_m: float = 0.4  # [m] pure-pursuit look-ahead distance
+    lookahead_m: float = 0.4  # [m] follower length scale: the disk's look-ahead; the car's gains
     control_dt_s: float = 0.05  # [s] simulation and control step
     max_yaw_rate_radps: float = 1.5  # [rad/s] maximum turn rate (ground robot)
     max_accel_mps2: float = 1.0  # [m/s^2] braking the follower plans with (cusps, path end)

@@ -173,14 +173,22 @@ class _Tracker:
 
 
 class PathFollower(_Tracker):
-    """Pure pursuit for the car, forward and reverse, through cusps.
+    """Rear-wheel position feedback for the car, forward and reverse, through cusps.
 
-    The look-ahead point lies `lookahead_m` along the path from the closest point; the steering
-    that puts the rear axle on the circle through it is delta = atan(2 L sin(alpha) / l_d), alpha
-    the bearing of the point from the direction of motion and l_d its distance (Coulter 1992). In
-    reverse the same construction is done in the frame turned by pi (the rear axle leads), with
-    the sign of the steering flipped. Speed brakes to a stop at each cusp and at the end, and
-    slows in tight turns.
+    The rear axle tracks the closest point of the path (Paden et al., "A survey of motion
+    planning and control techniques for self-driving urban vehicles", IEEE T-IV 2016, §V-B.2;
+    Samson 1995). With e the signed lateral error (left of the direction of motion), e_th the
+    heading error and kappa the path's curvature at the closest point, the commanded curvature is
+
+        c = kappa cos(e_th) / (1 - kappa e) - k_th e_th - k_e e sin(e_th) / e_th
+
+    and the steering delta = atan(L c). Linearised on a straight path the errors obey
+    e'' + k_th e' + k_e e = 0 per metre travelled; the gains k_e = 2 / l^2, k_th = 2 sqrt(k_e)
+    (critical damping) come from the look-ahead l = lookahead_m. Unlike pure pursuit this also
+    steers the heading onto the path's, so each short manoeuvre of a Reeds-Shepp path ends near
+    its cusp pose. In reverse the same law runs in the frame of the direction of motion (heading
+    + pi) with the steering's sign flipped (there dheading/ds = -tan(delta) / L). Speed brakes
+    to a stop at each cusp and at the end, and slows in tight turns.
     """
 
     def control(self, pose: Pose2) -> tuple[float, float]:
@@ -193,23 +201,26 @@ class PathFollower(_Tracker):
             return 0.0, 0.0
         s_proj, remaining = prog
         gear = self.gear
+        seg, _, s = self._segments[self._seg]
+        i = self._idx
+        ds = s[i + 1] - s[i]
+        t = min(max((s_proj - s[i]) / ds, 0.0), 1.0)
+        dyaw = wrap_angle(seg[i + 1, 2] - seg[i, 2])
+        kappa = dyaw / ds  # [1/m] path curvature, per metre of motion in either gear
+        ref = seg[i, :2] + t * (seg[i + 1, :2] - seg[i, :2])
+        flip = 0.0 if gear > 0 else math.pi  # headings of the direction of motion
+        phi_ref = seg[i, 2] + t * dyaw + flip
+        e_th = wrap_angle(float(pose[2]) + flip - phi_ref)
+        dx, dy = xy - ref
+        e = math.cos(phi_ref) * dy - math.sin(phi_ref) * dx  # [m] left of the motion
+        k_e = 2.0 / self.cfg.lookahead_m**2  # [1/m^2]
+        k_th = 2.0 * math.sqrt(k_e)  # [1/m]
+        sinc = math.sin(e_th) / e_th if abs(e_th) > 1e-9 else 1.0
+        c = kappa * math.cos(e_th) / max(1.0 - kappa * e, 0.2) - k_th * e_th - k_e * e * sinc
+        lim = self.cfg.max_steer_rad
+        steer = min(max(gear * math.atan(self.cfg.wheelbase_m * c), -lim), lim)
         v_max = self.cfg.max_speed_mps if gear > 0 else self.cfg.max_reverse_mps
         v = self._speed(remaining, v_max)
-        # The look-ahead shrinks with the braking speed (to half at a stop) and stays on the path
-        # until the last 0.15 m, so the robot tracks the end of a segment closely and arrives
-        # near its final heading (a point on the straight continuation would cut a final arc).
-        ld_m = max(min(self.cfg.lookahead_m * (0.5 + 0.5 * v / v_max), remaining), 0.15)
-        target = self._point_at(s_proj + ld_m)
-        th = float(pose[2])
-        dx, dy = target - xy
-        lx = math.cos(th) * dx + math.sin(th) * dy  # [m] in the car's frame
-        ly = -math.sin(th) * dx + math.cos(th) * dy
-        if gear < 0:
-            lx, ly = -lx, -ly  # the frame of the direction of motion
-        ld = math.hypot(lx, ly)
-        kappa = 2.0 * ly / (ld * ld) if ld > 1e-9 else 0.0  # = 2 sin(alpha) / l_d
-        lim = self.cfg.max_steer_rad
-        steer = min(max(gear * math.atan(self.cfg.wheelbase_m * kappa), -lim), lim)
         return steer, gear * v * (1.0 - 0.5 * abs(steer) / lim)
 
 

@@ -243,3 +243,25 @@ def test_a_path_that_doubles_back_is_followed_out_and_back():
                      ground=True)
     assert traj[:, 0].max() == pytest.approx(2.0, abs=0.1)
     assert math.hypot(*(traj[-1, :2] - [0.5, 0.0])) < 0.1
+
+
+def test_a_three_point_turn_with_two_cusps_ends_at_its_goal():
+    L, lim = CAR.wheelbase_m, CAR.max_steer_rad
+    p = np.zeros(3)
+    poses, gears = [p], []
+    for steer, length in [(lim, 1.0), (-lim, -0.8), (lim, 1.0), (0.0, 0.5)]:  # fwd, rev, fwd
+        n = round(abs(length) / 0.05)
+        for _ in range(n):
+            p = bicycle_step(p, steer, math.copysign(1.0, length), L, abs(length) / n)
+            poses.append(p)
+            gears.append(1 if length > 0 else -1)
+    gears.append(gears[-1])
+    poses, gears = np.array(poses), np.array(gears, dtype=np.int8)
+    traj, cmds = _drive(PathFollower(CAR), poses, gears, [0.0, 0.0, 0.0])
+    _check_end(traj, poses[-1])
+    _check_limits(cmds)
+    # full-lock arcs leave no steering to correct with, and each cusp is declared reached within
+    # the 0.05 m goal tolerance, so the next arc starts a little early
+    assert _cross_track(traj[:, :2], poses[:, :2]) < 0.1
+    signs = np.sign(cmds[:, 1])
+    assert np.count_nonzero(np.diff(signs)) == 2  # forward, reverse, forward
