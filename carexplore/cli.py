@@ -37,31 +37,57 @@ def build_parser() -> argparse.ArgumentParser:
         description="Explore a simulated world with a 1/10-scale car (or the §VI.B ground robot), "
         "choosing paths by mutual information. `python run.py review DIR` summarises a finished run.",
     )
-    p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO,
-                   help=f"a name in worlds/ or a path to a TOML or ROS map .yaml (default: {DEFAULT_SCENARIO})")
-    p.add_argument("--method", default=None,
-                   help=f"exploration method, or a comma list to run each: {', '.join(EXPLORE_METHODS)} "
-                   "(default: the scenario's, approx-fsmi)")
+    p.add_argument(
+        "scenario",
+        nargs="?",
+        default=DEFAULT_SCENARIO,
+        help=f"a name in worlds/ or a path to a TOML or ROS map .yaml (default: {DEFAULT_SCENARIO})",
+    )
+    p.add_argument(
+        "--method",
+        default=None,
+        help=f"exploration method, or a comma list to run each: {', '.join(EXPLORE_METHODS)} "
+        "(default: the scenario's, approx-fsmi)",
+    )
     p.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
-    p.add_argument("--duration", type=float, default=None,
-                   help="simulated seconds (default: the scenario's duration_s)")
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="simulated seconds (default: the scenario's duration_s)",
+    )
     p.add_argument("--out", default="runs", help="output folder (default: runs/)")
-    p.add_argument("--time-methods", default="",
-                   help="also evaluate these MI methods on the same poses and beams at every replan "
-                   f"and time them: a comma list of {', '.join(INFO_METHODS)}, or `all`")
+    p.add_argument(
+        "--time-methods",
+        default="",
+        help="also evaluate these MI methods on the same poses and beams at every replan "
+        f"and time them: a comma list of {', '.join(INFO_METHODS)}, or `all`",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar; one line per run")
     p.add_argument("--spawn", action="store_true", help="also open a live rerun viewer")
-    p.add_argument("--force", action="store_true",
-                   help="overwrite an existing run folder instead of adding a suffix")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="overwrite an existing run folder instead of adding a suffix",
+    )
     p.add_argument("--no-record", action="store_true", help="skip the rerun recording")
-    p.add_argument("--trials", type=int, default=None,
-                   help="run every method this many times (seeds SEED, SEED+1, ...) and write "
-                   "OUT/<scenario>_comparison/ with tables and figures")
-    p.add_argument("--workers", type=int, default=1,
-                   help="parallel worker processes for --trials (default 1)")
-    p.add_argument("--ray", default=None, metavar="ADDRESS",
-                   help="run the trials as Ray tasks: a cluster address, `auto` (an existing "
-                   "cluster) or `local` (start one here); needs the extra carexplore[cluster]")
+    p.add_argument(
+        "--trials",
+        type=int,
+        default=None,
+        help="run every method this many times (seeds SEED, SEED+1, ...) and write "
+        "OUT/<scenario>_comparison/ with tables and figures",
+    )
+    p.add_argument(
+        "--workers", type=int, default=1, help="parallel worker processes for --trials (default 1)"
+    )
+    p.add_argument(
+        "--ray",
+        default=None,
+        metavar="ADDRESS",
+        help="run the trials as Ray tasks: a cluster address, `auto` (an existing "
+        "cluster) or `local` (start one here); needs the extra carexplore[cluster]",
+    )
     return p
 
 
@@ -90,7 +116,9 @@ def _run(argv: list[str]) -> int:
         time_methods = _comma_list(args.time_methods)
         validate_methods(time_methods, allow_frontier=False)
     if args.duration is not None and not args.duration > 0:
-        raise UserError(f"--duration must be a positive number of simulated seconds, got {args.duration}")
+        raise UserError(
+            f"--duration must be a positive number of simulated seconds, got {args.duration}"
+        )
     seed = scenario.seed if args.seed is None else args.seed
     if seed < 0:
         raise UserError(f"--seed must be >= 0, got {seed}")
@@ -101,20 +129,31 @@ def _run(argv: list[str]) -> int:
         return _compare(args, methods, time_methods, seed)
     for method in methods:
         spec = TrialSpec(
-            scenario=str(args.scenario), method=method, seed=seed, out_dir=args.out,
-            duration_s=args.duration, time_methods=tuple(time_methods), quiet=args.quiet,
-            spawn=args.spawn, force=args.force, record=not args.no_record,
+            scenario=str(args.scenario),
+            method=method,
+            seed=seed,
+            out_dir=args.out,
+            duration_s=args.duration,
+            time_methods=tuple(time_methods),
+            quiet=args.quiet,
+            spawn=args.spawn,
+            force=args.force,
+            record=not args.no_record,
         )
         summary = run_trial(spec)
         if args.quiet:
-            print(f"{summary['run_dir']}: {summary['status']}, explored "
-                  f"{100 * summary['explored_fraction']:.1f}%, path {summary['path_length_m']:.1f} m")
+            print(
+                f"{summary['run_dir']}: {summary['status']}, explored "
+                f"{100 * summary['explored_fraction']:.1f}%, path {summary['path_length_m']:.1f} m"
+            )
         else:
             print(format_summary(summary))
     return 0
 
 
-def _compare(args: argparse.Namespace, methods: list[str], time_methods: list[str], seed: int) -> int:
+def _compare(
+    args: argparse.Namespace, methods: list[str], time_methods: list[str], seed: int
+) -> int:
     from .comparison import run_comparison
 
     trials = 1 if args.trials is None else args.trials
@@ -125,15 +164,27 @@ def _compare(args: argparse.Namespace, methods: list[str], time_methods: list[st
     def progress(summary: dict) -> None:
         done.append(1)
         if not args.quiet:
-            print(f"[{len(done)}/{trials * len(methods)}] {summary['method']} seed {summary['seed']}: "
-                  f"{summary['status']}, path {summary['path_length_m']:.1f} m, explored "
-                  f"{100 * summary['explored_fraction']:.1f}%, {summary['wall_time_s']:.0f} s wall",
-                  flush=True)
+            print(
+                f"[{len(done)}/{trials * len(methods)}] {summary['method']} seed {summary['seed']}: "
+                f"{summary['status']}, path {summary['path_length_m']:.1f} m, explored "
+                f"{100 * summary['explored_fraction']:.1f}%, {summary['wall_time_s']:.0f} s wall",
+                flush=True,
+            )
 
     folder = run_comparison(
-        str(args.scenario), methods, trials, seed, args.out, workers=args.workers,
-        ray_address=args.ray, progress=progress, duration_s=args.duration,
-        time_methods=tuple(time_methods), quiet=True, force=args.force, record=not args.no_record,
+        str(args.scenario),
+        methods,
+        trials,
+        seed,
+        args.out,
+        workers=args.workers,
+        ray_address=args.ray,
+        progress=progress,
+        duration_s=args.duration,
+        time_methods=tuple(time_methods),
+        quiet=True,
+        force=args.force,
+        record=not args.no_record,
     )
     if not args.quiet:
         print((folder / "comparison.md").read_text())

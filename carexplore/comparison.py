@@ -27,13 +27,17 @@ PAPER_US_PER_LOCATION = {"approx-csqmi": 422.7, "approx-fsmi": 148.7, "uniform-f
 STAT_KEYS = ("path_length_m", "sim_time_s", "explored_fraction", "collisions", "wall_time_s")
 
 
-def trial_specs(scenario: str, methods: Sequence[str], trials: int, seed: int, out_dir: str,
-                **common: Any) -> list[TrialSpec]:
+def trial_specs(
+    scenario: str, methods: Sequence[str], trials: int, seed: int, out_dir: str, **common: Any
+) -> list[TrialSpec]:
     """method x trial specs; trial i of every method uses seed + i."""
     if trials < 1:
         raise UserError(f"--trials must be >= 1, got {trials}")
-    return [TrialSpec(scenario=scenario, method=m, seed=seed + i, out_dir=out_dir, **common)
-            for m in methods for i in range(trials)]
+    return [
+        TrialSpec(scenario=scenario, method=m, seed=seed + i, out_dir=out_dir, **common)
+        for m in methods
+        for i in range(trials)
+    ]
 
 
 def _mean_std(values: Sequence[float]) -> dict[str, float]:
@@ -68,26 +72,43 @@ def markdown(doc: dict[str, Any], scenario: str) -> str:
     """The tables a reader of the paper looks for (Fig. 3b, §VI.B and §VI.C timings)."""
     methods = doc["methods"]
     lines = [f"# {scenario}: comparison of exploration methods", ""]
-    lines += ["## Trajectory length and exploration (Fig. 3b)", "",
-              "| method | trials | path length [m] | sim time [s] | explored | collisions |",
-              "| --- | --- | --- | --- | --- | --- |"]
+    lines += [
+        "## Trajectory length and exploration (Fig. 3b)",
+        "",
+        "| method | trials | path length [m] | sim time [s] | explored | collisions |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
     for m, e in methods.items():
-        lines.append(f"| {m} | {len(e['trials'])} | {_fmt(e['path_length_m'])} | {_fmt(e['sim_time_s'], 1)} "
-                     f"| {_fmt(e['explored_fraction'], 3)} | {_fmt(e['collisions'], 1)} |")
+        lines.append(
+            f"| {m} | {len(e['trials'])} | {_fmt(e['path_length_m'])} | {_fmt(e['sim_time_s'], 1)} "
+            f"| {_fmt(e['explored_fraction'], 3)} | {_fmt(e['collisions'], 1)} |"
+        )
     if "frontier" in methods and np.isfinite(methods["frontier"]["path_length_m"]["mean"]):
         f_len = methods["frontier"]["path_length_m"]["mean"]
-        lines += ["", "Path length relative to nearest-frontier (the paper: MI methods ~16% shorter):", ""]
+        lines += [
+            "",
+            "Path length relative to nearest-frontier (the paper: MI methods ~16% shorter):",
+            "",
+        ]
         for m, e in methods.items():
             if m != "frontier" and np.isfinite(e["path_length_m"]["mean"]) and f_len > 0:
-                lines.append(f"- {m}: {100 * (1 - e['path_length_m']['mean'] / f_len):+.1f}% shorter")
-    lines += ["", "## MI evaluation cost (this machine vs the paper)", "",
-              "| method | µs/beam | paper µs/beam (§VI.B, Xeon) | µs/location | paper µs/location (§VI.C, TX2) |",
-              "| --- | --- | --- | --- | --- |"]
+                lines.append(
+                    f"- {m}: {100 * (1 - e['path_length_m']['mean'] / f_len):+.1f}% shorter"
+                )
+    lines += [
+        "",
+        "## MI evaluation cost (this machine vs the paper)",
+        "",
+        "| method | µs/beam | paper µs/beam (§VI.B, Xeon) | µs/location | paper µs/location (§VI.C, TX2) |",
+        "| --- | --- | --- | --- | --- |",
+    ]
     for m, e in methods.items():
         if m == "frontier":
             continue
-        lines.append(f"| {m} | {_fmt(e['mi_us_per_beam'])} | {PAPER_US_PER_BEAM.get(m, '-')} "
-                     f"| {_fmt(e['mi_us_per_location'], 1)} | {PAPER_US_PER_LOCATION.get(m, '-')} |")
+        lines.append(
+            f"| {m} | {_fmt(e['mi_us_per_beam'])} | {PAPER_US_PER_BEAM.get(m, '-')} "
+            f"| {_fmt(e['mi_us_per_location'], 1)} | {PAPER_US_PER_LOCATION.get(m, '-')} |"
+        )
     lines.append("")
     return "\n".join(lines)
 
@@ -138,11 +159,20 @@ def _figures(doc: dict[str, Any], folder: Path) -> list[Path]:
     timed = [m for m in names if np.isfinite(methods[m]["mi_us_per_beam"]["mean"])]
     if timed:
         fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.5))
-        a1.bar(timed, [methods[m]["mi_us_per_beam"]["mean"] for m in timed],
-               yerr=[methods[m]["mi_us_per_beam"]["std"] for m in timed], capsize=4)
+        a1.bar(
+            timed,
+            [methods[m]["mi_us_per_beam"]["mean"] for m in timed],
+            yerr=[methods[m]["mi_us_per_beam"]["std"] for m in timed],
+            capsize=4,
+        )
         a1.set_ylabel("µs per beam")
-        a2.bar(timed, [methods[m]["mi_us_per_location"]["mean"] for m in timed],
-               yerr=[methods[m]["mi_us_per_location"]["std"] for m in timed], capsize=4, color="tab:orange")
+        a2.bar(
+            timed,
+            [methods[m]["mi_us_per_location"]["mean"] for m in timed],
+            yerr=[methods[m]["mi_us_per_location"]["std"] for m in timed],
+            capsize=4,
+            color="tab:orange",
+        )
         a2.set_ylabel("µs per sensor location")
         fig.suptitle("MI evaluation cost, traversal and independence included")
         fig.tight_layout()
@@ -163,8 +193,14 @@ def _figures(doc: dict[str, Any], folder: Path) -> list[Path]:
             continue
         prob, (x0, y0), res = mp["prob"], mp["origin_xy_m"], float(mp["resolution_m"])
         ny, nx = prob.shape
-        ax.imshow(1 - prob, cmap="gray", origin="lower", vmin=0, vmax=1,
-                  extent=(x0, x0 + nx * res, y0, y0 + ny * res))
+        ax.imshow(
+            1 - prob,
+            cmap="gray",
+            origin="lower",
+            vmin=0,
+            vmax=1,
+            extent=(x0, x0 + nx * res, y0, y0 + ny * res),
+        )
         tr = _read_trajectory(run / "trajectory.csv")
         if tr is not None:
             ax.plot(tr["x_m"], tr["y_m"], color="tab:red", lw=1)
@@ -177,13 +213,12 @@ def _figures(doc: dict[str, Any], folder: Path) -> list[Path]:
 
 
 def _read_trajectory(path: Path) -> dict[str, np.ndarray] | None:
-    if not path.exists():
+    from .outputs import read_trajectory
+
+    try:
+        return read_trajectory(path)
+    except (UserError, OSError):  # a run that died early: leave its curve out
         return None
-    data = np.genfromtxt(path, delimiter=",", names=True)
-    if data.size == 0:
-        return None
-    data = np.atleast_1d(data)
-    return {name: data[name] for name in data.dtype.names}
 
 
 def run_comparison(
@@ -243,9 +278,15 @@ def _run_on_ray(specs: list[TrialSpec], address: str, progress: Any) -> list[dic
     try:
         import ray
     except ImportError as exc:
-        raise UserError("--ray needs Ray: install the extra with `uv sync --extra cluster`") from exc
-    ray.init(address=None if address == "local" else address, ignore_reinit_error=True,
-             include_dashboard=False, log_to_driver=False)
+        raise UserError(
+            "--ray needs Ray: install the extra with `uv sync --extra cluster`"
+        ) from exc
+    ray.init(
+        address=None if address == "local" else address,
+        ignore_reinit_error=True,
+        include_dashboard=False,
+        log_to_driver=False,
+    )
     try:
         remote = ray.remote(run_trial)
         pending = [remote.remote(spec) for spec in specs]

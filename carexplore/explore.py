@@ -38,6 +38,8 @@ SLOW_METHODS = ("julian",)
 
 # A path whose MI per metre is below this [nats/m] carries nothing worth driving for.
 _MIN_INFO_PER_M = 1e-3
+# [s] how long the car backs away from a wall it touched before replanning
+_BACKOFF_S = 1.0
 # Replans in a row that find nothing informative before the run gives up.
 _MAX_EMPTY_REPLANS = 5
 
@@ -46,7 +48,9 @@ class Sink(Protocol):
     """What the loop logs to: `carexplore.recording.Recorder` or a test double."""
 
     def log_walls(self, segments: np.ndarray) -> None: ...
-    def log_map(self, t_s: float, prob: np.ndarray, origin_xy_m: Any, resolution_m: float) -> None: ...
+    def log_map(
+        self, t_s: float, prob: np.ndarray, origin_xy_m: Any, resolution_m: float
+    ) -> None: ...
     def log_car(self, t_s: float, pose: np.ndarray, robot: Any) -> None: ...
     def log_lidar(self, t_s: float, points_xy: np.ndarray) -> None: ...
     def log_tree(self, t_s: float, strips: Any) -> None: ...
@@ -80,10 +84,47 @@ def mi_params(scenario: Scenario, method: str) -> dict[str, float]:
         return {"sigma": c.sigma_m}
     if method == "approx-csqmi":
         return {"sigma": c.sigma_m, "delta": c.delta}
-    params: dict[str, float] = {"sigma": c.sigma_m, "delta_occ": m.delta_occ, "delta_emp": m.delta_emp}
+    params: dict[str, float] = {
+        "sigma": c.sigma_m,
+        "delta_occ": m.delta_occ,
+        "delta_emp": m.delta_emp,
+    }
     if method == "approx-fsmi":
         params["delta"] = c.delta
     return params
+
+
+@dataclass(frozen=True)
+class StarTree:
+    """Candidate locations as children of the robot, one sample each, in the `planner.Tree`
+    layout that `scoring.score_tree` walks; the root carries no sample, so each candidate's
+    path MI is the MI of a scan at that candidate alone."""
+
+    poses: np.ndarray
+    parent: np.ndarray
+    cost_m: np.ndarray
+    samples: np.ndarray
+    sample_vertex: np.ndarray
+    vertex_samples_start: np.ndarray
+    vertex_samples_count: np.ndarray
+    child_start: np.ndarray
+    child_index: np.ndarray
+
+    @staticmethod
+    def build(root: np.ndarray, candidates: np.ndarray, dist_m: np.ndarray) -> StarTree:
+        c = len(candidates)
+        poses = np.vstack([root[None, :], candidates])
+        return StarTree(
+            poses=poses,
+            parent=np.concatenate([[-1], np.zeros(c, np.int64)]).astype(np.int64),
+            cost_m=np.concatenate([[0.0], dist_m]),
+            samples=candidates.copy(),
+            sample_vertex=np.arange(1, c + 1, dtype=np.int64),
+            vertex_samples_start=np.concatenate([[0], np.arange(c)]).astype(np.int64),
+            vertex_samples_count=np.concatenate([[0], np.ones(c)]).astype(np.int64),
+            child_start=np.array([0] + [c] * (c + 1), dtype=np.int64),
+            child_index=np.arange(1, c + 1, dtype=np.int64),
+        )
 
 
 @dataclass(frozen=True)
@@ -111,12 +152,25 @@ def score_tree(tree: Tree, grid: OccupancyGrid, scenario: Scenario, method: str)
     )
     if method == "uniform-fsmi":
         batch = raycast.traverse_uniform(
-            prob, grid.origin_xy_m, grid.resolution_m, x, y, ang, s.range_m,
-            grid.resolution_m, stop_tolerance=c.stop_tolerance,
+            prob,
+            grid.origin_xy_m,
+            grid.resolution_m,
+            x,
+            y,
+            ang,
+            s.range_m,
+            grid.resolution_m,
+            stop_tolerance=c.stop_tolerance,
         )
     else:
         batch = raycast.traverse(
-            prob, grid.origin_xy_m, grid.resolution_m, x, y, ang, s.range_m,
+            prob,
+            grid.origin_xy_m,
+            grid.resolution_m,
+            x,
+            y,
+            ang,
+            s.range_m,
             stop_tolerance=c.stop_tolerance,
         )
     beam_mi = mi.evaluate(method, batch.p, batch.edges, batch.n, **mi_params(scenario, method))
@@ -210,15 +264,27 @@ class Explorer:
         self._mi_locations: dict[str, int] = {}
         self._mi_beams: dict[str, int] = {}
         self._started = False
+        self._blocked = False
+        self._backoff_s = 0.0  # [s] left of a back-off manoeuvre after a contact
+        self._backoff_speed = 0.0  # [m/s]
 
     def start(self) -> None:
         """The first scan and the static logs; `step` calls it if the caller did not."""
         if self._started:
             return
         self._started = True
+        self._warm_up()
         self.sink.log_walls(self.world.wall_segments())
         self._scan()
         self._log_state(force_map=True)
+
+    def _warm_up(self) -> None:
+        """Compile (or load from numba's cache) every kernel the timed methods use, so that the
+        per-method timings measure evaluation, not JIT compilation."""
+        pose = self.world.pose.copy()
+        tree = StarTree.build(pose, pose[None, :], np.ones(1))
+        for m in {self.method, *self.time_methods} - {"frontier"}:
+            score_tree(tree, self.grid, self.scenario, m)  # type: ignore[arg-type]
 
     def _make_planner(self) -> Any:
         return Planner(self.scenario)
@@ -227,7 +293,11 @@ class Explorer:
     def _scan(self) -> None:
         scan = self.lidar.scan(self.world)
         self.grid.update_scan(
-            scan.origin[0], scan.origin[1], scan.angles_rad, scan.ranges_m, scan.is_max,
+            scan.origin[0],
+            scan.origin[1],
+            scan.angles_rad,
+            scan.ranges_m,
+            scan.is_max,
             self.scenario.sensor.range_m,
         )
         self.entropy = self.grid.entropy()
@@ -246,8 +316,14 @@ class Explorer:
             self._next_map_log_s = self.t_s + 1.0
         if self.trajectory_log is not None:
             self.trajectory_log.write(
-                self.t_s, pose[0], pose[1], pose[2], self.path_length_m, self.entropy,
-                self.explored, self.world.collisions,
+                self.t_s,
+                pose[0],
+                pose[1],
+                pose[2],
+                self.path_length_m,
+                self.entropy,
+                self.explored,
+                self.world.collisions,
             )
 
     # -- planning -------------------------------------------------------------------------
@@ -266,16 +342,24 @@ class Explorer:
         self.replans += 1
         grid = self.grid
         tree = self.planner.grow(
-            grid.free_mask(), grid.origin_xy_m, grid.resolution_m, self.world.pose,
-            seed=int(self.rng.integers(2**31 - 1)), spacing_m=self.scenario.mi.pose_spacing_m,
+            grid.free_mask(),
+            grid.origin_xy_m,
+            grid.resolution_m,
+            self.world.pose,
+            seed=int(self.rng.integers(2**31 - 1)),
+            spacing_m=self.scenario.mi.pose_spacing_m,
         )
         self.sink.log_tree(self.t_s, tree_strips(tree))
         for m in self.time_methods:
             self._record_timing(score_tree(tree, grid, self.scenario, m))
         if self.method == "frontier":
             v, _ = choose_frontier_vertex(
-                tree, grid.frontier_mask(), grid.origin_xy_m, grid.resolution_m,
-                reach_m=0.5 * self.scenario.sensor.range_m, min_cluster_cells=3,
+                tree,
+                grid.frontier_mask(),
+                grid.origin_xy_m,
+                grid.resolution_m,
+                reach_m=0.5 * self.scenario.sensor.range_m,
+                min_cluster_cells=3,
             )
             informative = v > 0
         else:
@@ -321,7 +405,10 @@ class Explorer:
         if self.t_s >= self.duration_s:
             self._stop("time budget reached")
             return
-        if sc.stop_entropy_fraction > 0 and self.entropy < sc.stop_entropy_fraction * self.entropy_initial:
+        if (
+            sc.stop_entropy_fraction > 0
+            and self.entropy < sc.stop_entropy_fraction * self.entropy_initial
+        ):
             self._stop("entropy below threshold")
             return
         if self._path is None or self.follower.done:
@@ -334,13 +421,26 @@ class Explorer:
                 self._advance_time(1.0 / sc.sensor.rate_hz, 0.0, 0.0)
                 return
             self.empty_replans = 0
+        if self._backoff_s > 0.0:
+            # After a contact: back away along the opposite gear, then replan from free space.
+            self._backoff_s -= sc.robot.control_dt_s
+            self._advance_time(sc.robot.control_dt_s, 0.0, self._backoff_speed)
+            if self._backoff_s <= 0.0:
+                self._path = None
+            return
         steer, speed = self.follower.control(self.world.pose)
+        hits = self.world.collisions
         self._advance_time(sc.robot.control_dt_s, steer, speed)
+        if self.world.collisions > hits or (speed != 0.0 and self._blocked):
+            self._path = None
+            self._backoff_s = _BACKOFF_S
+            self._backoff_speed = -math.copysign(0.3, speed) if speed != 0.0 else -0.3
 
     def _advance_time(self, dt_s: float, steer: float, speed: float) -> None:
         before = self.world.pose.copy()
+        self._blocked = False
         if speed != 0.0:
-            self.world.step(steer, speed, dt_s)
+            self._blocked = not self.world.step(steer, speed, dt_s)
         after = self.world.pose
         self.path_length_m += math.hypot(after[0] - before[0], after[1] - before[1])
         self.t_s += dt_s
@@ -353,9 +453,13 @@ class Explorer:
     def mi_means(self) -> tuple[dict[str, float], dict[str, float]]:
         """Mean µs per sensor location and per beam of every timed method so far."""
         per_loc = {
-            m: 1e6 * s / self._mi_locations[m] for m, s in self._mi_seconds.items() if self._mi_locations[m]
+            m: 1e6 * s / self._mi_locations[m]
+            for m, s in self._mi_seconds.items()
+            if self._mi_locations[m]
         }
-        per_beam = {m: 1e6 * s / self._mi_beams[m] for m, s in self._mi_seconds.items() if self._mi_beams[m]}
+        per_beam = {
+            m: 1e6 * s / self._mi_beams[m] for m, s in self._mi_seconds.items() if self._mi_beams[m]
+        }
         return per_loc, per_beam
 
     def summary(self, status: str = "completed", reason: str | None = None) -> dict[str, Any]:

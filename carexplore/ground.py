@@ -12,7 +12,6 @@ threshold (or at the time budget, or when nothing informative is reachable).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -20,43 +19,10 @@ import scipy.ndimage as ndi
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from .explore import _MIN_INFO_PER_M, Explorer, TreeScore, score_tree
+from .explore import _MIN_INFO_PER_M, Explorer, StarTree, TreeScore, score_tree
 
 # Candidate scanning locations: one every this many metres of the grid (both axes).
 _CANDIDATE_SPACING_M = 0.5
-
-
-@dataclass(frozen=True)
-class StarTree:
-    """Candidate locations as children of the robot, one sample each, in the `planner.Tree`
-    layout that `scoring.score_tree` walks; the root carries no sample, so each candidate's
-    path MI is the MI of a scan at that candidate alone."""
-
-    poses: np.ndarray
-    parent: np.ndarray
-    cost_m: np.ndarray
-    samples: np.ndarray
-    sample_vertex: np.ndarray
-    vertex_samples_start: np.ndarray
-    vertex_samples_count: np.ndarray
-    child_start: np.ndarray
-    child_index: np.ndarray
-
-    @staticmethod
-    def build(root: np.ndarray, candidates: np.ndarray, dist_m: np.ndarray) -> StarTree:
-        c = len(candidates)
-        poses = np.vstack([root[None, :], candidates])
-        return StarTree(
-            poses=poses,
-            parent=np.concatenate([[-1], np.zeros(c, np.int64)]).astype(np.int64),
-            cost_m=np.concatenate([[0.0], dist_m]),
-            samples=candidates.copy(),
-            sample_vertex=np.arange(1, c + 1, dtype=np.int64),
-            vertex_samples_start=np.concatenate([[0], np.arange(c)]).astype(np.int64),
-            vertex_samples_count=np.concatenate([[0], np.ones(c)]).astype(np.int64),
-            child_start=np.array([0] + [c] * (c + 1), dtype=np.int64),
-            child_index=np.arange(1, c + 1, dtype=np.int64),
-        )
 
 
 def _grid_graph(traversable: np.ndarray, resolution_m: float) -> csr_matrix:
@@ -80,15 +46,22 @@ def _grid_graph(traversable: np.ndarray, resolution_m: float) -> csr_matrix:
     c = np.concatenate(cols)
     ww = np.concatenate(w)
     n = ny * nx
-    return csr_matrix((np.concatenate([ww, ww]), (np.concatenate([r, c]), np.concatenate([c, r]))),
-                      shape=(n, n))
+    return csr_matrix(
+        (np.concatenate([ww, ww]), (np.concatenate([r, c]), np.concatenate([c, r]))), shape=(n, n)
+    )
 
 
 class GridRoutes:
     """Dijkstra distances and shortest paths from the robot over the known-free grid."""
 
-    def __init__(self, free: np.ndarray, origin_xy_m: Any, resolution_m: float, radius_m: float,
-                 start_xy: np.ndarray) -> None:
+    def __init__(
+        self,
+        free: np.ndarray,
+        origin_xy_m: Any,
+        resolution_m: float,
+        radius_m: float,
+        start_xy: np.ndarray,
+    ) -> None:
         self.origin = np.asarray(origin_xy_m, dtype=float)
         self.res = resolution_m
         clearance = ndi.distance_transform_edt(free) * resolution_m
@@ -109,7 +82,9 @@ class GridRoutes:
     def cell_xy(self, flat: np.ndarray) -> np.ndarray:
         ny, nx = self.shape
         iy, ix = np.divmod(np.asarray(flat), nx)
-        return np.stack([self.origin[0] + (ix + 0.5) * self.res, self.origin[1] + (iy + 0.5) * self.res], -1)
+        return np.stack(
+            [self.origin[0] + (ix + 0.5) * self.res, self.origin[1] + (iy + 0.5) * self.res], -1
+        )
 
     def path_to(self, flat: int) -> np.ndarray:
         """(K,3) poses from the robot's cell to `flat`, yaw along the motion."""
@@ -133,9 +108,13 @@ class GroundExplorer(Explorer):
 
     def _routes(self) -> GridRoutes:
         g = self.grid
-        return GridRoutes(g.free_mask(), g.origin_xy_m, g.resolution_m,
-                          self.scenario.robot.radius_m + self.scenario.planner.margin_m,
-                          self.world.pose[:2])
+        return GridRoutes(
+            g.free_mask(),
+            g.origin_xy_m,
+            g.resolution_m,
+            self.scenario.robot.radius_m + self.scenario.planner.margin_m,
+            self.world.pose[:2],
+        )
 
     def _candidates(self, routes: GridRoutes) -> np.ndarray:
         step = max(1, round(_CANDIDATE_SPACING_M / routes.res))
@@ -193,7 +172,14 @@ class GroundExplorer(Explorer):
             return -1
         sizes = np.bincount(labels.ravel())
         reach = np.isfinite(routes.dist_m) & routes.traversable
-        grow = int(math.ceil((self.scenario.robot.radius_m + self.scenario.planner.margin_m) / routes.res)) + 1
+        grow = (
+            int(
+                math.ceil(
+                    (self.scenario.robot.radius_m + self.scenario.planner.margin_m) / routes.res
+                )
+            )
+            + 1
+        )
         big = np.isin(labels, np.flatnonzero(sizes >= 3)[1:] if sizes.size > 1 else [])
         near = ndi.binary_dilation(big, iterations=grow) & reach
         dist = np.where(near, routes.dist_m, np.inf)

@@ -55,8 +55,9 @@ def run_trial(spec: TrialSpec) -> dict[str, Any]:
             stacklevel=2,
         )
     cls = GroundExplorer if scenario.robot.kind == "ground" else Explorer
-    explorer = cls(scenario, spec.method, spec.seed, duration_s=spec.duration_s,
-                        time_methods=spec.time_methods)
+    explorer = cls(
+        scenario, spec.method, spec.seed, duration_s=spec.duration_s, time_methods=spec.time_methods
+    )
     run_dir = outputs.make_run_dir(
         Path(spec.out_dir), scenario.name, spec.method, spec.seed, force=spec.force
     )
@@ -66,8 +67,7 @@ def run_trial(spec: TrialSpec) -> dict[str, Any]:
     if spec.record:
         from .recording import Recorder  # rerun is imported only where a recording is made
 
-        recorder = Recorder(run_dir / "recording.rrd", spawn=spec.spawn,
-                            run_name=run_dir.name)
+        recorder = Recorder(run_dir / "recording.rrd", spawn=spec.spawn, run_name=run_dir.name)
     status, reason = "completed", None
     previous = None
     try:
@@ -83,9 +83,14 @@ def run_trial(spec: TrialSpec) -> dict[str, Any]:
         if not spec.quiet:
             from tqdm import tqdm
 
-            bar = tqdm(total=round(explorer.duration_s, 1), unit="s", desc=f"{scenario.name} {spec.method}",
-                       bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.0f} s sim "
-                       "[{elapsed}<{remaining}]{postfix}", dynamic_ncols=True)
+            bar = tqdm(
+                total=round(explorer.duration_s, 1),
+                unit="s",
+                desc=f"{scenario.name} {spec.method}",
+                bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.0f} s sim "
+                "[{elapsed}<{remaining}]{postfix}",
+                dynamic_ncols=True,
+            )
         last = 0.0
         next_bar = 0.0
         while not explorer.done:
@@ -116,9 +121,13 @@ def run_trial(spec: TrialSpec) -> dict[str, Any]:
         summary["run_dir"] = str(run_dir)
         summary["time_methods"] = list(spec.time_methods)
         try:
-            outputs.save_map(run_dir / "final_map.npz", explorer.grid.probabilities(),
-                             explorer.grid.origin_xy_m, explorer.grid.resolution_m,
-                             walls=explorer.world.wall_segments())
+            outputs.save_map(
+                run_dir / "final_map.npz",
+                explorer.grid.probabilities(),
+                explorer.grid.origin_xy_m,
+                explorer.grid.resolution_m,
+                walls=explorer.world.wall_segments(),
+            )
         finally:
             timing.close()
             trajectory.close()

@@ -1,0 +1,127 @@
+"""The exploration loop: invariants of short seeded runs (no timing is asserted)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from carexplore.config import load_scenario
+from carexplore.errors import UserError
+from carexplore.explore import Explorer, StarTree, choose_vertex, score_tree
+from carexplore.ground import GroundExplorer
+
+
+def _short_lab(node_limit: int = 80):
+    sc = load_scenario("lab")
+    return dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, node_limit=node_limit))
+
+
+class _Sink:
+    """Counts what the loop logs, and checks the shapes it hands over."""
+
+    def __init__(self) -> None:
+        self.calls: dict[str, int] = {}
+
+    def __getattr__(self, name: str):
+        def log(*args, **kwargs):
+            self.calls[name] = self.calls.get(name, 0) + 1
+
+        return log
+
+
+def _run(explorer: Explorer) -> Explorer:
+    while not explorer.done:
+        explorer.step()
+    return explorer
+
+
+def test_car_run_scans_plans_and_never_touches_a_wall():
+    sink = _Sink()
+    ex = Explorer(_short_lab(), "approx-fsmi", 1, duration_s=12.0, sink=sink)
+    _run(ex)
+    s = ex.summary()
+    assert s["stop_reason"] == "time budget reached"
+    assert s["sim_time_s"] == pytest.approx(12.0, abs=0.1)
+    assert s["collisions"] == 0
+    assert s["replans"] >= 1 and s["path_length_m"] > 0.5
+    # Entropy falls as the car maps the room; the explored fraction is a fraction.
+    assert s["entropy_final"] < s["entropy_initial"]
+    assert 0.0 < s["explored_fraction"] <= 1.0
+    assert s["mi_us_per_location"]["approx-fsmi"] > 0
+    for name in ("log_walls", "log_map", "log_car", "log_lidar", "log_tree", "log_path"):
+        assert sink.calls.get(name, 0) >= 1, name
+    # The car's final pose is collision-free in the true world.
+    assert not ex.world.collides(ex.world.pose)
+
+
+def test_same_seed_same_trajectory():
+    a = _run(Explorer(_short_lab(), "approx-fsmi", 7, duration_s=6.0))
+    b = _run(Explorer(_short_lab(), "approx-fsmi", 7, duration_s=6.0))
+    assert a.summary()["final_pose"] == b.summary()["final_pose"]
+    assert a.path_length_m == b.path_length_m
+
+
+def test_time_methods_score_the_same_trees():
+    ex = _run(
+        Explorer(_short_lab(), "approx-fsmi", 2, duration_s=3.0, time_methods=("uniform-fsmi", "approx-csqmi"))
+    )
+    per_loc, per_beam = ex.mi_means()
+    assert set(per_loc) == {"approx-fsmi", "uniform-fsmi", "approx-csqmi"}
+    # Same poses and beams for every method: the location counts agree.
+    assert len({ex._mi_locations[m] for m in per_loc}) == 1
+    assert all(v > 0 for v in per_beam.values())
+
+
+def test_frontier_run_moves_without_collisions():
+    ex = _run(Explorer(_short_lab(), "frontier", 3, duration_s=10.0))
+    s = ex.summary()
+    assert s["collisions"] == 0
+    assert s["path_length_m"] > 0.3
+    assert s["mi_us_per_location"] == {}
+
+
+def test_path_mi_is_nonnegative_and_grows_along_paths():
+    ex = Explorer(_short_lab(), "approx-fsmi", 4, duration_s=1.0)
+    ex.start()
+    g = ex.grid
+    tree = ex.planner.grow(g.free_mask(), g.origin_xy_m, g.resolution_m, ex.world.pose, seed=5)
+    for method in ("approx-fsmi", "fsmi", "uniform-fsmi", "approx-csqmi", "csqmi"):
+        sc = score_tree(tree, g, ex.scenario, method)
+        assert np.all(sc.path_mi >= 0)
+        child = np.arange(1, len(tree.poses))
+        assert np.all(sc.path_mi[child] >= sc.path_mi[tree.parent[child]] - 1e-12)
+        v, rate = choose_vertex(tree, sc.path_mi, ex.scenario.planner.min_path_m)
+        ok = tree.cost_m >= ex.scenario.planner.min_path_m
+        assert rate == pytest.approx(np.max(sc.path_mi[ok] / tree.cost_m[ok]))
+
+
+def test_star_tree_scores_each_candidate_alone():
+    ex = Explorer(_short_lab(), "approx-fsmi", 4, duration_s=1.0)
+    ex.start()
+    pose = ex.world.pose.copy()
+    cands = np.array([pose, pose + [0.3, 0.0, 0.0]])
+    one = score_tree(StarTree.build(pose, cands[:1], np.ones(1)), ex.grid, ex.scenario, "approx-fsmi")
+    two = score_tree(StarTree.build(pose, cands, np.ones(2)), ex.grid, ex.scenario, "approx-fsmi")
+    # The first candidate's score does not depend on the other candidate (siblings are independent).
+    assert two.path_mi[1] == pytest.approx(one.path_mi[1], rel=1e-12)
+    assert two.path_mi[0] == 0.0
+
+
+def test_ground_robot_explores_synthetic18_briefly():
+    sc = load_scenario("synthetic18")
+    ex = _run(GroundExplorer(sc, "approx-fsmi", 0, duration_s=8.0))
+    s = ex.summary()
+    assert s["collisions"] == 0
+    assert s["path_length_m"] > 0.5
+    assert s["entropy_final"] < s["entropy_initial"]
+
+
+def test_bad_method_and_duration_are_user_errors():
+    with pytest.raises(UserError, match="unknown method 'fsmi2'"):
+        Explorer(_short_lab(), "fsmi2", 0)
+    with pytest.raises(UserError, match="duration"):
+        Explorer(_short_lab(), "fsmi", 0, duration_s=-1.0)
+    with pytest.raises(UserError, match="frontier"):
+        Explorer(_short_lab(), "fsmi", 0, time_methods=("frontier",))
