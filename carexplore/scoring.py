@@ -209,39 +209,8 @@ def score_tree(
     threshold = float(threshold)
     if not (threshold >= 0.0 and math.isfinite(threshold)):
         raise ValueError(f"threshold: must be a finite hit probability >= 0, got {threshold}")
-    parent = np.asarray(tree.parent, dtype=np.int64)
-    n_vertices = parent.shape[0]
-    n_samples = int(np.asarray(tree.samples).shape[0])
-    start = np.ascontiguousarray(tree.vertex_samples_start, dtype=np.int64)
-    count = np.ascontiguousarray(tree.vertex_samples_count, dtype=np.int64)
-    child_start = np.ascontiguousarray(tree.child_start, dtype=np.int64)
-    child_index = np.ascontiguousarray(tree.child_index, dtype=np.int64)
-    if n_vertices < 1 or parent[0] != -1:
-        raise ValueError("tree: vertex 0 must be the root (parent[0] == -1)")
-    if start.shape != (n_vertices,) or count.shape != (n_vertices,):
-        raise ValueError(
-            f"tree.vertex_samples_start / _count: expected ({n_vertices},), got "
-            f"{start.shape} / {count.shape}"
-        )
-    if (count < 0).any() or (start < 0).any() or (start + count > n_samples).any():
-        raise ValueError(
-            f"tree.vertex_samples_start / _count: sample ranges outside 0..{n_samples}"
-        )
-    if (
-        child_start.shape != (n_vertices + 1,)
-        or child_start[0] != 0
-        or child_start[-1] != child_index.shape[0]
-        or (np.diff(child_start) < 0).any()
-    ):
-        raise ValueError("tree.child_start / child_index: not a CSR of the vertices' children")
-    owners = np.repeat(np.arange(n_vertices), np.diff(child_start))
-    if not (
-        np.array_equal(np.sort(child_index), np.arange(1, n_vertices))
-        and np.array_equal(parent[child_index], owners)
-    ):
-        raise ValueError(
-            "tree.child_index: must list every vertex 1..V-1 once, under its parent's slot"
-        )
+    child_start, child_index, start, count, n_samples = check_tree(tree)
+    n_vertices = child_start.shape[0] - 1
     n_rows = n_samples * a_count
     mi = np.ascontiguousarray(beam_mi, dtype=np.float64).reshape(-1)
     if batch.n.shape != (n_rows,) or mi.shape != (n_rows,):
@@ -285,19 +254,62 @@ def score_tree(
     return path_mi, counted
 
 
-def location_batch(
+def check_tree(
+    tree,
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], int]:
+    """Validate the `carexplore.planner.Tree` attributes the walk reads (`score_tree`'s tree).
+
+    Returns (child_start (V+1,), child_index (V-1,), vertex_samples_start (V,),
+    vertex_samples_count (V,), S) as contiguous int64 arrays and the sample count; raises
+    ValueError naming the attribute that is inconsistent.
+    """
+    parent = np.asarray(tree.parent, dtype=np.int64)
+    n_vertices = parent.shape[0]
+    n_samples = int(np.asarray(tree.samples).shape[0])
+    start = np.ascontiguousarray(tree.vertex_samples_start, dtype=np.int64)
+    count = np.ascontiguousarray(tree.vertex_samples_count, dtype=np.int64)
+    child_start = np.ascontiguousarray(tree.child_start, dtype=np.int64)
+    child_index = np.ascontiguousarray(tree.child_index, dtype=np.int64)
+    if n_vertices < 1 or parent[0] != -1:
+        raise ValueError("tree: vertex 0 must be the root (parent[0] == -1)")
+    if start.shape != (n_vertices,) or count.shape != (n_vertices,):
+        raise ValueError(
+            f"tree.vertex_samples_start / _count: expected ({n_vertices},), got "
+            f"{start.shape} / {count.shape}"
+        )
+    if (count < 0).any() or (start < 0).any() or (start + count > n_samples).any():
+        raise ValueError(
+            f"tree.vertex_samples_start / _count: sample ranges outside 0..{n_samples}"
+        )
+    if (
+        child_start.shape != (n_vertices + 1,)
+        or child_start[0] != 0
+        or child_start[-1] != child_index.shape[0]
+        or (np.diff(child_start) < 0).any()
+    ):
+        raise ValueError("tree.child_start / child_index: not a CSR of the vertices' children")
+    owners = np.repeat(np.arange(n_vertices), np.diff(child_start))
+    if not (
+        np.array_equal(np.sort(child_index), np.arange(1, n_vertices))
+        and np.array_equal(parent[child_index], owners)
+    ):
+        raise ValueError(
+            "tree.child_index: must list every vertex 1..V-1 once, under its parent's slot"
+        )
+    return child_start, child_index, start, count, n_samples
+
+
+def sensor_poses(
     samples,
     mount_xy_yaw,
     fov_rad: float,
     beams_per_location: int,
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """Beam origins and directions for `raycast.traverse` at every scored robot pose.
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Sensor pose at every scored robot pose and the beams' directions relative to it.
 
-    samples (S, 3) robot poses x [m], y [m], yaw [rad]; mount_xy_yaw = (x [m] forward, y [m] left,
-    yaw [rad]) of the sensor in the robot frame (sensor pose = robot pose o mount); A =
-    beams_per_location beams spread uniformly over fov_rad [rad]: from -fov/2 to +fov/2 inclusive
-    for fov < 2 pi, A beams without repeating the endpoint for a full circle (A = 1: straight
-    ahead). Returns x_m, y_m, angle_rad, each (S*A,), row s*A + a = beam a of sample s.
+    The parts of `location_batch` before they are repeated per beam: returns x_m (S,), y_m (S,),
+    yaw_rad (S,) of the sensor and rel_rad (A,), so that beam a of sample s starts at
+    (x_m[s], y_m[s]) along yaw_rad[s] + rel_rad[a] (exactly `location_batch`'s numbers).
     """
     poses = np.asarray(samples, dtype=np.float64)
     if poses.ndim != 2 or poses.shape[1] != 3:
@@ -319,5 +331,24 @@ def location_batch(
     xs = poses[:, 0] + c * mx - s * my
     ys = poses[:, 1] + s * mx + c * my
     yaw = poses[:, 2] + myaw
+    return xs, ys, yaw, rel
+
+
+def location_batch(
+    samples,
+    mount_xy_yaw,
+    fov_rad: float,
+    beams_per_location: int,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Beam origins and directions for `raycast.traverse` at every scored robot pose.
+
+    samples (S, 3) robot poses x [m], y [m], yaw [rad]; mount_xy_yaw = (x [m] forward, y [m] left,
+    yaw [rad]) of the sensor in the robot frame (sensor pose = robot pose o mount); A =
+    beams_per_location beams spread uniformly over fov_rad [rad]: from -fov/2 to +fov/2 inclusive
+    for fov < 2 pi, A beams without repeating the endpoint for a full circle (A = 1: straight
+    ahead). Returns x_m, y_m, angle_rad, each (S*A,), row s*A + a = beam a of sample s.
+    """
+    xs, ys, yaw, rel = sensor_poses(samples, mount_xy_yaw, fov_rad, beams_per_location)
+    a_count = rel.shape[0]
     angles = (yaw[:, None] + rel[None, :]).reshape(-1)
     return np.repeat(xs, a_count), np.repeat(ys, a_count), angles
