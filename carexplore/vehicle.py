@@ -225,12 +225,17 @@ class PathFollower(_Tracker):
 
 
 class DiskFollower(_Tracker):
-    """The ground robot's follower: turn toward the look-ahead point, drive when facing it.
+    """The ground robot's follower: pure pursuit for a unicycle, turning in place when needed.
 
-    Same interface as PathFollower (gears are ignored: the disk always drives forward). The
-    first returned value is a yaw rate [rad/s] (what `World.step` takes for kind "ground"). The
-    speed never drops to 0 while a path is followed: the robot creeps (turning radius ~1 cm at
-    the creep speed) when it must turn sharply, so callers that skip zero-speed steps still turn.
+    The look-ahead point lies `lookahead_m` along the path; the arc through it has curvature
+    kappa = 2 sin(alpha) / l_d (alpha its bearing, l_d its distance), driven at yaw rate
+    v kappa, with the speed lowered so that v |kappa| stays within max_yaw_rate (the disk then
+    rounds corners on the arc, cutting them by about l_d (1 - cos(alpha))). A point more than
+    60 deg off the heading is turned to in place first. Same interface as PathFollower (gears
+    are ignored: the disk always drives forward); the first returned value is a yaw rate
+    [rad/s], what `World.step` takes for kind "ground". The speed never drops to 0 while a path
+    is followed: the robot creeps (turning radius ~1 cm) when it turns in place, so callers
+    that skip zero-speed steps still turn.
     """
 
     def set_path(self, poses: NDArray[np.float64], gears: NDArray[np.int8]) -> None:
@@ -247,11 +252,16 @@ class DiskFollower(_Tracker):
             return 0.0, 0.0
         s_proj, remaining = prog
         target = self._point_at(s_proj + self.cfg.lookahead_m)
-        err = wrap_angle(math.atan2(target[1] - xy[1], target[0] - xy[0]) - float(pose[2]))
+        dx, dy = target - xy
+        alpha = wrap_angle(math.atan2(dy, dx) - float(pose[2]))
         w_max = self.cfg.max_yaw_rate_radps
-        yaw_rate = min(max(2.0 * err, -w_max), w_max)  # [rad/s] proportional, gain 2 / s
-        v = self._speed(remaining, self.cfg.max_speed_mps) * max(math.cos(err), 0.0) ** 2
-        return yaw_rate, max(v, 0.02 * self.cfg.max_speed_mps)
+        creep = 0.02 * self.cfg.max_speed_mps
+        if abs(alpha) > math.pi / 3:
+            return math.copysign(w_max, alpha), creep
+        kappa = 2.0 * math.sin(alpha) / max(math.hypot(dx, dy), 1e-9)  # [1/m]
+        v = self._speed(remaining, self.cfg.max_speed_mps)
+        v = max(min(v, w_max / max(abs(kappa), 1e-9)), creep)
+        return min(max(v * kappa, -w_max), w_max), v
 
 
 def make_follower(robot_cfg: RobotConfig) -> PathFollower | DiskFollower:
