@@ -8,7 +8,7 @@ import pytest
 
 from carexplore.config import MapConfig
 from carexplore.grid import OccupancyGrid
-from tests import naive_grid
+from tests import naive as naive_grid
 
 L_EMP = math.log(1.0 / 1.5)
 L_OCC = math.log(1.5)

@@ -7,7 +7,7 @@ import numpy.testing as npt
 import pytest
 
 from carexplore.raycast import BeamBatch, max_cells, traverse, traverse_uniform
-from tests import naive_grid
+from tests import naive as naive_grid
 
 RES = 0.1  # [m]
 ORIGIN = (-1.0, -2.0)  # [m] a grid not at the origin, to catch offset mistakes

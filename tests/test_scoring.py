@@ -9,7 +9,7 @@ import pytest
 
 from carexplore.raycast import BeamBatch, traverse, traverse_uniform
 from carexplore.scoring import location_batch, score_tree
-from tests import naive_grid
+from tests import naive as naive_grid
 
 RES = 0.1  # [m]
 ORIGIN = (0.0, 0.0)
