@@ -159,7 +159,12 @@ _SECTIONS: dict[str, type] = {
 _TOP_KEYS = ("name", "description", "duration_s", "stop_entropy_fraction", "seed")
 _TOP_TYPES = {"name": "str", "description": "str", "duration_s": "float",
               "stop_entropy_fraction": "float", "seed": "int"}
-_WORLD_KEYS = ("bounds_m", "map", "walls", "boxes", "polygons")
+_WORLD_KEYS = ("bounds_m", "map", "walls", "boxes", "polygons", "wall_thickness_m")
+# [m] walls drawn as polylines are solid slabs this thick (centred on the line). A wall of zero
+# thickness that lies on a grid-cell boundary is seen from either side as a row of *free* cells
+# by grazing beams (the wall is on their boundary, not inside them), and its free-looking tip
+# cells let planned paths clip it; a slab always shows the map a face and an unseen interior.
+DEFAULT_WALL_THICKNESS_M = 0.1
 _START_KEYS = ("x", "y", "yaw_deg")
 # The MI methods of carexplore.mi.METHODS, spelled out so that loading a file does not import
 # (and JIT-compile) the MI kernels.
@@ -363,16 +368,40 @@ def box_polyline(center: tuple[float, float], size: tuple[float, float],
     return corners @ np.array([[c, s], [-s, c]]) + np.asarray(center, dtype=np.float64)
 
 
+def slab_polylines(polyline: NDArray[np.float64], thickness_m: float) -> list[NDArray[np.float64]]:
+    """Closed (5, 2) outlines of a wall polyline of the given thickness: one rectangle per
+    segment, centred on it and lengthened by half the thickness at both ends so joints close."""
+    out = []
+    for a, b in zip(polyline[:-1], polyline[1:], strict=True):
+        d = b - a
+        length = float(np.hypot(d[0], d[1]))
+        centre = 0.5 * (a + b)
+        out.append(box_polyline((float(centre[0]), float(centre[1])), (length + thickness_m, thickness_m),
+                                math.atan2(d[1], d[0])))
+    return out
+
+
 def _load_walls(path: Path, world: dict) -> tuple[list[NDArray[np.float64]], list[int]]:
-    """The polylines of walls, boxes and polygons, and the indices of the solid (closed) ones."""
+    """The polylines of walls, boxes and polygons, and the indices of the solid (closed) ones.
+    Wall polylines become solid slabs of `world.wall_thickness_m` (0: thin segments)."""
     walls: list[NDArray[np.float64]] = []
     solids: list[int] = []
+    thickness = _typed(path, "world.wall_thickness_m",
+                       world.get("wall_thickness_m", DEFAULT_WALL_THICKNESS_M), "float")
+    if thickness < 0:
+        raise _fail(path, "world.wall_thickness_m", f"{thickness} must be >= 0")
     for i, t in enumerate(_array_of_tables(path, "world.walls", world.get("walls", []))):
         key = f"world.walls[{i}]"
         _check_keys(path, key, t, ("polyline",))
         if "polyline" not in t:
             raise _fail(path, f"{key}.polyline", "missing (a list of points [[x, y], ...])")
-        walls.append(_points(path, f"{key}.polyline", t["polyline"], 2))
+        line = _points(path, f"{key}.polyline", t["polyline"], 2)
+        if thickness > 0:
+            for slab in slab_polylines(line, thickness):
+                solids.append(len(walls))
+                walls.append(slab)
+        else:
+            walls.append(line)
     for i, t in enumerate(_array_of_tables(path, "world.boxes", world.get("boxes", []))):
         key = f"world.boxes[{i}]"
         _check_keys(path, key, t, ("center", "size", "yaw_deg"))

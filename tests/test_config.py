@@ -14,6 +14,7 @@ from carexplore.config import (
     MIConfig,
     RobotConfig,
     SensorConfig,
+    DEFAULT_WALL_THICKNESS_M,
     box_polyline,
     list_scenarios,
     load_scenario,
@@ -66,28 +67,50 @@ def _rejects(path, *fragments):
 
 # --------------------------------------------------------------------------- good files
 
+
 def test_a_good_file_loads_with_degrees_converted(tmp_path):
     sc = load_scenario(_write(tmp_path, GOOD))
     assert sc.name == "tiny" and sc.duration_s == 60.0
     assert sc.start_pose == pytest.approx((1.0, 1.0, math.pi / 2))
     assert sc.sensor.fov_rad == pytest.approx(math.pi) and sc.sensor.range_m == 4.0
     assert sc.robot.max_steer_rad == pytest.approx(math.radians(20.0))
+    # The 4-segment room wall becomes 4 slabs of the default thickness, then the box: all solid.
+    assert len(sc.walls) == 5 and sc.solids == (0, 1, 2, 3, 4)
+    assert np.array_equal(sc.walls[4][0], sc.walls[4][-1])  # boxes are closed polylines
+    assert sc.walls[4][:, 0].max() == pytest.approx(3.5 + math.sqrt(0.5))  # rotated 45 deg
+    t = DEFAULT_WALL_THICKNESS_M
+    # The first slab is the wall y = 0 from x = 0 to 5, lengthened by t/2 at both ends.
+    assert sc.walls[0][:, 0].min() == pytest.approx(-t / 2) and sc.walls[0][
+        :, 0
+    ].max() == pytest.approx(5 + t / 2)
+    assert sc.walls[0][:, 1].min() == pytest.approx(-t / 2) and sc.walls[0][
+        :, 1
+    ].max() == pytest.approx(t / 2)
+
+
+def test_thin_walls_on_request(tmp_path):
+    sc = load_scenario(_write(tmp_path, GOOD.replace("[world]", "[world]\nwall_thickness_m = 0.0")))
     assert len(sc.walls) == 2 and sc.solids == (1,)
-    assert np.array_equal(sc.walls[1][0], sc.walls[1][-1])  # boxes are closed polylines
-    assert sc.walls[1][:, 0].max() == pytest.approx(3.5 + math.sqrt(0.5))  # rotated 45 deg
+    _rejects(
+        _write(tmp_path, GOOD.replace("[world]", "[world]\nwall_thickness_m = -0.1")),
+        "world.wall_thickness_m",
+    )
     assert sc.map == MapConfig() and sc.mi == MIConfig()  # untouched sections: defaults
 
 
 def test_name_defaults_to_the_file_stem_and_polygons_close(tmp_path):
-    text = GOOD.replace('name = "tiny"\n', "") + """
+    text = (
+        GOOD.replace('name = "tiny"\n', "")
+        + """
 [[world.polygons]]
 points = [[1.0, 2.5], [2.0, 2.5], [1.5, 3.5]]
 """
+    )
     sc = load_scenario(_write(tmp_path, text, "my_world.toml"))
     assert sc.name == "my_world"
     tri = sc.walls[-1]
     assert tri.shape == (4, 2) and np.array_equal(tri[0], tri[-1])
-    assert sc.solids == (1, 2)
+    assert sc.solids == tuple(range(len(sc.walls)))  # wall slabs, the box, the triangle
 
 
 def test_box_polyline_corners():
@@ -144,6 +167,7 @@ def test_a_path_and_a_name_give_the_same_scenario():
 
 # --------------------------------------------------------------------------- bad files
 
+
 def test_unknown_scenario_name_lists_the_available_ones():
     with pytest.raises(ScenarioError) as info:
         load_scenario("no_such_world")
@@ -161,35 +185,44 @@ def test_a_relative_path_also_looks_in_worlds():
     assert load_scenario("maps/office.yaml").name == "office"
 
 
-@pytest.mark.parametrize("text, key", [
-    (GOOD + "speeed = 1\n", "speeed"),  # lands in [robot]: robot.speeed
-    ("speeed = 1\n" + GOOD, "speeed"),
-    (GOOD.replace("range_m = 4.0", "rnage_m = 4.0"), "sensor.rnage_m"),
-    (GOOD.replace("center = [3.5, 2.0]", "centre = [3.5, 2.0]"), "world.boxes[0].centre"),
-    (GOOD.replace("[start]\n", "[start]\nz = 0.0\n"), "start.z"),
-    (GOOD + "[sensr]\nrange_m = 3.0\n", "sensr"),
-])
+@pytest.mark.parametrize(
+    "text, key",
+    [
+        (GOOD + "speeed = 1\n", "speeed"),  # lands in [robot]: robot.speeed
+        ("speeed = 1\n" + GOOD, "speeed"),
+        (GOOD.replace("range_m = 4.0", "rnage_m = 4.0"), "sensor.rnage_m"),
+        (GOOD.replace("center = [3.5, 2.0]", "centre = [3.5, 2.0]"), "world.boxes[0].centre"),
+        (GOOD.replace("[start]\n", "[start]\nz = 0.0\n"), "start.z"),
+        (GOOD + "[sensr]\nrange_m = 3.0\n", "sensr"),
+    ],
+)
 def test_unknown_keys_are_rejected(tmp_path, text, key):
     msg = _rejects(_write(tmp_path, text), key, "unknown key")
     assert "known:" in msg
 
 
 def test_radian_keys_must_be_written_in_degrees(tmp_path):
-    _rejects(_write(tmp_path, GOOD.replace("fov_deg = 180.0", "fov_rad = 3.14")),
-             "sensor.fov_rad", "fov_deg")
+    _rejects(
+        _write(tmp_path, GOOD.replace("fov_deg = 180.0", "fov_rad = 3.14")),
+        "sensor.fov_rad",
+        "fov_deg",
+    )
 
 
-@pytest.mark.parametrize("old, new, key, words", [
-    ("range_m = 4.0", "range_m = -4.0", "sensor.range_m", "> 0"),
-    ("duration_s = 60.0", "duration_s = 0.0", "duration_s", "> 0"),
-    ("max_steer_deg = 20.0", "max_steer_deg = 95.0", "robot.max_steer_rad", "must be in"),
-    ("fov_deg = 180.0", "fov_deg = 400.0", "sensor.fov_rad", "must be in"),
-    ("[robot]", "[map]\ndelta_occ = 0.9\n[robot]", "map.delta_occ", "> 1"),
-    ("[robot]", "[mi]\nmethod = \"fastest\"\n[robot]", "mi.method", "approx-fsmi"),
-    ("[robot]", "[robot]\nkind = \"boat\"", "robot.kind", "car, ground"),
-    ("[robot]", "[robot]\nlength_m = 0.3", "robot.length_m", "shorter"),
-    ("[robot]", "[map]\np_free = 0.4\np_occupied = 0.6\n[robot]", "", "OK"),
-])
+@pytest.mark.parametrize(
+    "old, new, key, words",
+    [
+        ("range_m = 4.0", "range_m = -4.0", "sensor.range_m", "> 0"),
+        ("duration_s = 60.0", "duration_s = 0.0", "duration_s", "> 0"),
+        ("max_steer_deg = 20.0", "max_steer_deg = 95.0", "robot.max_steer_rad", "must be in"),
+        ("fov_deg = 180.0", "fov_deg = 400.0", "sensor.fov_rad", "must be in"),
+        ("[robot]", "[map]\ndelta_occ = 0.9\n[robot]", "map.delta_occ", "> 1"),
+        ("[robot]", '[mi]\nmethod = "fastest"\n[robot]', "mi.method", "approx-fsmi"),
+        ("[robot]", '[robot]\nkind = "boat"', "robot.kind", "car, ground"),
+        ("[robot]", "[robot]\nlength_m = 0.3", "robot.length_m", "shorter"),
+        ("[robot]", "[map]\np_free = 0.4\np_occupied = 0.6\n[robot]", "", "OK"),
+    ],
+)
 def test_out_of_range_values_are_rejected(tmp_path, old, new, key, words):
     text = GOOD.replace(old, new)
     if words == "OK":  # a consistent edge case loads
@@ -198,24 +231,34 @@ def test_out_of_range_values_are_rejected(tmp_path, old, new, key, words):
     _rejects(_write(tmp_path, text), key, words)
 
 
-@pytest.mark.parametrize("old, new, key, words", [
-    ("range_m = 4.0", 'range_m = "four"', "sensor.range_m", "expected a number"),
-    ("[robot]", "[sensor_extra]", "sensor_extra", "unknown key"),
-    ("[robot]", "[robot]\nkind = 3", "robot.kind", "expected a string"),
-    ('name = "tiny"', "seed = 1.5", "seed", "expected an integer"),
-    ('name = "tiny"', "seed = true", "seed", "expected an integer"),
-    ("range_m = 4.0", "n_beams = 10.5", "sensor.n_beams", "expected an integer"),
-    ("x = 1.0", 'x = "1"', "start.x", "expected a number"),
-    ("size = [1.0, 1.0]", "size = [1.0]", "world.boxes[0].size", "[x, y]"),
-    ("size = [1.0, 1.0]", "size = [1.0, -1.0]", "world.boxes[0].size", "positive"),
-    ("[[world.walls]]\npolyline = [[0.0, 0.0], [5.0, 0.0],",
-     "[[world.walls]]\npolyline = [[0.0, 0.0], [0.0, 0.0], [5.0, 0.0],",
-     "world.walls[0].polyline[1]", "zero-length"),
-    ("bounds_m = [-0.5, -0.5, 5.5, 4.5]", "bounds_m = [5.5, -0.5, -0.5, 4.5]", "world.bounds_m",
-     "xmin < xmax"),
-    ("bounds_m = [-0.5, -0.5, 5.5, 4.5]", "bounds_m = 3", "world.bounds_m", "expected"),
-    ('name = "tiny"', 'name = "tiny"\nmi = 3', "mi", "expected a table"),
-])
+@pytest.mark.parametrize(
+    "old, new, key, words",
+    [
+        ("range_m = 4.0", 'range_m = "four"', "sensor.range_m", "expected a number"),
+        ("[robot]", "[sensor_extra]", "sensor_extra", "unknown key"),
+        ("[robot]", "[robot]\nkind = 3", "robot.kind", "expected a string"),
+        ('name = "tiny"', "seed = 1.5", "seed", "expected an integer"),
+        ('name = "tiny"', "seed = true", "seed", "expected an integer"),
+        ("range_m = 4.0", "n_beams = 10.5", "sensor.n_beams", "expected an integer"),
+        ("x = 1.0", 'x = "1"', "start.x", "expected a number"),
+        ("size = [1.0, 1.0]", "size = [1.0]", "world.boxes[0].size", "[x, y]"),
+        ("size = [1.0, 1.0]", "size = [1.0, -1.0]", "world.boxes[0].size", "positive"),
+        (
+            "[[world.walls]]\npolyline = [[0.0, 0.0], [5.0, 0.0],",
+            "[[world.walls]]\npolyline = [[0.0, 0.0], [0.0, 0.0], [5.0, 0.0],",
+            "world.walls[0].polyline[1]",
+            "zero-length",
+        ),
+        (
+            "bounds_m = [-0.5, -0.5, 5.5, 4.5]",
+            "bounds_m = [5.5, -0.5, -0.5, 4.5]",
+            "world.bounds_m",
+            "xmin < xmax",
+        ),
+        ("bounds_m = [-0.5, -0.5, 5.5, 4.5]", "bounds_m = 3", "world.bounds_m", "expected"),
+        ('name = "tiny"', 'name = "tiny"\nmi = 3', "mi", "expected a table"),
+    ],
+)
 def test_wrong_types_and_shapes_are_rejected(tmp_path, old, new, key, words):
     assert old in GOOD
     _rejects(_write(tmp_path, GOOD.replace(old, new)), key, words)
@@ -226,25 +269,32 @@ def test_invalid_toml_is_rejected(tmp_path):
 
 
 def test_missing_bounds_and_start(tmp_path):
-    _rejects(_write(tmp_path, GOOD.replace("bounds_m = [-0.5, -0.5, 5.5, 4.5]\n", "")),
-             "world.bounds_m", "missing")
+    _rejects(
+        _write(tmp_path, GOOD.replace("bounds_m = [-0.5, -0.5, 5.5, 4.5]\n", "")),
+        "world.bounds_m",
+        "missing",
+    )
     no_start = GOOD.replace("[start]\nx = 1.0\ny = 1.0\nyaw_deg = 90.0\n", "")
     _rejects(_write(tmp_path, no_start), "start", "missing")
     _rejects(_write(tmp_path, GOOD.replace("y = 1.0\n", "")), "start.y", "missing")
 
 
-@pytest.mark.parametrize("x, y, yaw, words", [
-    (3.5, 2.0, 0.0, "inside a wall"),  # wholly inside the solid box
-    (4.9, 2.0, 0.0, "touches"),  # overlapping the room's outline
-    (3.0, 2.0, 0.0, "touches"),  # the car's front in the box
-    (9.0, 2.0, 0.0, "outside world.bounds_m"),
-])
+@pytest.mark.parametrize(
+    "x, y, yaw, words",
+    [
+        (3.5, 2.0, 0.0, "inside a wall"),  # wholly inside the solid box
+        (4.9, 2.0, 0.0, "touches"),  # overlapping the room's outline
+        (3.0, 2.0, 0.0, "touches"),  # the car's front in the box
+        (9.0, 2.0, 0.0, "outside world.bounds_m"),
+    ],
+)
 def test_a_start_inside_or_touching_a_wall_is_rejected(tmp_path, x, y, yaw, words):
     text = GOOD.replace("x = 1.0\ny = 1.0\nyaw_deg = 90.0", f"x = {x}\ny = {y}\nyaw_deg = {yaw}")
     _rejects(_write(tmp_path, text), "start", words)
 
 
 # --------------------------------------------------------------------------- ROS maps
+
 
 def _ros_toml(tmp_path, yaml_name="m.yaml", start="[start]\nx = 0.0\ny = 0.5\n"):
     return _write(tmp_path, f'[world]\nmap = "{yaml_name}"\n{start}')
@@ -281,21 +331,27 @@ def test_a_missing_map_yaml_is_rejected(tmp_path):
 def test_a_ros_start_on_a_non_free_pixel_is_rejected(tmp_path):
     _copy_map(tmp_path)
     # (-0.9, 0.5) is in the unknown band outside the walls: no wall touches a car there
-    _rejects(_ros_toml(tmp_path, start="[start]\nx = -0.9\ny = 2.5\nyaw_deg = 90.0\n"),
-             "start", "free pixel")
+    _rejects(
+        _ros_toml(tmp_path, start="[start]\nx = -0.9\ny = 2.5\nyaw_deg = 90.0\n"),
+        "start",
+        "free pixel",
+    )
 
 
-@pytest.mark.parametrize("old, new, key", [
-    ("resolution: 0.05", "resolution: -0.05", "resolution"),
-    ("origin: [-1.0, -0.5, 0.0]", "origin: [-1.0, -0.5, 0.3]", "origin"),
-    ("origin: [-1.0, -0.5, 0.0]", "origin: [-1.0, 0.0]", "origin"),
-    ("negate: 0", "negate: 2", "negate"),
-    ("free_thresh: 0.196", "free_thresh: 0.9", "free_thresh"),
-    ("mode: trinary", "mode: raw", "mode"),
-    ("mode: trinary", "modus: trinary", "modus"),
-    ("resolution: 0.05\n", "", "resolution"),
-    ("resolution: 0.05", "resolution: fine", "resolution"),
-])
+@pytest.mark.parametrize(
+    "old, new, key",
+    [
+        ("resolution: 0.05", "resolution: -0.05", "resolution"),
+        ("origin: [-1.0, -0.5, 0.0]", "origin: [-1.0, -0.5, 0.3]", "origin"),
+        ("origin: [-1.0, -0.5, 0.0]", "origin: [-1.0, 0.0]", "origin"),
+        ("negate: 0", "negate: 2", "negate"),
+        ("free_thresh: 0.196", "free_thresh: 0.9", "free_thresh"),
+        ("mode: trinary", "mode: raw", "mode"),
+        ("mode: trinary", "modus: trinary", "modus"),
+        ("resolution: 0.05\n", "", "resolution"),
+        ("resolution: 0.05", "resolution: fine", "resolution"),
+    ],
+)
 def test_bad_map_yaml_is_rejected(tmp_path, old, new, key):
     text = (MAPS / "office.yaml").read_text()
     assert old in text
@@ -311,11 +367,19 @@ def test_a_corrupt_image_is_rejected(tmp_path):
 
 def test_parse_map_yaml_handles_comments_and_quotes(tmp_path):
     p = tmp_path / "x.yaml"
-    p.write_text('# a map\nimage: "my #1 map.pgm"  # the image\nresolution: 0.1\n'
-                 "origin: [ -2, 3.5, 0 ]\nnegate: 0\n\nfree_thresh: 0.2\noccupied_thresh: 0.6\n")
+    p.write_text(
+        '# a map\nimage: "my #1 map.pgm"  # the image\nresolution: 0.1\n'
+        "origin: [ -2, 3.5, 0 ]\nnegate: 0\n\nfree_thresh: 0.2\noccupied_thresh: 0.6\n"
+    )
     d = parse_map_yaml(p)
-    assert d == {"image": "my #1 map.pgm", "resolution": 0.1, "origin": [-2, 3.5, 0],
-                 "negate": 0, "free_thresh": 0.2, "occupied_thresh": 0.6}
+    assert d == {
+        "image": "my #1 map.pgm",
+        "resolution": 0.1,
+        "origin": [-2, 3.5, 0],
+        "negate": 0,
+        "free_thresh": 0.2,
+        "occupied_thresh": 0.6,
+    }
 
 
 def test_a_wrong_suffix_is_rejected(tmp_path):
