@@ -65,8 +65,10 @@ class GridRoutes:
         self.origin = np.asarray(origin_xy_m, dtype=float)
         self.res = resolution_m
         clearance = ndi.distance_transform_edt(free) * resolution_m
-        # A cell is traversable when the robot's disk centred on it fits (half a cell of slack).
-        self.traversable = free & (clearance >= radius_m + 0.5 * resolution_m)
+        # A cell is traversable when the robot's disk centred on it clears every non-free cell
+        # centre by a cell diagonal more than its radius (as the car planner does): a cell the map
+        # calls free may still hold the tip of a wall that grazing beams saw past.
+        self.traversable = free & (clearance >= radius_m + math.sqrt(2.0) * resolution_m)
         ny, nx = free.shape
         iy = int(np.clip((start_xy[1] - self.origin[1]) // resolution_m, 0, ny - 1))
         ix = int(np.clip((start_xy[0] - self.origin[0]) // resolution_m, 0, nx - 1))
