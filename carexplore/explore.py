@@ -40,6 +40,9 @@ SLOW_METHODS = ("julian",)
 _MIN_INFO_PER_M = 1e-3
 # [s] how long the car backs away from a wall it touched before replanning
 _BACKOFF_S = 1.0
+# [m] a frontier goal is a place from which a frontier cluster is at most this far (and at most
+# half the lidar's range)
+_FRONTIER_REACH_M = 1.5
 # Replans in a row that find nothing informative before the run gives up.
 _MAX_EMPTY_REPLANS = 5
 
@@ -264,6 +267,7 @@ class Explorer:
         self._mi_locations: dict[str, int] = {}
         self._mi_beams: dict[str, int] = {}
         self._started = False
+        self._given_up = np.zeros(self.grid.shape, dtype=bool)  # frontier cells given up on
         self._blocked = False
         self._backoff_s = 0.0  # [s] left of a back-off manoeuvre after a contact
         self._backoff_speed = 0.0  # [m/s]
@@ -355,10 +359,10 @@ class Explorer:
         if self.method == "frontier":
             v, _ = choose_frontier_vertex(
                 tree,
-                grid.frontier_mask(),
+                self.frontier_mask(),
                 grid.origin_xy_m,
                 grid.resolution_m,
-                reach_m=0.5 * self.scenario.sensor.range_m,
+                reach_m=self.frontier_reach_m,
                 min_cluster_cells=3,
             )
             informative = v > 0
@@ -377,6 +381,24 @@ class Explorer:
         self._path = poses
         self.sink.log_path(self.t_s, poses)
         return True
+
+    @property
+    def frontier_reach_m(self) -> float:
+        return min(_FRONTIER_REACH_M, 0.5 * self.scenario.sensor.range_m)
+
+    def frontier_mask(self) -> np.ndarray:
+        """The grid's frontier cells, less those given up on (see `_give_up_frontiers_here`)."""
+        return self.grid.frontier_mask() & ~self._given_up
+
+    def _give_up_frontiers_here(self) -> None:
+        """The robot reached a frontier goal: frontier cells still left within reach of it are
+        ones the lidar cannot resolve from here (cells beside a wall seen only at grazing angles,
+        corners behind obstacles); the nearest-frontier rule would choose them again forever."""
+        g = self.grid
+        xy = g.cell_centers()
+        pose = self.world.pose
+        near = np.hypot(xy[..., 0] - pose[0], xy[..., 1] - pose[1]) <= self.frontier_reach_m
+        self._given_up |= near & g.frontier_mask()
 
     def _path_still_valid(self) -> bool:
         if self._path is None:
@@ -412,6 +434,8 @@ class Explorer:
             self._stop("entropy below threshold")
             return
         if self._path is None or self.follower.done:
+            if self.method == "frontier" and self._path is not None:
+                self._give_up_frontiers_here()
             if not self._plan():
                 self.empty_replans += 1
                 if self.empty_replans >= _MAX_EMPTY_REPLANS:

@@ -167,25 +167,19 @@ class GroundExplorer(Explorer):
 
     def _nearest_frontier(self, routes: GridRoutes) -> int:
         """Nearest frontier cluster by Dijkstra distance (§VI.B's baseline, as in Charrow et al.):
-        the closest traversable cell from which a cluster is within a robot radius plus a cell."""
-        frontier = self.grid.frontier_mask()
+        the closest traversable cell, at least `min_path_m` away, from which a cluster of at least
+        three frontier cells lies within `frontier_reach_m` (well inside the lidar's range)."""
+        frontier = self.frontier_mask()
         labels, k = ndi.label(frontier, structure=np.ones((3, 3), bool))
         if k == 0:
             return -1
         sizes = np.bincount(labels.ravel())
-        reach = np.isfinite(routes.dist_m) & routes.traversable
-        grow = (
-            int(
-                math.ceil(
-                    (self.scenario.robot.radius_m + self.scenario.planner.margin_m) / routes.res
-                )
-            )
-            + 1
-        )
         big = np.isin(labels, np.flatnonzero(sizes >= 3)[1:] if sizes.size > 1 else [])
-        near = ndi.binary_dilation(big, iterations=grow) & reach
-        dist = np.where(near, routes.dist_m, np.inf)
-        dist[np.unravel_index(routes.start, routes.shape)] = np.inf  # must move somewhere new
+        reach = np.isfinite(routes.dist_m) & routes.traversable
+        # Cells within the reach of a frontier cell: one Euclidean distance transform.
+        near = ndi.distance_transform_edt(~big) * routes.res <= self.frontier_reach_m
+        ok = near & reach & (routes.dist_m >= self.scenario.planner.min_path_m)
+        dist = np.where(ok, routes.dist_m, np.inf)
         flat = int(np.argmin(dist))
         return flat if np.isfinite(dist.ravel()[flat]) else -1
 
