@@ -1,29 +1,32 @@
 """Fused path scoring: beam traversal, MI and the Charrow et al. independence walk in one kernel.
 
-`explore.score_tree`'s pipeline, done the slow way, is four passes over ~80k beams per replan
-(§VI.C: every tree sample every 0.2 m, 50 beams over the field of view): `raycast.traverse` fills
+`explore.score_tree`'s pipeline, done in stages (§VI.C: every tree sample every 0.2 m, 50 beams
+over the field of view), makes three passes over ~80k beams per replan: `raycast.traverse` fills
 (B, N) arrays, `mi.evaluate` reads them, `scoring.score_tree` walks the tree over them. The arrays
-are fresh ~50 MB allocations each call (page faults), and MI is evaluated for every beam although
-only the beams the independence rule counts ever reach a path's score.
+are fresh ~50 MB allocations every call (page faults), and MI is evaluated for every beam although
+only the beams that the independence rule counts ever reach a path's score.
 
-`score_paths` gives the same `path_mi` (to round-off, ~1e-15 relative) in one depth-first walk of
-the tree (the walk of `carexplore.scoring`, same order, same bookkeeping): entering a vertex, each
-beam of each sample on its incoming edge is traversed into a small local buffer, its hit
-probabilities P(e_j) are tested against the cells already accounted for on the path, and only if
-it counts is its MI evaluated, right away, on the buffer. Exactness rests on three facts:
+`score_paths` gives the same `path_mi` (bit for bit on the lab maps measured; at worst round-off,
+~1e-15 relative) in one depth-first walk of the tree, the walk of `carexplore.scoring` in the same
+order with the same bookkeeping: entering a vertex, each beam of each sample on its incoming edge
+is traversed into a small local buffer, its hit probabilities P(e_j) are tested against the cells
+already accounted for on the path, and only if it counts is its MI evaluated, right away, on the
+buffer. Exactness rests on three facts:
 
 - A beam that does not count adds nothing to any path, so its MI is never needed (on the lab map
-  mid-exploration ~60% of beams do not count).
+  mid-exploration ~60% of the beams do not count).
 - The shared-cell test `own[c] > threshold and accounted[c] > threshold` can only pass where the
   beam's own hit probability exceeds the threshold, and own[c] <= 1 - (1 - p_c)^k for a cell met
-  k times by the beam (k = 1 for Amanatides–Woo, <= 2 for constant-step sampling at the grid
-  resolution). So `accounted` is only ever read at cells with p_c above `_candidate_cutoff` (walls
-  and unknown space: ~11% of a beam's cells); the walk updates and undoes only those, in the same
-  order as the reference, so the values it compares are bit-identical.
-- The traversal is `raycast`'s own per-beam kernel and the MI is `mi`'s own per-beam kernels with
-  `mi`'s dispatch, on the same numbers.
+  k times by one beam (k = 1 for Amanatides–Woo; constant-step sampling at step h meets a cell at
+  most floor(sqrt(2) res / h) + 1 times). So `accounted` is only ever read at cells with p_c above
+  `_candidate_cutoff` (walls and unknown space: ~11% of a lab beam's cells); the walk adds to and
+  undoes only those, in the reference's order, so every value it compares is the reference's.
+- The traversal is `raycast._dda_fast` (bit-identical to `raycast._dda`, tests/test_raycast.py) or
+  `raycast._sample_uniform`, and the MI is `mi`'s own per-beam kernels chosen as `mi`'s batch
+  kernels choose them, on the same numbers.
 
-Reused workspaces (`Workspace`) keep the per-call allocations to a few small arrays.
+Scratch arrays live in a `Workspace` reused across calls, so a call allocates only a few small
+arrays. `_bench_location` measures all of it (python -m carexplore.bench location).
 """
 
 from __future__ import annotations
@@ -54,9 +57,10 @@ from .mi import (
     _uniform_fsmi_beam,
     _uniform_width,
 )
-from .raycast import _dda, _sample_uniform
+from .raycast import _dda_fast, _sample_uniform
 
-# Method codes of the kernel (one compiled kernel serves all; the branch per beam is predictable).
+# Method codes of the kernel: one compiled kernel serves every method (the branch is per beam and
+# always goes the same way, so it costs nothing measurable).
 _CODES = {
     "approx-fsmi": 0,
     "fsmi": 1,
@@ -65,32 +69,37 @@ _CODES = {
     "csqmi": 4,
     "julian": 5,
 }
-# What the kernel does past the traversal (for benchmarks' breakdowns; the app uses _FULL).
-_TRAVERSE_ONLY = 0  # traversal and hit probabilities only
+SAMPLINGS = ("grid", "uniform")  # Amanatides–Woo cells / constant steps of one cell width
+
+# What the kernel does (benchmarks time the stages by difference; the app uses _FULL).
+_TRAVERSE = 0  # traversal and hit probabilities only
 _WALK = 1  # + the independence walk, no MI
 _FULL = 2  # + MI of the counted beams: the real thing
-_ALL_MI = 3  # + MI of every beam (counted or not): what the unfused pipeline computes
+_ALL_MI = 3  # + MI of every beam, counted or not (what the staged pipeline computes)
+
+_STACK_MIN = 1 << 16  # undo-stack entries to start with; doubled whenever a call needs more
 
 
 @dataclass(frozen=True)
 class PathScore:
-    """MI of every root-to-vertex path of a tree, for one method (`explore.TreeScore`'s fields,
-    plus `counted`)."""
+    """MI of every root-to-vertex path of a tree for one method: `explore.TreeScore`'s fields
+    plus `counted`."""
 
     method: str
     path_mi: NDArray[np.float64]  # (V,) [nats] MI of the root-to-vertex path, independence applied
-    counted: NDArray[np.bool_]  # (S*A,) beam s*A + a counted on its path (Charrow et al.)
-    locations: int  # scored sensor locations (tree samples)
-    beams: int  # beams traversed (S*A); MI was evaluated for the counted ones
-    seconds: float  # wall time of traversal + MI + independence [s]
+    counted: NDArray[np.bool_]  # (S*A,) beam a of sample s (row s*A + a) counts on its path
+    locations: int  # scored sensor locations S (tree samples)
+    beams: int  # beams traversed S*A (MI was evaluated for the counted ones)
+    seconds: float  # [s] wall time: validation, traversal, MI, independence
 
 
 class Workspace:
-    """Scratch arrays that `score_paths` reuses across calls (sized to the largest call so far).
+    """Scratch arrays that `score_paths` reuses across calls, grown to the largest call so far.
 
-    Not thread-safe: give each thread its own."""
+    Reusing them is what keeps a replan free of page faults. Not thread-safe: one per thread."""
 
     def __init__(self) -> None:
+        # All zero between calls: the kernel undoes every change it makes to them.
         self.accounted = np.zeros(0)
         self.own = np.zeros(0)
         self.stack_cell = np.empty(0, dtype=np.int64)
@@ -98,7 +107,6 @@ class Workspace:
 
     def ensure(self, n_cells: int, stack_size: int) -> None:
         if self.accounted.shape[0] < n_cells:
-            # zeros: the kernel leaves both all-zero on return (it undoes every change)
             self.accounted = np.zeros(n_cells)
             self.own = np.zeros(n_cells)
         if self.stack_cell.shape[0] < stack_size:
@@ -106,18 +114,18 @@ class Workspace:
             self.stack_old = np.empty(stack_size)
 
 
-_DEFAULT_WORKSPACE = Workspace()
+_DEFAULT_WORKSPACE = Workspace()  # for callers that do not bring one (single-threaded app)
 
 
 def _candidate_cutoff(threshold: float, repeats: int) -> float:
     """The largest p_c at which a beam meeting a cell `repeats` times cannot give it an own hit
-    probability above `threshold`: own <= 1 - (1 - p)^repeats. Cells at or below it never pass the
-    shared-cell test, so their accounted values are never read. Made a hair smaller (1e-9
-    relative) so that round-off can only add cells, which is always exact."""
+    probability above `threshold`: own <= 1 - (1 - p_c)^repeats. Cells at or below it never pass
+    the shared-cell test, so their accounted values are never read. Lowered by 1e-9 relative so
+    that round-off can only add candidates (always exact)."""
     if threshold <= 0.0:
-        return -1.0  # every cell (p >= 0 > -1)
+        return -1.0  # every cell is a candidate (p >= 0 > -1)
     if threshold >= 1.0:
-        return 1.0  # own <= 1: no cell can pass (p <= 1)
+        return 1.0  # own <= 1 never exceeds it: no candidate
     return (1.0 - (1.0 - threshold) ** (1.0 / repeats)) * (1.0 - 1e-9)
 
 
@@ -125,11 +133,11 @@ def _candidate_cutoff(threshold: float, repeats: int) -> float:
 def _beam_mi(
     code, p, edges, nr, sigma, delta, hh, dz, delta_occ, delta_emp, phitab, ftab, gtab,
     P, C, s, m, cpad, spad, g, V, mu, ppad, vpad, e, eh, dpad,
-):
+):  # fmt: skip
     """MI of one traversed beam (p[:nr], edges[:nr+1]) with `mi`'s per-beam kernels, chosen as
-    `mi._fsmi_batch` / `_csqmi_batch` / `_uniform_fsmi_batch` / `_julian_batch` choose them."""
+    `mi._fsmi_batch`, `_csqmi_batch`, `_uniform_fsmi_batch` and `_julian_batch` choose them."""
     inv_sigma = 1.0 / sigma
-    if code == 0:  # approx-fsmi
+    if code == 0:  # approx-fsmi (Eq. 6)
         phi_inv_h = phitab.shape[0] / (2.0 * _PHI_X)
         dr = min(delta, nr)
         w = _uniform_width(edges, nr)
@@ -142,12 +150,12 @@ def _beam_mi(
                 p, edges, nr, inv_sigma, dr, phitab, phi_inv_h, ftab, P, cpad, spad, m
             )
         return _fsmi_window_beam(p, edges, nr, inv_sigma, dr, phitab, phi_inv_h, ftab, P, C, s)
-    if code == 1:  # fsmi
+    if code == 1:  # fsmi (Theorem 1)
         phi_inv_h = phitab.shape[0] / (2.0 * _PHI_X)
         return _fsmi_exact_beam(p, edges, nr, inv_sigma, phitab, phi_inv_h, ftab, P, C, s, m)
-    if code == 2:  # uniform-fsmi
+    if code == 2:  # uniform-fsmi (Theorem 4)
         return _uniform_fsmi_beam(p, nr, hh, ftab, P, dpad)
-    if code == 3 or code == 4:  # approx-csqmi, csqmi
+    if code == 3 or code == 4:  # approx-csqmi, csqmi (Eq. 3)
         g_inv_h = gtab.shape[0] / _GAUSS_Y
         d = min(delta, nr + 1) if code == 3 else nr + 1
         w = _uniform_width(edges, nr) if code == 3 else -1.0
@@ -161,49 +169,20 @@ def _beam_mi(
 
 @njit(cache=True)
 def _score_paths_kernel(
-    mode,
-    code,
-    uniform,
-    prob,
-    x0,
-    y0,
-    res,
-    sx,
-    sy,
-    syaw,
-    rel,
-    range_m,
-    step_m,
-    stop_tolerance,
-    cap,
-    cutoff,
-    threshold,
-    child_start,
-    child_index,
-    vertex_samples_start,
-    vertex_samples_count,
-    sigma,
-    delta,
-    hh,
-    dz,
-    delta_occ,
-    delta_emp,
-    phitab,
-    ftab,
-    gtab,
-    accounted,
-    own,
-    stack_cell,
-    stack_old,
-    path_mi,
-    counted,
-):
-    """The depth-first walk of `scoring._score_tree_kernel`, tracing each beam when its sample's
-    edge is entered. Fills path_mi (V,) and counted (S*A,); returns the vertices reached.
+    mode, code, uniform, prob, x0, y0, res, sx, sy, syaw, rel, range_m, step_m, stop_tolerance,
+    cap, cutoff, threshold, child_start, child_index, vertex_samples_start, vertex_samples_count,
+    sigma, delta, hh, dz, delta_occ, delta_emp, phitab, ftab, gtab,
+    accounted, own, stack_cell, stack_old, path_mi, counted,
+):  # fmt: skip
+    """Depth-first walk of `scoring._score_tree_kernel` that traces each beam when the edge
+    holding its sample is entered (module docstring). Fills path_mi (V,) and counted (S*A,).
 
-    Sample s has sensor pose (sx[s], sy[s], syaw[s]); its beam a points along syaw[s] + rel[a]
-    (the angles of `scoring.location_batch`, same float operations). `accounted` and `own` (ny*nx)
-    must be all zero; they are all zero again on return."""
+    Sample s has the sensor pose (sx[s], sy[s], syaw[s]); its beam a points along syaw[s] + rel[a]
+    (`scoring.location_batch`'s angles, the same float operation). `accounted` and `own` (ny*nx)
+    must be all zero and are all zero again on return. Returns the number of vertices reached,
+    or -1 if the undo stack is too small (nothing usable is left in the outputs then; `own` and
+    `accounted` are zero again).
+    """
     ny, nx = prob.shape
     flat = prob.ravel()
     a_count = rel.shape[0]
@@ -211,8 +190,9 @@ def _score_paths_kernel(
     cells = np.empty(cap, dtype=np.int64)
     edges = np.empty(cap + 1)
     p = np.empty(cap)
-    hit = np.empty(cap)
-    # mi's per-beam work arrays, sized as its batch kernels size them for width `cap`
+    cand_cell = np.empty(cap + 1, dtype=np.int64)
+    cand_hit = np.empty(cap + 1)
+    # mi's per-beam work arrays, sized as its batch kernels size them for a batch of width cap
     dmax = min(delta, cap + 1)
     P = np.empty(cap + 1)
     C = np.empty(cap + 2)
@@ -228,8 +208,10 @@ def _score_paths_kernel(
     e = np.empty(dmax + 1)
     eh = np.empty(dmax + 1)
     dpad = np.empty(cap + 2 * min(hh, cap) + 2)
+    stack_size = stack_cell.shape[0]
 
     n_vertices = child_start.shape[0] - 1
+    # DFS frames: vertex, next child slot, undo-stack top on entry (what leaving it restores)
     frame_vertex = np.empty(n_vertices, dtype=np.int64)
     frame_child = np.empty(n_vertices, dtype=np.int64)
     frame_top = np.empty(n_vertices, dtype=np.int64)
@@ -239,69 +221,81 @@ def _score_paths_kernel(
     u = 0
     parent_mi = 0.0
     entry_top = 0
+    overflow = False
     while True:
         # -- enter u: score the samples of its incoming edge on top of the path's bookkeeping --
         gain = 0.0
         start = vertex_samples_start[u]
         for smp in range(start, start + vertex_samples_count[u]):
             for a in range(a_count):
-                r = smp * a_count + a
                 ang = syaw[smp] + rel[a]
                 if uniform:
                     nr = _sample_uniform(
                         ny, nx, x0, y0, res, sx[smp], sy[smp], ang, n_steps, step_m, flat,
                         stop_tolerance, cells, edges, p,
-                    )
+                    )  # fmt: skip
                 else:
-                    nr = _dda(
+                    nr = _dda_fast(
                         ny, nx, x0, y0, res, sx[smp], sy[smp], ang, range_m, flat,
                         stop_tolerance, cells, edges, p,
-                    )
-                # P(e_j), as scoring computes it; only candidate cells matter to the walk
+                    )  # fmt: skip
+                # P(e_j) as scoring computes it, kept at the candidate cells only (appended
+                # branch-free: the slot is written always and kept when p_j > cutoff)
                 passes = 1.0
+                nc = 0
                 for j in range(nr):
-                    hit[j] = p[j] * passes
-                    passes *= 1.0 - p[j]
-                if mode == _TRAVERSE_ONLY:
-                    gain += hit[0] if nr > 0 else 0.0  # keep the work observable
+                    pj = p[j]
+                    cand_cell[nc] = cells[j]
+                    cand_hit[nc] = pj * passes
+                    passes *= 1.0 - pj
+                    nc += pj > cutoff
+                if mode == _TRAVERSE:
+                    gain += passes + nc  # keeps the work from being optimised away
                     continue
-                for j in range(nr):
-                    if p[j] > cutoff:
-                        own[cells[j]] += hit[j]
+                for i in range(nc):
+                    own[cand_cell[i]] += cand_hit[i]
                 shared = False
-                for j in range(nr):
-                    if p[j] > cutoff:
-                        c = cells[j]
-                        if own[c] > threshold and accounted[c] > threshold:
-                            shared = True
-                            break
-                for j in range(nr):
-                    own[cells[j]] = 0.0
+                for i in range(nc):
+                    c = cand_cell[i]
+                    if own[c] > threshold and accounted[c] > threshold:
+                        shared = True
+                        break
+                for i in range(nc):
+                    own[cand_cell[i]] = 0.0
+                bm = 0.0
                 if mode == _ALL_MI or (mode == _FULL and not shared):
                     bm = _beam_mi(
                         code, p, edges, nr, sigma, delta, hh, dz, delta_occ, delta_emp,
                         phitab, ftab, gtab, P, C, s_buf, m_buf, cpad, spad, g, V, mu, ppad,
                         vpad, e, eh, dpad,
-                    )
-                else:
-                    bm = 0.0
+                    )  # fmt: skip
                 if shared:
                     continue
-                counted[r] = True
+                if top + nc > stack_size:
+                    overflow = True
+                    break
+                counted[smp * a_count + a] = True
                 gain += bm
-                for j in range(nr):
-                    if p[j] > cutoff:
-                        c = cells[j]
-                        stack_cell[top] = c
-                        stack_old[top] = accounted[c]
-                        top += 1
-                        accounted[c] += hit[j]
+                for i in range(nc):
+                    c = cand_cell[i]
+                    stack_cell[top] = c
+                    stack_old[top] = accounted[c]
+                    top += 1
+                    accounted[c] += cand_hit[i]
+            if overflow:
+                break
         path_mi[u] = parent_mi + gain
         reached += 1
         frame_vertex[depth] = u
         frame_child[depth] = child_start[u]
         frame_top[depth] = entry_top
-        # -- next vertex: the next unvisited child, leaving (and undoing) finished vertices --
+        if overflow:  # unwind everything so that accounted is zero again
+            while top > 0:
+                top -= 1
+                accounted[stack_cell[top]] = stack_old[top]
+            return -1
+        # -- next: the next unvisited child of the deepest unfinished vertex; leaving a vertex
+        # undoes its edge's additions, newest first, back to the exact old values --
         while depth >= 0:
             v = frame_vertex[depth]
             slot = frame_child[depth]
@@ -329,6 +323,7 @@ def score_paths(
     scenario,
     method: str,
     *,
+    sampling: str | None = None,
     workspace: Workspace | None = None,
     _mode: int = _FULL,
 ) -> PathScore:
@@ -336,18 +331,28 @@ def score_paths(
     computes it (traversal, `mi.evaluate`, `scoring.score_tree`), in one fused pass.
 
     tree: a `carexplore.planner.Tree` (or anything with its attributes); prob (ny, nx) the
-    occupancy probabilities; origin_xy_m, resolution_m [m] the grid's lower-left corner and cell
-    size; scenario: its sensor, map and mi sections give the beams, the MI parameters, the
-    independence threshold and the stop tolerance; method: one of `mi.METHODS`.
+    occupancy probabilities; origin_xy_m = (x0, y0) [m] the grid's lower-left corner,
+    resolution_m [m] its cell size; scenario: its sensor, map and mi sections give the beams, the
+    MI parameters, the independence threshold and the stop tolerance; method: one of `mi.METHODS`.
+    sampling: how beams are cut into cells, "grid" (Amanatides–Woo, `raycast.traverse`) or
+    "uniform" (constant steps of resolution_m, `raycast.traverse_uniform`); None = as
+    `explore.score_tree` does it: "uniform" for uniform-fsmi, "grid" for the rest.
+    workspace: scratch arrays to reuse (default: one module-level workspace; not thread-safe).
     Timed end to end (`seconds`), validation included.
     """
     t0 = time.perf_counter()
     if method not in _CODES:
         raise ValueError(f"method: must be one of {', '.join(mi.METHODS)}; got {method!r}")
-    c, sen, mp = scenario.mi, scenario.sensor, scenario.map
+    if sampling is None:
+        sampling = "uniform" if method == "uniform-fsmi" else "grid"
+    if sampling not in SAMPLINGS:
+        raise ValueError(f"sampling: must be one of {', '.join(SAMPLINGS)}; got {sampling!r}")
+    c, sen = scenario.mi, scenario.sensor
     prob = np.ascontiguousarray(prob, dtype=np.float64)
     if prob.ndim != 2 or prob.size == 0:
         raise ValueError(f"prob: expected a non-empty (ny, nx) array, got shape {prob.shape}")
+    if not (prob.min() >= 0.0 and prob.max() <= 1.0):
+        raise ValueError("prob: occupancy probabilities must lie in [0, 1] (and not be NaN)")
     x0, y0 = (float(v) for v in np.asarray(origin_xy_m, dtype=np.float64).reshape(2))
     res = float(resolution_m)
     if not (res > 0.0 and math.isfinite(res)):
@@ -359,12 +364,24 @@ def score_paths(
         sen.fov_rad,
         c.beams_per_location,
     )
+    if not (np.isfinite(sx).all() and np.isfinite(sy).all() and np.isfinite(syaw).all()):
+        raise ValueError("tree.samples: sample poses must be finite")
     range_m = float(sen.range_m)
+    if not (range_m > 0.0 and math.isfinite(range_m)):
+        raise ValueError(f"scenario.sensor.range_m: must be positive and finite, got {range_m}")
     tol = float(c.stop_tolerance)
+    if not (tol >= 0.0):
+        raise ValueError(f"scenario.mi.stop_tolerance: must be >= 0 (0 disables it), got {tol}")
     threshold = float(c.independence_threshold)
-    uniform = method == "uniform-fsmi"
-    if uniform:
+    if not (threshold >= 0.0 and math.isfinite(threshold)):
+        raise ValueError(
+            f"scenario.mi.independence_threshold: must be finite and >= 0, got {threshold}"
+        )
+    uniform = sampling == "uniform"
+    if uniform:  # traverse_uniform(..., step_m=resolution_m) as explore.score_tree calls it
         step = res
+        if step > range_m:
+            raise ValueError(f"resolution_m: must not exceed the sensor range {range_m} m")
         cap = max(int(math.floor(range_m / step + 1e-9)), 1)
         repeats = int(math.floor(math.sqrt(2.0) * res / step)) + 1
     else:
@@ -372,39 +389,42 @@ def score_paths(
         cap = raycast.max_cells(range_m, res)
         repeats = 1
     cutoff = _candidate_cutoff(threshold, repeats)
-    q = _resolve(method, mi_params(scenario, method))
+    q = _resolve(method, _mi_params(scenario, method))
     sigma = float(q.get("sigma", 1.0))
     delta = int(q.get("delta", 0))
     hh = int(q.get("H", 0))
     dz = float(q.get("dz", 1.0))
-    d_occ = float(q.get("delta_occ", mp.delta_occ))
-    d_emp = float(q.get("delta_emp", mp.delta_emp))
+    d_occ = float(q.get("delta_occ", scenario.map.delta_occ))
+    d_emp = float(q.get("delta_emp", 1.0 / d_occ))
     ftab = _f_table(d_occ, d_emp)
 
     ws = _DEFAULT_WORKSPACE if workspace is None else workspace
-    n_rows = n_samples * rel.shape[0]
-    # undo stack: at most every candidate cell of every beam on one path
-    ws.ensure(prob.size, max(n_rows * cap, 1))
     n_vertices = child_start.shape[0] - 1
-    path_mi = np.zeros(n_vertices)
-    counted = np.zeros(n_rows, dtype=np.bool_)
-    reached = _score_paths_kernel(
-        _mode, _CODES[method], uniform, prob, x0, y0, res, sx, sy, syaw, rel, range_m, step,
-        tol, cap, cutoff, threshold, child_start, child_index, vs_start, vs_count,
-        sigma, delta, hh, dz, d_occ, d_emp, _PHI_TAB, ftab, _GAUSS_TAB,
-        ws.accounted, ws.own, ws.stack_cell, ws.stack_old, path_mi, counted,
-    )
+    n_rows = n_samples * rel.shape[0]
+    stack_size = max(ws.stack_cell.shape[0], _STACK_MIN)
+    while True:
+        ws.ensure(prob.size, stack_size)
+        path_mi = np.zeros(n_vertices)
+        counted = np.zeros(n_rows, dtype=np.bool_)
+        reached = _score_paths_kernel(
+            _mode, _CODES[method], uniform, prob, x0, y0, res, sx, sy, syaw, rel, range_m, step,
+            tol, cap, cutoff, threshold, child_start, child_index, vs_start, vs_count,
+            sigma, delta, hh, dz, d_occ, d_emp, _PHI_TAB, ftab, _GAUSS_TAB,
+            ws.accounted, ws.own, ws.stack_cell, ws.stack_old, path_mi, counted,
+        )  # fmt: skip
+        if reached >= 0:
+            break
+        stack_size = 2 * ws.stack_cell.shape[0]
     if reached != n_vertices:
         raise ValueError(
             f"tree: only {reached} of {n_vertices} vertices are reachable from the root through "
             "child_start / child_index"
         )
-    seconds = time.perf_counter() - t0
-    return PathScore(method, path_mi, counted, n_samples, n_rows, seconds)
+    return PathScore(method, path_mi, counted, n_samples, n_rows, time.perf_counter() - t0)
 
 
-def mi_params(scenario, method: str) -> dict[str, float]:
-    """`explore.mi_params` (kept here so that this module does not import the app loop)."""
-    from .explore import mi_params as params
+def _mi_params(scenario, method: str) -> dict[str, float]:
+    """`explore.mi_params`, imported when first needed: explore imports this module."""
+    from .explore import mi_params
 
-    return params(scenario, method)
+    return mi_params(scenario, method)

@@ -130,6 +130,92 @@ def _dda(ny, nx, x0, y0, res, x, y, angle, length, prob_flat, stop_tolerance, ce
 
 
 @njit(cache=True)
+def _dda_fast(ny, nx, x0, y0, res, x, y, angle, length, prob_flat, stop_tolerance, cells, edges, p):
+    """`_dda` with fewer operations per cell, bit-identical results (tests/test_raycast.py checks).
+
+    Same arguments, same outputs, same float operations on every value it returns; ~1.4x faster
+    on lab beams (benchmarked in carexplore._bench_location). What it leaves out is provably dead:
+    - Only the axis that stepped gets its next boundary recomputed (the other one's is unchanged).
+    - With d = fl(t_x - t_y): _dda steps x iff d <= eps and y iff -d <= eps (t_out = min of the two;
+      fl(a - b) = -fl(b - a)), one subtraction for both tests.
+    - The sliver test runs on the first cell only: after a cell is kept, the next boundary is either
+      the axis that did not step, whose distance fl(t - t_out) > eps was just tested, or a fresh
+      one a whole cell away. So only a sensor on a boundary (the first cell) makes a sliver.
+    A ray along an axis (cos or sin exactly 0) is left to `_dda`.
+    """
+    edges[0] = 0.0
+    ix = int(math.floor((x - x0) / res))
+    iy = int(math.floor((y - y0) / res))
+    cap = min(cells.shape[0], edges.shape[0] - 1)
+    if ix < 0 or ix >= nx or iy < 0 or iy >= ny or cap == 0:
+        return 0
+    dx = math.cos(angle)
+    dy = math.sin(angle)
+    if dx == 0.0 or dy == 0.0:
+        return _dda(
+            ny, nx, x0, y0, res, x, y, angle, length, prob_flat, stop_tolerance, cells, edges, p
+        )
+    eps = _SLIVER_FRACTION * res
+    step_x = 1 if dx > 0.0 else -1
+    step_y = 1 if dy > 0.0 else -1
+    off_x = 1 if dx > 0.0 else 0  # the cell's far boundary is x0 + (ix + off_x) * res
+    off_y = 1 if dy > 0.0 else 0
+    inv_dx = 1.0 / dx
+    inv_dy = 1.0 / dy
+    lend = length - eps
+    tx = (x0 + (ix + off_x) * res - x) * inv_dx
+    ty = (y0 + (iy + off_y) * res - y) * inv_dy
+    t_out = min(tx, ty)
+    if not (t_out > eps) and t_out < lend:  # the first cell is a sliver: skip it as _dda does
+        if tx - t_out <= eps:
+            ix += step_x
+            if ix < 0 or ix >= nx:
+                return 0
+            tx = (x0 + (ix + off_x) * res - x) * inv_dx
+        if ty - t_out <= eps:
+            iy += step_y
+            if iy < 0 or iy >= ny:
+                return 0
+            ty = (y0 + (iy + off_y) * res - y) * inv_dy
+    c = iy * nx + ix
+    c_step_y = step_y * nx
+    n = 0
+    passes = 1.0
+    while True:
+        d = tx - ty
+        t_out = tx if d < 0.0 else ty
+        if t_out >= lend:
+            cells[n] = c
+            edges[n + 1] = length
+            if prob_flat is not None:
+                p[n] = prob_flat[c]
+            return n + 1
+        cells[n] = c
+        edges[n + 1] = t_out
+        n += 1
+        if prob_flat is not None:
+            pc = prob_flat[c]
+            p[n - 1] = pc
+            passes *= 1.0 - pc
+            if passes < stop_tolerance:
+                return n
+        if n == cap:
+            return n
+        if d <= eps:
+            ix += step_x
+            c += step_x
+            if ix < 0 or ix >= nx:
+                return n
+            tx = (x0 + (ix + off_x) * res - x) * inv_dx
+        if d >= -eps:
+            iy += step_y
+            c += c_step_y
+            if iy < 0 or iy >= ny:
+                return n
+            ty = (y0 + (iy + off_y) * res - y) * inv_dy
+
+
+@njit(cache=True)
 def _sample_uniform(
     ny, nx, x0, y0, res, x, y, angle, n_steps, step_m, prob_flat, stop_tolerance, cells, edges, p
 ):

@@ -5,8 +5,16 @@ import math
 import numpy as np
 import numpy.testing as npt
 import pytest
+from numba import njit
 
-from carexplore.raycast import BeamBatch, max_cells, traverse, traverse_uniform
+from carexplore.raycast import (
+    BeamBatch,
+    _dda,
+    _dda_fast,
+    max_cells,
+    traverse,
+    traverse_uniform,
+)
 from tests import naive as naive_grid
 
 RES = 0.1  # [m]
@@ -234,3 +242,76 @@ def test_bad_input_raises_value_error(kwargs):
 def test_uniform_bad_step_raises():
     with pytest.raises(ValueError, match="step_m"):
         traverse_uniform(np.zeros((4, 4)), (0.0, 0.0), 0.1, [0.2], [0.2], [0.0], 1.0, 0.0)
+
+
+# Not cached: numba does not notice when a cached caller's callee in another file changes.
+@njit(cache=False)
+def _trace_both(prob, x0, y0, res, xs, ys, angles, length, tol, cap, geometry_only, out_n):
+    """Run raycast._dda and raycast._dda_fast on each ray into cap-sized buffers pre-filled with
+    -7; out_n[b] = (n_ref, n_fast); returns the first ray whose outputs differ, or -1."""
+    ny, nx = prob.shape
+    flat = prob.ravel()
+    cells_r = np.full(cap, -7, dtype=np.int64)
+    cells_f = np.full(cap, -7, dtype=np.int64)
+    edges_r, edges_f = np.full(cap + 1, -7.0), np.full(cap + 1, -7.0)
+    p_r, p_f = np.full(cap, -7.0), np.full(cap, -7.0)
+    for b in range(xs.shape[0]):
+        cells_r[:] = -7
+        cells_f[:] = -7
+        edges_r[:] = -7.0
+        edges_f[:] = -7.0
+        p_r[:] = -7.0
+        p_f[:] = -7.0
+        if geometry_only:
+            n_r = _dda(ny, nx, x0, y0, res, xs[b], ys[b], angles[b], length, None, tol,
+                       cells_r, edges_r, None)  # fmt: skip
+            n_f = _dda_fast(ny, nx, x0, y0, res, xs[b], ys[b], angles[b], length, None, tol,
+                            cells_f, edges_f, None)  # fmt: skip
+        else:
+            n_r = _dda(ny, nx, x0, y0, res, xs[b], ys[b], angles[b], length, flat, tol,
+                       cells_r, edges_r, p_r)  # fmt: skip
+            n_f = _dda_fast(ny, nx, x0, y0, res, xs[b], ys[b], angles[b], length, flat, tol,
+                            cells_f, edges_f, p_f)  # fmt: skip
+        out_n[b, 0] = n_r
+        out_n[b, 1] = n_f
+        # everything written, padding included, must be the same bits
+        for j in range(cap):
+            if cells_r[j] != cells_f[j] or not (p_r[j] == p_f[j]):
+                return b
+        for j in range(cap + 1):
+            if not (edges_r[j] == edges_f[j]):
+                return b
+        if n_r != n_f:
+            return b
+    return -1
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_dda_fast_is_bit_identical_to_dda(seed):
+    """The fast traversal on rays made to hit every special case: sensors on cell boundaries and
+    corners, rays along axes and diagonals (corner crossings, ties), tiny angle offsets, rays
+    from outside the grid, short and long ranges, stop tolerances that cut, small caps."""
+    rng = np.random.default_rng(100 + seed)
+    k = 20_000
+    prob = _random_prob(seed) ** 3
+    frac = rng.choice([0.0, 0.5, 0.25, 1e-17, 1.0 - 1e-16, 1e-9], k)
+    frac = np.where(rng.random(k) < 0.3, rng.random(k), frac)
+    xs = ORIGIN[0] + RES * (rng.integers(-2, SHAPE[1] + 2, k) + frac)
+    ys = ORIGIN[1] + RES * (rng.integers(-2, SHAPE[0] + 2, k) + rng.permutation(frac))
+    special = np.array([0.0, 1.0, 2.0, 3.0, 0.5, 1.5, -0.5, -1.5]) * (math.pi / 2)
+    special = np.concatenate([special, [math.atan2(1, 2), math.atan2(2, 1), math.atan2(1, 3)]])
+    angles = rng.choice(special, k) + rng.choice([0.0, 0.0, 1e-15, -1e-15, 1e-9, 1e-12], k)
+    angles = np.where(rng.random(k) < 0.4, rng.uniform(-4.0, 4.0, k), angles)
+    length = float(rng.choice([0.05, 0.1, 0.37, 1.0, 3.0, 10.0]))
+    tol = float(rng.choice([0.0, 1e-4, 0.3]))
+    cap = int(rng.choice([1, 4, max_cells(length, RES)]))
+    out_n = np.zeros((k, 2), dtype=np.int64)
+    for geometry_only in (False, True):
+        bad = _trace_both(
+            prob, *ORIGIN, RES, xs, ys, angles, length, tol, cap, geometry_only, out_n
+        )
+        assert bad == -1, (
+            f"ray {bad}: x={xs[bad]!r} y={ys[bad]!r} angle={angles[bad]!r} length={length} "
+            f"tol={tol} cap={cap} geometry_only={geometry_only} n={out_n[bad]}"
+        )
+    assert out_n[:, 0].max() >= min(cap, 2)  # the rays did go somewhere
