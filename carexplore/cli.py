@@ -35,13 +35,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(
         prog="run.py",
         description="Explore a simulated world with a 1/10-scale car (or the §VI.B ground robot), "
-        "choosing paths by mutual information. `python run.py review DIR` summarises a finished run.",
+        "choosing paths by mutual information. `python run.py review DIR` summarises a finished "
+        "run.",
     )
     p.add_argument(
         "scenario",
         nargs="?",
         default=DEFAULT_SCENARIO,
-        help=f"a name in worlds/ or a path to a TOML or ROS map .yaml (default: {DEFAULT_SCENARIO})",
+        help="a name in worlds/ or a path to a TOML or ROS map .yaml "
+        f"(default: {DEFAULT_SCENARIO})",
     )
     p.add_argument(
         "--method",
@@ -165,7 +167,8 @@ def _compare(
         done.append(1)
         if not args.quiet:
             print(
-                f"[{len(done)}/{trials * len(methods)}] {summary['method']} seed {summary['seed']}: "
+                f"[{len(done)}/{trials * len(methods)}] {summary['method']} "
+                f"seed {summary['seed']}: "
                 f"{summary['status']}, path {summary['path_length_m']:.1f} m, explored "
                 f"{100 * summary['explored_fraction']:.1f}%, {summary['wall_time_s']:.0f} s wall",
                 flush=True,

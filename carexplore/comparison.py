@@ -99,7 +99,8 @@ def markdown(doc: dict[str, Any], scenario: str) -> str:
         "",
         "## MI evaluation cost (this machine vs the paper)",
         "",
-        "| method | µs/beam | paper µs/beam (§VI.B, Xeon) | µs/location | paper µs/location (§VI.C, TX2) |",
+        "| method | µs/beam | paper µs/beam (§VI.B, Xeon) | µs/location "
+        "| paper µs/location (§VI.C, TX2) |",
         "| --- | --- | --- | --- | --- |",
     ]
     for m, e in methods.items():

@@ -376,8 +376,8 @@ def slab_polylines(polyline: NDArray[np.float64], thickness_m: float) -> list[ND
         d = b - a
         length = float(np.hypot(d[0], d[1]))
         centre = 0.5 * (a + b)
-        out.append(box_polyline((float(centre[0]), float(centre[1])), (length + thickness_m, thickness_m),
-                                math.atan2(d[1], d[0])))
+        size = (length + thickness_m, thickness_m)
+        out.append(box_polyline((float(centre[0]), float(centre[1])), size, math.atan2(d[1], d[0])))
     return out
 
 

@@ -441,7 +441,7 @@ class Explorer:
                 if self.empty_replans >= _MAX_EMPTY_REPLANS:
                     self._stop("nothing informative reachable")
                     return
-                # Wait one scan period: the map may still change (noise) or a new tree may find more.
+                # Wait one scan period: the map may still change (noise), a new tree find more.
                 self._advance_time(1.0 / sc.sensor.rate_hz, 0.0, 0.0)
                 return
             self.empty_replans = 0

@@ -141,7 +141,8 @@ def format_summary(s: dict[str, Any]) -> str:
     """A few lines a person reads at the end of a run."""
     lines = [
         f"{s['scenario']} / {s['method']} / seed {s['seed']}: {s['status']} ({s['stop_reason']})",
-        f"  sim {s['sim_time_s']:.1f} s in {s['wall_time_s']:.1f} s wall, path {s['path_length_m']:.2f} m, "
+        f"  sim {s['sim_time_s']:.1f} s in {s['wall_time_s']:.1f} s wall, "
+        f"path {s['path_length_m']:.2f} m, "
         f"{s['replans']} replans, {s['collisions']} collisions",
         f"  explored {100 * s['explored_fraction']:.1f}% of the free area, entropy "
         f"{s['entropy_initial']:.0f} -> {s['entropy_final']:.0f} nats",

@@ -52,7 +52,9 @@ def test_bad_input_exits_2_with_one_line(tmp_path, args, needle):
 
 def test_malformed_world_file_exits_2(tmp_path):
     bad = tmp_path / "bad.toml"
-    bad.write_text('name = "bad"\n[world]\nbounds_m = [0, 0, 5, 5]\nwalls = 3\n[start]\nx = 1\ny = 1\n')
+    bad.write_text(
+        'name = "bad"\n[world]\nbounds_m = [0, 0, 5, 5]\nwalls = 3\n[start]\nx = 1\ny = 1\n'
+    )
     r = _run(str(bad), "--out", str(tmp_path / "out"))
     assert r.returncode == 2
     assert "bad.toml" in r.stderr and len(r.stderr.strip().splitlines()) == 1

@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from carexplore.config import (
+    DEFAULT_WALL_THICKNESS_M,
     MapConfig,
     MIConfig,
     RobotConfig,
     SensorConfig,
-    DEFAULT_WALL_THICKNESS_M,
     box_polyline,
     list_scenarios,
     load_scenario,

@@ -65,7 +65,10 @@ def test_same_seed_same_trajectory():
 
 def test_time_methods_score_the_same_trees():
     ex = _run(
-        Explorer(_short_lab(), "approx-fsmi", 2, duration_s=3.0, time_methods=("uniform-fsmi", "approx-csqmi"))
+        Explorer(
+            _short_lab(), "approx-fsmi", 2, duration_s=3.0,
+            time_methods=("uniform-fsmi", "approx-csqmi"),
+        )
     )
     per_loc, per_beam = ex.mi_means()
     assert set(per_loc) == {"approx-fsmi", "uniform-fsmi", "approx-csqmi"}
@@ -102,8 +105,9 @@ def test_star_tree_scores_each_candidate_alone():
     ex.start()
     pose = ex.world.pose.copy()
     cands = np.array([pose, pose + [0.3, 0.0, 0.0]])
-    one = score_tree(StarTree.build(pose, cands[:1], np.ones(1)), ex.grid, ex.scenario, "approx-fsmi")
-    two = score_tree(StarTree.build(pose, cands, np.ones(2)), ex.grid, ex.scenario, "approx-fsmi")
+    sc = ex.scenario
+    one = score_tree(StarTree.build(pose, cands[:1], np.ones(1)), ex.grid, sc, "approx-fsmi")
+    two = score_tree(StarTree.build(pose, cands, np.ones(2)), ex.grid, sc, "approx-fsmi")
     # The first candidate's score does not depend on the other candidate (siblings are independent).
     assert two.path_mi[1] == pytest.approx(one.path_mi[1], rel=1e-12)
     assert two.path_mi[0] == 0.0
