@@ -69,7 +69,8 @@ def test_ray_path_submits_every_trial_and_collects_results(monkeypatch):
     specs = comparison.trial_specs("lab", ["fsmi", "frontier"], 2, 0, "unused")
     seen = []
     out = comparison._run_on_ray(specs, "auto", seen.append)
-    assert sorted((s["method"], s["seed"]) for s in out) == sorted((s.method, s.seed) for s in specs)
+    expected = sorted((s.method, s.seed) for s in specs)
+    assert sorted((s["method"], s["seed"]) for s in out) == expected
     assert len(seen) == 4 and calls["init"]["address"] == "auto" and calls["shutdown"]
 
 
