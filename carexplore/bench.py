@@ -7,6 +7,8 @@ never slow down or break another. A benchmark prints a table and writes CSV (and
 ``--out``; it never asserts a time.
 
     python -m carexplore.bench beam [--trials N] [--out DIR]    # Fig. 2 / §VI.A, single beams
+    python -m carexplore.bench location [--out DIR]             # §VI.C, per sensor location
+    python -m carexplore.bench replan [--quality] [--out DIR]   # planning cost vs node limit
 """
 
 from __future__ import annotations
@@ -19,6 +21,14 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "beam": (
         "carexplore._bench_beam",
         "accuracy and speed of every MI method on single beams (Fig. 2, §VI.A)",
+    ),
+    "location": (
+        "carexplore._bench_location",
+        "cost per sensor location of every MI method on identical tree poses (§VI.C)",
+    ),
+    "replan": (
+        "carexplore._bench_location",
+        "tree growth and scoring time against the RRT* node limit (and --quality runs)",
     ),
 }
 
