@@ -22,7 +22,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from . import mi, raycast, scoring
+from . import mi, pathscore, raycast, scoring
 from .config import Scenario
 from .errors import UserError
 from .frontier import choose_frontier_vertex
@@ -142,8 +142,22 @@ class TreeScore:
 
 
 def score_tree(tree: Tree, grid: OccupancyGrid, scenario: Scenario, method: str) -> TreeScore:
-    """Score every path of `tree` with `method`: beams at every sample, MI per beam, then the
-    Charrow et al. independence walk (§VI.C). Timed end to end: traversal included."""
+    """Score every path of `tree` with `method` (§VI.C): 50 beams at every sample, MI per beam,
+    the Charrow et al. independence walk. Timed end to end, traversal included.
+
+    One fused pass (`pathscore.score_paths`); `score_tree_staged` is the same computation in
+    separate stages (traverse, `mi.evaluate`, `scoring.score_tree`), kept as its reference."""
+    ps = pathscore.score_paths(
+        tree, grid.probabilities(), grid.origin_xy_m, grid.resolution_m, scenario, method
+    )
+    return TreeScore(method, ps.path_mi, ps.locations, ps.beams, ps.seconds)
+
+
+def score_tree_staged(
+    tree: Tree, grid: OccupancyGrid, scenario: Scenario, method: str
+) -> TreeScore:
+    """`score_tree` in separate stages over padded (B, N) arrays: `raycast.traverse` (or
+    `traverse_uniform` for uniform-fsmi), `mi.evaluate`, `scoring.score_tree`."""
     c, s = scenario.mi, scenario.sensor
     t0 = time.perf_counter()
     prob = grid.probabilities()

@@ -9,7 +9,7 @@ import pytest
 
 from carexplore.config import load_scenario
 from carexplore.errors import UserError
-from carexplore.explore import Explorer, StarTree, choose_vertex, score_tree
+from carexplore.explore import Explorer, StarTree, choose_vertex, score_tree, score_tree_staged
 from carexplore.ground import GroundExplorer
 
 
@@ -66,7 +66,10 @@ def test_same_seed_same_trajectory():
 def test_time_methods_score_the_same_trees():
     ex = _run(
         Explorer(
-            _short_lab(), "approx-fsmi", 2, duration_s=3.0,
+            _short_lab(),
+            "approx-fsmi",
+            2,
+            duration_s=3.0,
             time_methods=("uniform-fsmi", "approx-csqmi"),
         )
     )
@@ -129,3 +132,15 @@ def test_bad_method_and_duration_are_user_errors():
         Explorer(_short_lab(), "fsmi", 0, duration_s=-1.0)
     with pytest.raises(UserError, match="frontier"):
         Explorer(_short_lab(), "fsmi", 0, time_methods=("frontier",))
+
+
+def test_fused_scoring_equals_the_staged_pipeline():
+    ex = Explorer(_short_lab(), "approx-fsmi", 6, duration_s=1.0)
+    ex.start()
+    g = ex.grid
+    tree = ex.planner.grow(g.free_mask(), g.origin_xy_m, g.resolution_m, ex.world.pose, seed=9)
+    for method in ("approx-fsmi", "fsmi", "uniform-fsmi", "approx-csqmi", "csqmi"):
+        fused = score_tree(tree, g, ex.scenario, method)
+        staged = score_tree_staged(tree, g, ex.scenario, method)
+        np.testing.assert_allclose(fused.path_mi, staged.path_mi, rtol=1e-12, atol=1e-15)
+        assert (fused.locations, fused.beams) == (staged.locations, staged.beams)
