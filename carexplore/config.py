@@ -81,12 +81,17 @@ class RobotConfig:
 class PlannerConfig:
     """RRT* in a Reeds-Shepp state space (§VI.C)."""
 
-    node_limit: int = 300  # tree vertices grown before scoring
+    # Tree vertices grown before scoring. Measured in lab (180 s, seeds 0 and 9, min_path 1 m):
+    # 100 -> 95-96% explored, 12 s wall; 150 / 200 -> 99.2-99.4%, 18-21 s / 25-26 s; 300 -> 97%,
+    # 43 s (python -m carexplore.bench replan --quality prints the sweep).
+    node_limit: int = 200
     range_m: float = 1.5  # [m] RRT* maximum edge length ("range")
     margin_m: float = 0.05  # [m] footprint inflation for validity checks
     check_resolution_m: float = 0.05  # [m] motion validity-check step
     max_time_s: float = 2.0  # [s] wall-clock cap on one tree growth
-    min_path_m: float = 0.4  # [m] shortest path worth following
+    # [m] shortest path worth following: MI per metre favours short paths; at 0.4 m the car
+    # replanned every ~1.8 s (104 replans in 180 s), at 1.0 m about every 3 s, exploring as well.
+    min_path_m: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -100,7 +105,10 @@ class MIConfig:
     beams_per_location: int = 50  # beams over the field of view at each scored pose
     pose_spacing_m: float = 0.2  # [m] scored poses along each path
     independence_threshold: float = 0.1  # Charrow et al. shared-cell hit-probability threshold
-    stop_tolerance: float = 1e-4  # a beam stops once P(passes every cell so far) < this (0: off)
+    # A beam may stop once P(it passes every cell so far) < this (0: off). Off by default: at 1e-4
+    # it cost approx-fsmi up to ~6% of a path's MI (Eq. 6's window needs cells past the wall) and
+    # saved only 5-10% of the time (python -m carexplore.bench location prints both).
+    stop_tolerance: float = 0.0
 
 
 @dataclass(frozen=True)
