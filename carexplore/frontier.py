@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 from scipy import ndimage as ndi
 from scipy.spatial import cKDTree
 
+from .grid import check_mask_args
 from .planner import Tree
 
 _EIGHT = np.ones((3, 3), dtype=bool)  # 8-connectivity structure for ndimage.label
@@ -49,19 +50,9 @@ def _check_mask(
     origin_xy_m: object,
     resolution_m: object,
 ) -> tuple[NDArray[np.bool_], NDArray[np.float64], float]:
-    mask = np.asarray(frontier_mask)
-    if mask.ndim != 2 or mask.dtype != np.bool_:
-        raise ValueError(
-            f"frontier_mask: expected a (ny, nx) bool array, got {mask.dtype} "
-            f"{mask.shape}; pass grid.frontier_mask()"
-        )
-    origin = np.asarray(origin_xy_m, dtype=np.float64).reshape(-1)
-    if origin.shape != (2,) or not np.all(np.isfinite(origin)):
-        raise ValueError(f"origin_xy_m: expected finite (x0, y0) [m], got {origin_xy_m!r}")
-    res = float(resolution_m)  # type: ignore[arg-type]
-    if not (math.isfinite(res) and res > 0.0):
-        raise ValueError(f"resolution_m: expected a positive cell size [m], got {resolution_m!r}")
-    return mask, origin, res
+    return check_mask_args(
+        frontier_mask, origin_xy_m, resolution_m, "frontier_mask", "grid.frontier_mask()"
+    )
 
 
 def frontier_clusters(

@@ -37,6 +37,25 @@ if TYPE_CHECKING:
 _LN2 = math.log(2.0)
 
 
+def check_mask_args(
+    mask: object, origin_xy_m: object, resolution_m: object, name: str, source: str
+) -> tuple[NDArray[np.bool_], NDArray[np.float64], float]:
+    """Validate a (ny, nx) bool grid mask with its origin and cell size (the grid conventions);
+    `name` is the argument's name and `source` the grid method that makes it, for the message."""
+    m = np.asarray(mask)
+    if m.ndim != 2 or m.dtype != np.bool_ or min(m.shape) < 1:
+        raise ValueError(
+            f"{name}: expected a (ny, nx) bool array, got {m.dtype} {m.shape}; pass {source}"
+        )
+    origin = np.asarray(origin_xy_m, dtype=np.float64).reshape(-1)
+    if origin.shape != (2,) or not np.all(np.isfinite(origin)):
+        raise ValueError(f"origin_xy_m: expected finite (x0, y0) [m], got {origin_xy_m!r}")
+    res = float(resolution_m)  # type: ignore[arg-type]
+    if not (math.isfinite(res) and res > 0.0):
+        raise ValueError(f"resolution_m: expected a positive cell size [m], got {resolution_m!r}")
+    return m, origin, res
+
+
 @njit(cache=True)
 def _update_scan_kernel(
     logodds,

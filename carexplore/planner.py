@@ -49,6 +49,7 @@ from ompl import util as ou
 from scipy import ndimage as ndi
 
 from .config import PlannerConfig, Pose2, RobotConfig, Scenario
+from .grid import check_mask_args
 
 ou.setLogLevel(ou.LOG_WARN)
 
@@ -350,19 +351,7 @@ def _check_grid(
     origin_xy_m: object,
     resolution_m: object,
 ) -> tuple[NDArray[np.bool_], NDArray[np.float64], float]:
-    free = np.asarray(free_mask)
-    if free.ndim != 2 or free.dtype != np.bool_ or min(free.shape) < 1:
-        raise ValueError(
-            f"free_mask: expected a (ny, nx) bool array, got {free.dtype} "
-            f"{free.shape}; pass grid.free_mask()"
-        )
-    origin = np.asarray(origin_xy_m, dtype=np.float64).reshape(-1)
-    if origin.shape != (2,) or not np.all(np.isfinite(origin)):
-        raise ValueError(f"origin_xy_m: expected finite (x0, y0) [m], got {origin_xy_m!r}")
-    res = float(resolution_m)  # type: ignore[arg-type]
-    if not (math.isfinite(res) and res > 0.0):
-        raise ValueError(f"resolution_m: expected a positive cell size [m], got {resolution_m!r}")
-    return free, origin, res
+    return check_mask_args(free_mask, origin_xy_m, resolution_m, "free_mask", "grid.free_mask()")
 
 
 def _check_poses(poses: object, name: str) -> NDArray[np.float64]:
