@@ -253,10 +253,14 @@ class OccupancyGrid:
         return int((self.free_mask() & truth).sum()) / total
 
     def frontier_mask(self) -> NDArray[np.bool_]:
-        """(ny, nx) frontier cells: known free with at least one unknown 4-neighbour (cells
-        outside the grid are not unknown)."""
+        """(ny, nx) frontier cells: known free with at least one never-observed 4-neighbour (log-odds
+        exactly 0; cells outside the grid are not unknown).
+
+        Never observed, not merely uncertain: with range noise the cells along a wall get both hits
+        and misses and can hover between p_free and p_occupied for ever, which would make every
+        wall a frontier that no visit resolves (the nearest-frontier robot then circles them)."""
         free = self.free_mask()
-        unknown = self.unknown_mask()
+        unknown = self.logodds == 0.0
         near_unknown = np.zeros_like(free)
         near_unknown[1:, :] |= unknown[:-1, :]
         near_unknown[:-1, :] |= unknown[1:, :]

@@ -241,3 +241,12 @@ def test_bad_scan_input_raises():
         grid.update_scan([0.5, 0.4, 0.3], 0.5, [0.0, 1.0], [0.3, 0.3], [False, False], 3.0)
     with pytest.raises(ValueError, match="truth_free"):
         grid.known_fraction(np.ones((3, 3), bool))
+
+
+def test_frontier_needs_never_observed_neighbours_not_merely_uncertain_ones():
+    grid = OccupancyGrid((0.0, 0.0, 5.0, 1.0), MapConfig(resolution_m=1.0))
+    grid.logodds[:] = -5.0  # all known free ...
+    grid.logodds[0, 2] = 0.3  # ... but one uncertain cell (observed: hits and misses)
+    grid.logodds[0, 4] = 0.0  # ... and one never observed
+    assert 0.25 < grid.probabilities()[0, 2] < 0.75  # uncertain by the p thresholds
+    npt.assert_array_equal(grid.frontier_mask()[0], [False, False, False, True, False])
