@@ -281,7 +281,7 @@ class Explorer:
         self._mi_locations: dict[str, int] = {}
         self._mi_beams: dict[str, int] = {}
         self._started = False
-        self._given_up = np.zeros(self.grid.shape, dtype=bool)  # frontier cells given up on
+        self._given_up = np.zeros(self.grid.shape, dtype=bool)  # unknown cells given up on
         self._blocked = False
         self._backoff_s = 0.0  # [s] left of a back-off manoeuvre after a contact
         self._backoff_speed = 0.0  # [m/s]
@@ -401,18 +401,19 @@ class Explorer:
         return min(_FRONTIER_REACH_M, 0.5 * self.scenario.sensor.range_m)
 
     def frontier_mask(self) -> np.ndarray:
-        """The grid's frontier cells, less those given up on (see `_give_up_frontiers_here`)."""
-        return self.grid.frontier_mask() & ~self._given_up
+        """The grid's frontier cells, ignoring unknown cells given up on (see below)."""
+        return self.grid.frontier_mask(ignore=self._given_up)
 
     def _give_up_frontiers_here(self) -> None:
-        """The robot reached a frontier goal: frontier cells still left within reach of it are
-        ones the lidar cannot resolve from here (cells beside a wall seen only at grazing angles,
-        corners behind obstacles); the nearest-frontier rule would choose them again forever."""
+        """The robot reached a frontier goal: the never-observed cells that still border free
+        space within reach are ones the lidar cannot see from here (the inside of an obstacle
+        whose outline the grid renders with gaps, corners behind obstacles); the nearest-frontier
+        rule would choose them again for ever, so they stop counting as unknown."""
         g = self.grid
         xy = g.cell_centers()
         pose = self.world.pose
         near = np.hypot(xy[..., 0] - pose[0], xy[..., 1] - pose[1]) <= self.frontier_reach_m
-        self._given_up |= near & g.frontier_mask()
+        self._given_up |= near & (g.logodds == 0.0)
 
     def _path_still_valid(self) -> bool:
         if self._path is None:

@@ -252,15 +252,18 @@ class OccupancyGrid:
             raise ValueError("truth_free: no cell is free, so the known fraction is undefined")
         return int((self.free_mask() & truth).sum()) / total
 
-    def frontier_mask(self) -> NDArray[np.bool_]:
+    def frontier_mask(self, ignore: NDArray[np.bool_] | None = None) -> NDArray[np.bool_]:
         """(ny, nx) frontier cells: known free with at least one never-observed 4-neighbour (log-odds
         exactly 0; cells outside the grid are not unknown).
 
         Never observed, not merely uncertain: with range noise the cells along a wall get both hits
         and misses and can hover between p_free and p_occupied for ever, which would make every
-        wall a frontier that no visit resolves (the nearest-frontier robot then circles them)."""
+        wall a frontier that no visit resolves (the nearest-frontier robot then circles them).
+        ignore: (ny, nx) bool, never-observed cells not to count as unknown (given up on)."""
         free = self.free_mask()
         unknown = self.logodds == 0.0
+        if ignore is not None:
+            unknown &= ~ignore
         near_unknown = np.zeros_like(free)
         near_unknown[1:, :] |= unknown[:-1, :]
         near_unknown[:-1, :] |= unknown[1:, :]
