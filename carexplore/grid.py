@@ -253,8 +253,8 @@ class OccupancyGrid:
         return int((self.free_mask() & truth).sum()) / total
 
     def frontier_mask(self, ignore: NDArray[np.bool_] | None = None) -> NDArray[np.bool_]:
-        """(ny, nx) frontier cells: known free with at least one never-observed 4-neighbour (log-odds
-        exactly 0; cells outside the grid are not unknown).
+        """(ny, nx) frontier cells: known free with at least one never-observed 4-neighbour
+        (log-odds exactly 0; cells outside the grid are not unknown).
 
         Never observed, not merely uncertain: with range noise the cells along a wall get both hits
         and misses and can hover between p_free and p_occupied for ever, which would make every
