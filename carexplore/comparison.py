@@ -92,9 +92,9 @@ def markdown(doc: dict[str, Any], scenario: str) -> str:
         ]
         for m, e in methods.items():
             if m != "frontier" and np.isfinite(e["path_length_m"]["mean"]) and f_len > 0:
-                lines.append(
-                    f"- {m}: {100 * (1 - e['path_length_m']['mean'] / f_len):+.1f}% shorter"
-                )
+                gain = 100 * (1 - e["path_length_m"]["mean"] / f_len)
+                word = "shorter" if gain >= 0 else "longer"
+                lines.append(f"- {m}: {abs(gain):.1f}% {word}")
     lines += [
         "",
         "## MI evaluation cost (this machine vs the paper)",

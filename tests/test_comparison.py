@@ -44,7 +44,7 @@ def test_aggregate_mean_and_sample_std():
     assert np.isnan(doc["methods"]["frontier"]["mi_us_per_beam"]["mean"])
     md = comparison.markdown(doc, "lab")
     assert "| fsmi | 2 | 12.00 ± 2.83 |" in md
-    assert "- fsmi: +40.0% shorter" in md  # 1 - 12/20
+    assert "- fsmi: 40.0% shorter" in md  # 1 - 12/20
 
 
 def test_ray_path_submits_every_trial_and_collects_results(monkeypatch):
