@@ -59,6 +59,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"comma list (default {','.join(LOCATION_METHODS)}; julian: see --julian-locations)",
     )
     g.add_argument(
+        "--stop-tolerance",
+        type=float,
+        default=1e-4,
+        help="the beam early-stop tolerance whose MI error is measured against 0 (default 1e-4; "
+        "the app's default, mi.stop_tolerance, is 0)",
+    )
+    g.add_argument(
         "--julian-locations",
         type=int,
         default=10,
@@ -497,14 +504,17 @@ def run_location(args: argparse.Namespace) -> int:
         k = min(args.julian_locations, n_loc - 1)
         jrow = _julian_row(explorer, tree, prob, origin, res, scenario, k)
     err_methods = [m for m in ERROR_METHODS if m in methods]
+    tol_scenario = _with_tolerance(scenario, args.stop_tolerance)
     err_rows = _tolerance_errors(
-        explorer, planner, prob, origin, res, scenario, err_methods, args.trees
+        explorer, planner, prob, origin, res, tol_scenario, err_methods, args.trees
     )
     margin_rows = []
     if err_methods:
         delta = scenario.mi.delta
         margins = sorted({0, 1, delta, delta + 1})
-        margin_rows = _margin_errors(tree, prob, origin, res, scenario, err_methods, margins)
+        margin_rows = _margin_errors(
+            tree, prob, origin, res, tol_scenario, err_methods, margins
+        )
     ratios = _ratios(rows)
     info = {
         "scenario": args.scenario,
