@@ -79,7 +79,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     g = parser.add_argument_group("replan")
     g.add_argument(
-        "--node-limits", default="100,300,1000", help="comma list (default 100,300,1000)"
+        "--node-limits",
+        default="100,200,300,1000",
+        help="comma list (default 100,200,300,1000; 200 is the default PlannerConfig.node_limit)",
     )
     g.add_argument(
         "--quality",
