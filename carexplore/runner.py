@@ -102,6 +102,11 @@ def run_trial(spec: TrialSpec) -> dict[str, Any]:
                     f"explored {100 * explorer.explored:.1f}% H={explorer.entropy:.0f} nats"
                 )
                 next_bar = explorer.t_s + 0.5
+        if bar is not None:  # the last steps since the final refresh
+            bar.update(min(explorer.t_s, explorer.duration_s) - last)
+            bar.set_postfix_str(
+                f"explored {100 * explorer.explored:.1f}% H={explorer.entropy:.0f} nats"
+            )
     except KeyboardInterrupt:
         status, reason = "interrupted", "interrupted by the user (Ctrl-C / SIGINT)"
         raise
