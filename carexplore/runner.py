@@ -46,6 +46,10 @@ def _on_sigterm(signum: int, frame: Any) -> None:
     raise _Terminated("terminated by SIGTERM")
 
 
+def _progress_text(explorer: Explorer) -> str:
+    return f"explored {100 * explorer.explored:.1f}% H={explorer.entropy:.0f} nats"
+
+
 def run_trial(spec: TrialSpec) -> dict[str, Any]:
     """Run one exploration and write its folder; returns the summary (with `run_dir`)."""
     scenario = load_scenario(spec.scenario)
@@ -98,15 +102,11 @@ def run_trial(spec: TrialSpec) -> dict[str, Any]:
             if bar is not None and explorer.t_s >= next_bar:
                 bar.update(min(explorer.t_s, explorer.duration_s) - last)
                 last = min(explorer.t_s, explorer.duration_s)
-                bar.set_postfix_str(
-                    f"explored {100 * explorer.explored:.1f}% H={explorer.entropy:.0f} nats"
-                )
+                bar.set_postfix_str(_progress_text(explorer))
                 next_bar = explorer.t_s + 0.5
         if bar is not None:  # the last steps since the final refresh
             bar.update(min(explorer.t_s, explorer.duration_s) - last)
-            bar.set_postfix_str(
-                f"explored {100 * explorer.explored:.1f}% H={explorer.entropy:.0f} nats"
-            )
+            bar.set_postfix_str(_progress_text(explorer))
     except KeyboardInterrupt:
         status, reason = "interrupted", "interrupted by the user (Ctrl-C / SIGINT)"
         raise
