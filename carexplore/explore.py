@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
@@ -217,14 +217,6 @@ def tree_strips(tree: Tree) -> list[np.ndarray]:
         pts = [tree.poses[tree.parent[v], :2], *tree.samples[a : a + k, :2], tree.poses[v, :2]]
         strips.append(np.asarray(pts))
     return strips
-
-
-@dataclass
-class RunResult:
-    """What a run leaves besides its log files."""
-
-    summary: dict[str, Any]
-    trajectory: list[tuple[float, float, float, float]] = field(default_factory=list)
 
 
 class Explorer:
