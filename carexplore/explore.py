@@ -29,7 +29,7 @@ from .frontier import choose_frontier_vertex
 from .grid import OccupancyGrid
 from .lidar import Lidar
 from .planner import Planner, Tree
-from .vehicle import DiskFollower, PathFollower
+from .vehicle import make_follower
 from .world import World
 
 INFO_METHODS = ("approx-fsmi", "fsmi", "uniform-fsmi", "approx-csqmi", "csqmi", "julian")
@@ -253,7 +253,7 @@ class Explorer:
         self.truth_free = self.world.truth_free_mask(scenario.bounds_m, scenario.map.resolution_m)
         self.planner = self._make_planner()
         robot = scenario.robot
-        self.follower = PathFollower(robot) if robot.kind == "car" else DiskFollower(robot)
+        self.follower = make_follower(robot)
         self.rng = np.random.default_rng(seed)
 
         self.t_s = 0.0
