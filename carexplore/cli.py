@@ -63,7 +63,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--time-methods",
         default="",
         help="also evaluate these MI methods on the same poses and beams at every replan "
-        f"and time them: a comma list of {', '.join(INFO_METHODS)}, or `all`",
+        f"and time them: a comma list of {', '.join(INFO_METHODS)}, or `all` (every one but "
+        "the slow julian)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar; one line per run")
     p.add_argument("--spawn", action="store_true", help="also open a live rerun viewer")
@@ -103,7 +104,7 @@ def _run(argv: list[str]) -> int:
         return 0
 
     from .config import load_scenario
-    from .explore import INFO_METHODS, validate_methods
+    from .explore import INFO_METHODS, SLOW_METHODS, validate_methods
     from .runner import TrialSpec, format_summary, run_trial
 
     args = build_parser().parse_args(argv)
@@ -113,7 +114,8 @@ def _run(argv: list[str]) -> int:
         raise UserError("--method is empty: give one method or a comma list")
     validate_methods(methods)
     if args.time_methods.strip() == "all":
-        time_methods = list(INFO_METHODS)
+        # julian only when named: at ~0.5 s per location it would turn each replan into minutes.
+        time_methods = [m for m in INFO_METHODS if m not in SLOW_METHODS]
     else:
         time_methods = _comma_list(args.time_methods)
         validate_methods(time_methods, allow_frontier=False)

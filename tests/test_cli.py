@@ -124,3 +124,13 @@ def test_comparison_with_two_workers(tmp_path):
     assert "Trajectory length" in (folder / "comparison.md").read_text()
     for png in ("trajectory_length.png", "entropy.png", "final_maps.png"):
         assert (folder / png).stat().st_size > 1000
+
+
+def test_time_methods_all_times_every_method_but_julian(tmp_path):
+    r = _run("lab", "--duration", "1", "--out", str(tmp_path), "--quiet", "--no-record",
+             "--time-methods", "all")
+    assert r.returncode == 0, r.stderr
+    s = json.loads((tmp_path / "lab_approx-fsmi_seed0" / "summary.json").read_text())
+    assert set(s["mi_us_per_location"]) == {
+        "approx-fsmi", "fsmi", "uniform-fsmi", "approx-csqmi", "csqmi"
+    }
