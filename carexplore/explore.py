@@ -28,6 +28,7 @@ from .errors import UserError
 from .frontier import choose_frontier_vertex
 from .grid import OccupancyGrid
 from .lidar import Lidar
+from .pathscore import PathScore
 from .planner import Planner, Tree
 from .vehicle import make_follower
 from .world import World
@@ -130,32 +131,20 @@ class StarTree:
         )
 
 
-@dataclass(frozen=True)
-class TreeScore:
-    """MI of every root-to-vertex path of a tree, for one method."""
-
-    method: str
-    path_mi: np.ndarray  # (V,) [nats] MI of the root-to-vertex path, independence applied
-    locations: int  # scored sensor locations (tree samples)
-    beams: int  # beams evaluated
-    seconds: float  # wall time of traversal + MI + independence [s]
-
-
-def score_tree(tree: Tree, grid: OccupancyGrid, scenario: Scenario, method: str) -> TreeScore:
+def score_tree(tree: Tree, grid: OccupancyGrid, scenario: Scenario, method: str) -> PathScore:
     """Score every path of `tree` with `method` (§VI.C): 50 beams at every sample, MI per beam,
     the Charrow et al. independence walk. Timed end to end, traversal included.
 
     One fused pass (`pathscore.score_paths`); `score_tree_staged` is the same computation in
     separate stages (traverse, `mi.evaluate`, `scoring.score_tree`), kept as its reference."""
-    ps = pathscore.score_paths(
+    return pathscore.score_paths(
         tree, grid.probabilities(), grid.origin_xy_m, grid.resolution_m, scenario, method
     )
-    return TreeScore(method, ps.path_mi, ps.locations, ps.beams, ps.seconds)
 
 
 def score_tree_staged(
     tree: Tree, grid: OccupancyGrid, scenario: Scenario, method: str
-) -> TreeScore:
+) -> PathScore:
     """`score_tree` in separate stages over padded (B, N) arrays: `raycast.traverse` (or
     `traverse_uniform` for uniform-fsmi), `mi.evaluate`, `scoring.score_tree`."""
     c, s = scenario.mi, scenario.sensor
@@ -191,11 +180,11 @@ def score_tree_staged(
             stop_tolerance=c.stop_tolerance,
         )
     beam_mi = mi.evaluate(method, batch.p, batch.edges, batch.n, **mi_params(scenario, method))
-    path_mi, _ = scoring.score_tree(
+    path_mi, counted = scoring.score_tree(
         tree, batch, beam_mi, c.beams_per_location, c.independence_threshold, grid.size
     )
     seconds = time.perf_counter() - t0
-    return TreeScore(method, path_mi, len(tree.samples), len(x), seconds)
+    return PathScore(method, path_mi, counted, len(tree.samples), len(x), seconds)
 
 
 def choose_vertex(tree: Tree, path_mi: np.ndarray, min_path_m: float) -> tuple[int, float]:
@@ -337,7 +326,7 @@ class Explorer:
             )
 
     # -- planning -------------------------------------------------------------------------
-    def _record_timing(self, score: TreeScore) -> None:
+    def _record_timing(self, score: PathScore) -> None:
         m = score.method
         self._mi_seconds[m] = self._mi_seconds.get(m, 0.0) + score.seconds
         self._mi_locations[m] = self._mi_locations.get(m, 0) + score.locations

@@ -19,7 +19,8 @@ import scipy.ndimage as ndi
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from .explore import _MIN_INFO_PER_M, Explorer, StarTree, TreeScore, score_tree
+from .explore import _MIN_INFO_PER_M, Explorer, StarTree, score_tree
+from .pathscore import PathScore
 
 # Candidate scanning locations: one every this many metres of the grid (both axes).
 _CANDIDATE_SPACING_M = 0.5
@@ -142,7 +143,7 @@ class GroundExplorer(Explorer):
         self.sink.log_path(self.t_s, poses)
         return True
 
-    def _score_candidates(self, routes: GridRoutes, flat: np.ndarray, method: str) -> TreeScore:
+    def _score_candidates(self, routes: GridRoutes, flat: np.ndarray, method: str) -> PathScore:
         xy = routes.cell_xy(flat)
         cand = np.column_stack([xy, np.zeros(len(flat))])
         tree = StarTree.build(self.world.pose.copy(), cand, routes.dist_m.ravel()[flat])

@@ -82,8 +82,8 @@ _STACK_MIN = 1 << 16  # undo-stack entries to start with; doubled whenever a cal
 
 @dataclass(frozen=True)
 class PathScore:
-    """MI of every root-to-vertex path of a tree for one method: `explore.TreeScore`'s fields
-    plus `counted`."""
+    """MI of every root-to-vertex path of a tree for one method (what `explore.score_tree` and
+    `explore.score_tree_staged` return)."""
 
     method: str
     path_mi: NDArray[np.float64]  # (V,) [nats] MI of the root-to-vertex path, independence applied

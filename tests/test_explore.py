@@ -143,4 +143,5 @@ def test_fused_scoring_equals_the_staged_pipeline():
         fused = score_tree(tree, g, ex.scenario, method)
         staged = score_tree_staged(tree, g, ex.scenario, method)
         np.testing.assert_allclose(fused.path_mi, staged.path_mi, rtol=1e-12, atol=1e-15)
+        np.testing.assert_array_equal(fused.counted, staged.counted)
         assert (fused.locations, fused.beams) == (staged.locations, staged.beams)
