@@ -188,7 +188,5 @@ class GroundExplorer(Explorer):
         if self._path is None:
             return False
         g = self.grid
-        free = g.free_mask()
-        iy = ((self._path[:, 1] - g.origin_xy_m[1]) // g.resolution_m).astype(int)
-        ix = ((self._path[:, 0] - g.origin_xy_m[0]) // g.resolution_m).astype(int)
-        return bool(np.all(free[iy, ix]))
+        iy, ix = g.world_to_cell(self._path[:, 0], self._path[:, 1])
+        return bool(np.all(g.free_mask()[iy, ix]))
