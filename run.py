@@ -2,7 +2,7 @@
 
 import sys
 
-from carexplore.cli import main
+from carexplore.app.cli import main
 
 if __name__ == "__main__":
     sys.exit(main(sys.argv[1:]))

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from carexplore.outputs import read_timing, read_trajectory
-from carexplore.recording import read_scalars
+from carexplore.app.outputs import read_timing, read_trajectory
+from carexplore.app.recording import read_scalars
 
 ROOT = Path(__file__).resolve().parent.parent
 RUN = [sys.executable, str(ROOT / "run.py")]

@@ -10,7 +10,7 @@ import types
 import numpy as np
 import pytest
 
-from carexplore import comparison
+from carexplore.app import comparison
 from carexplore.errors import UserError
 
 

@@ -9,18 +9,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from carexplore.config import (
+from carexplore.config import MapConfig, MIConfig, RobotConfig, SensorConfig
+from carexplore.errors import ScenarioError, UserError
+from carexplore.sim.rosmap import parse_map_yaml
+from carexplore.sim.scenario import (
     DEFAULT_WALL_THICKNESS_M,
-    MapConfig,
-    MIConfig,
-    RobotConfig,
-    SensorConfig,
     box_polyline,
     list_scenarios,
     load_scenario,
 )
-from carexplore.errors import ScenarioError, UserError
-from carexplore.rosmap import parse_map_yaml
 
 MAPS = Path(__file__).resolve().parent.parent / "worlds" / "maps"
 

@@ -7,10 +7,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from carexplore.config import load_scenario
 from carexplore.errors import UserError
-from carexplore.explore import Explorer, StarTree, choose_vertex, score_tree, score_tree_staged
-from carexplore.ground import GroundExplorer
+from carexplore.explore.ground import GroundExplorer
+from carexplore.explore.loop import Explorer, choose_vertex, score_tree, score_tree_staged
+from carexplore.plan.tree import StarTree
+from carexplore.sim.scenario import load_scenario
 
 
 def _short_lab(node_limit: int = 80):

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from carexplore.config import PlannerConfig, Scenario
-from carexplore.frontier import choose_frontier_vertex, frontier_clusters
-from carexplore.planner import Planner, Tree
+from carexplore.plan.frontier import choose_frontier_vertex, frontier_clusters
+from carexplore.plan.rrt import Planner
+from carexplore.plan.tree import Tree
 
 RES = 0.1  # [m]
 ORIGIN = np.array([-1.0, -2.0])

@@ -7,7 +7,7 @@ import numpy.testing as npt
 import pytest
 
 from carexplore.config import MapConfig
-from carexplore.grid import OccupancyGrid
+from carexplore.mapping.grid import OccupancyGrid
 from tests import naive as naive_grid
 
 L_EMP = math.log(1.0 / 1.5)

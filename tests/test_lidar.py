@@ -9,9 +9,10 @@ import numpy as np
 import pymunk
 import pytest
 
-from carexplore.config import RobotConfig, Scenario, SensorConfig, load_scenario
-from carexplore.lidar import Lidar, beam_angles, cast_rays, pymunk_ranges
-from carexplore.world import SENSOR_FILTER, World
+from carexplore.config import RobotConfig, Scenario, SensorConfig
+from carexplore.sim.lidar import Lidar, beam_angles, cast_rays, pymunk_ranges
+from carexplore.sim.scenario import load_scenario
+from carexplore.sim.world import SENSOR_FILTER, World
 
 
 def _world(walls, start=(0.0, 0.0, 0.0), sensor=None, robot=None, bounds=(-10, -10, 10, 10)):

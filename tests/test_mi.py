@@ -451,7 +451,7 @@ def test_unchecked_entry_point_matches():
 
 
 def test_bench_references_are_the_naive_ones():
-    from carexplore import _bench_beam as bb
+    from carexplore.bench import beam as bb
 
     for p, edges in (paper_beam(20, 30), grid_ray(21, 0.9)):
         P, E, n = p[None, :], edges[None, :], np.array([p.size])

@@ -11,7 +11,7 @@ import numpy as np
 import numpy.testing as npt
 import pytest
 
-from carexplore import outputs
+from carexplore.app import outputs
 from carexplore.errors import UserError
 
 

@@ -18,10 +18,12 @@ import numpy as np
 import numpy.testing as npt
 import pytest
 
-from carexplore import mi, pathscore, raycast, scoring
+from carexplore import mi
 from carexplore.config import MapConfig, MIConfig, PlannerConfig, Scenario, SensorConfig
-from carexplore.explore import mi_params
-from carexplore.planner import Planner
+from carexplore.mapping import raycast
+from carexplore.methods import mi_params
+from carexplore.plan import pathscore, scoring
+from carexplore.plan.rrt import Planner
 
 RES = 0.1  # [m]
 ORIGIN = (-0.5, -1.0)  # [m]
@@ -31,7 +33,7 @@ FREE = 1.0 / (1.0 + math.exp(6.0))  # the clamped free cell of the default map c
 
 @dataclasses.dataclass(frozen=True)
 class FakeTree:
-    """The `carexplore.planner.Tree` attributes that scoring reads."""
+    """The `carexplore.plan.tree.Tree` attributes that scoring reads."""
 
     parent: np.ndarray
     samples: np.ndarray

@@ -1,4 +1,4 @@
-"""carexplore.planner against truth: a brute-force footprint rasterisation, tree invariants,
+"""carexplore.plan.rrt against truth: a brute-force footprint rasterisation, tree invariants,
 Reeds-Shepp closed forms, reproducibility, and maps that must not be crossed."""
 
 from __future__ import annotations
@@ -12,14 +12,14 @@ import numpy as np
 import pytest
 
 from carexplore.config import PlannerConfig, RobotConfig, Scenario
-from carexplore.planner import (
+from carexplore.plan.rrt import (
     Planner,
-    Tree,
     _make_checker,
     _ok_grid,
     _poses_valid,
     footprint,
 )
+from carexplore.plan.tree import Tree
 
 RES = 0.05  # [m]
 ORIGIN = np.zeros(2)
@@ -397,7 +397,7 @@ def test_no_nanobind_leak_warnings_at_exit() -> None:
     code = (
         "import numpy as np\n"
         "from tests.test_planner import scenario, open_grid\n"
-        "from carexplore.planner import Planner\n"
+        "from carexplore.plan.rrt import Planner\n"
         "p = Planner(scenario(node_limit=30))\n"
         "t = p.grow(open_grid(), np.zeros(2), 0.05, np.array([4.0, 4.0, 0.0]), seed=1)\n"
         "p.path_to(t, len(t.poses) - 1)\n"

@@ -7,10 +7,10 @@ import numpy.testing as npt
 import pytest
 from numba import njit
 
-from carexplore.raycast import (
+from carexplore.mapping.raycast import (
     BeamBatch,
     _dda,
-    _dda_fast,
+    dda_beam,
     max_cells,
     traverse,
     traverse_uniform,
@@ -247,7 +247,7 @@ def test_uniform_bad_step_raises():
 # Not cached: numba does not notice when a cached caller's callee in another file changes.
 @njit(cache=False)
 def _trace_both(prob, x0, y0, res, xs, ys, angles, length, tol, cap, geometry_only, out_n):
-    """Run raycast._dda and raycast._dda_fast on each ray into cap-sized buffers pre-filled with
+    """Run raycast._dda and raycast.dda_beam on each ray into cap-sized buffers pre-filled with
     -7; out_n[b] = (n_ref, n_fast); returns the first ray whose outputs differ, or -1."""
     ny, nx = prob.shape
     flat = prob.ravel()
@@ -265,12 +265,12 @@ def _trace_both(prob, x0, y0, res, xs, ys, angles, length, tol, cap, geometry_on
         if geometry_only:
             n_r = _dda(ny, nx, x0, y0, res, xs[b], ys[b], angles[b], length, None, tol,
                        cells_r, edges_r, None)  # fmt: skip
-            n_f = _dda_fast(ny, nx, x0, y0, res, xs[b], ys[b], angles[b], length, None, tol,
+            n_f = dda_beam(ny, nx, x0, y0, res, xs[b], ys[b], angles[b], length, None, tol,
                             cells_f, edges_f, None)  # fmt: skip
         else:
             n_r = _dda(ny, nx, x0, y0, res, xs[b], ys[b], angles[b], length, flat, tol,
                        cells_r, edges_r, p_r)  # fmt: skip
-            n_f = _dda_fast(ny, nx, x0, y0, res, xs[b], ys[b], angles[b], length, flat, tol,
+            n_f = dda_beam(ny, nx, x0, y0, res, xs[b], ys[b], angles[b], length, flat, tol,
                             cells_f, edges_f, p_f)  # fmt: skip
         out_n[b, 0] = n_r
         out_n[b, 1] = n_f

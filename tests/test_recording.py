@@ -16,14 +16,14 @@ import pyarrow as pa
 import pytest
 import rerun.chunk as rc
 
-from carexplore.config import RobotConfig
-from carexplore.recording import (
+from carexplore.app.recording import (
     Recorder,
     pad_strips,
     probability_image,
     read_maps,
     read_scalars,
 )
+from carexplore.config import RobotConfig
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -217,7 +217,7 @@ def test_unclosed_and_killed_runs_leave_readable_files(tmp_path: Path) -> None:
         """
         import os, sys
         import numpy as np
-        from carexplore.recording import Recorder
+        from carexplore.app.recording import Recorder
         rec = Recorder(sys.argv[1])
         rec.log_walls(np.zeros((1, 2, 2)))
         rec.log_metrics(1.0, entropy=3.0, explored=0.5)

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from carexplore import outputs
+from carexplore.app import outputs
+from carexplore.app.review import review
 from carexplore.errors import UserError
-from carexplore.review import review
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

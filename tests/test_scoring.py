@@ -7,8 +7,8 @@ import numpy as np
 import numpy.testing as npt
 import pytest
 
-from carexplore.raycast import BeamBatch, traverse, traverse_uniform
-from carexplore.scoring import location_batch, score_tree
+from carexplore.mapping.raycast import BeamBatch, traverse, traverse_uniform
+from carexplore.plan.scoring import location_batch, score_tree
 from tests import naive as naive_grid
 
 RES = 0.1  # [m]
@@ -17,7 +17,7 @@ ORIGIN = (0.0, 0.0)
 
 @dataclass(frozen=True)
 class FakeTree:
-    """The attributes of carexplore.planner.Tree that scoring reads."""
+    """The attributes of carexplore.plan.tree.Tree that scoring reads."""
 
     poses: np.ndarray
     parent: np.ndarray

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from carexplore.config import RobotConfig
-from carexplore.vehicle import (
+from carexplore.sim.vehicle import (
     DiskFollower,
     PathFollower,
     bicycle_step,

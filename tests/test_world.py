@@ -10,16 +10,11 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
-from carexplore.config import (
-    RobotConfig,
-    Scenario,
-    box_polyline,
-    list_scenarios,
-    load_scenario,
-)
-from carexplore.rosmap import free_pixel_edge_count, load_ros_map, ros_map_walls
-from carexplore.vehicle import PathFollower, bicycle_step
-from carexplore.world import World, car_outline, grid_shape, rasterize_segments
+from carexplore.config import RobotConfig, Scenario
+from carexplore.sim.rosmap import free_pixel_edge_count, load_ros_map, ros_map_walls
+from carexplore.sim.scenario import box_polyline, list_scenarios, load_scenario
+from carexplore.sim.vehicle import PathFollower, bicycle_step
+from carexplore.sim.world import World, car_outline, grid_shape, rasterize_segments
 
 MAPS = Path(__file__).resolve().parent.parent / "worlds" / "maps"
 

@@ -21,8 +21,8 @@ from numpy.typing import NDArray
 from scipy import ndimage as ndi
 from scipy.spatial import cKDTree
 
-from .grid import check_mask_args
-from .planner import Tree
+from carexplore.mapping.grid import check_mask_args
+from carexplore.plan.tree import Tree
 
 _EIGHT = np.ones((3, 3), dtype=bool)  # 8-connectivity structure for ndimage.label
 

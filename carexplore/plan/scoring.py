@@ -34,7 +34,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from carexplore.raycast import BeamBatch
+from carexplore.mapping.raycast import BeamBatch
 
 
 @njit(cache=True)
@@ -196,7 +196,7 @@ def score_tree(
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
     """Path MI of every tree vertex under the beam-independence rule (module docstring).
 
-    tree: any object with the `carexplore.planner.Tree` attributes parent (V,), samples (S, 3),
+    tree: any object with the `carexplore.plan.tree.Tree` attributes parent (V,), samples (S, 3),
     vertex_samples_start (V,), vertex_samples_count (V,), child_start (V+1,), child_index (V-1,);
     vertex 0 is the root. batch: the S*A beams, row s*A + a = beam a of sample s; beam_mi (S*A,)
     their MI [nats]; threshold: the shared-cell hit-probability threshold (0.1 in the paper).
@@ -257,7 +257,7 @@ def score_tree(
 def check_tree(
     tree,
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], int]:
-    """Validate the `carexplore.planner.Tree` attributes the walk reads (`score_tree`'s tree).
+    """Validate the `carexplore.plan.tree.Tree` attributes the walk reads (`score_tree`'s tree).
 
     Returns (child_start (V+1,), child_index (V-1,), vertex_samples_start (V,),
     vertex_samples_count (V,), S) as contiguous int64 arrays and the sample count; raises

@@ -19,15 +19,15 @@ import sys
 
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "beam": (
-        "carexplore._bench_beam",
+        "carexplore.bench.beam",
         "accuracy and speed of every MI method on single beams (Fig. 2, §VI.A)",
     ),
     "location": (
-        "carexplore._bench_location",
+        "carexplore.bench.location",
         "cost per sensor location of every MI method on identical tree poses (§VI.C)",
     ),
     "replan": (
-        "carexplore._bench_location",
+        "carexplore.bench.location",
         "tree growth and scoring time against the RRT* node limit (and --quality runs)",
     ),
 }
@@ -52,7 +52,3 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser(selected).parse_args(argv)
     module = importlib.import_module(SUBCOMMANDS[args.command][0])
     return int(module.run(args))
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -15,7 +15,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from .errors import UserError
+from carexplore.errors import UserError
 
 DEFAULT_SCENARIO = "lab"
 
@@ -30,7 +30,7 @@ def _comma_list(text: str) -> list[str]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .explore import EXPLORE_METHODS, INFO_METHODS
+    from carexplore.methods import EXPLORE_METHODS, INFO_METHODS
 
     p = _Parser(
         prog="run.py",
@@ -98,14 +98,14 @@ def _run(argv: list[str]) -> int:
     if argv[:1] == ["review"]:
         if len(argv) != 2:
             raise UserError("usage: python run.py review DIR (one run folder)")
-        from .review import review
+        from carexplore.app.review import review
 
         print(review(Path(argv[1])))
         return 0
 
-    from .config import load_scenario
-    from .explore import INFO_METHODS, SLOW_METHODS, validate_methods
-    from .runner import TrialSpec, format_summary, run_trial
+    from carexplore.app.runner import TrialSpec, format_summary, run_trial
+    from carexplore.methods import INFO_METHODS, SLOW_METHODS, validate_methods
+    from carexplore.sim.scenario import load_scenario
 
     args = build_parser().parse_args(argv)
     scenario = load_scenario(args.scenario)  # fails early, before any file is written
@@ -158,7 +158,7 @@ def _run(argv: list[str]) -> int:
 def _compare(
     args: argparse.Namespace, methods: list[str], time_methods: list[str], seed: int
 ) -> int:
-    from .comparison import run_comparison
+    from carexplore.app.comparison import run_comparison
 
     trials = 1 if args.trials is None else args.trials
     if trials < 1:

@@ -10,7 +10,7 @@ contract):
 - `summary.json`    the run's summary (non-finite numbers are written as null);
 - `final_map.npz`   `prob (ny, nx)`, `origin_xy_m (2,)`, `resolution_m ()`, optional
                     `walls (S, 2, 2)`;
-- `recording.rrd`   the rerun recording (`carexplore.recording`).
+- `recording.rrd`   the rerun recording (`carexplore.app.recording`).
 
 The CSV logs flush every row, so an interrupted run leaves readable files; the summary and the
 map are written to a temporary file and renamed, so a reader never sees half a file.

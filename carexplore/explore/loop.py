@@ -17,25 +17,24 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
 
-from . import mi, pathscore, raycast, scoring
-from .config import Scenario
-from .errors import UserError
-from .frontier import choose_frontier_vertex
-from .grid import OccupancyGrid
-from .lidar import Lidar
-from .pathscore import PathScore
-from .planner import Planner, Tree
-from .vehicle import make_follower
-from .world import World
-
-INFO_METHODS = ("approx-fsmi", "fsmi", "uniform-fsmi", "approx-csqmi", "csqmi", "julian")
-EXPLORE_METHODS = (*INFO_METHODS, "frontier")
-SLOW_METHODS = ("julian",)
+from carexplore import mi
+from carexplore.config import Scenario
+from carexplore.errors import UserError
+from carexplore.mapping import raycast
+from carexplore.mapping.grid import OccupancyGrid
+from carexplore.methods import mi_params, validate_methods
+from carexplore.plan import pathscore, scoring
+from carexplore.plan.frontier import choose_frontier_vertex
+from carexplore.plan.pathscore import PathScore
+from carexplore.plan.rrt import Planner
+from carexplore.plan.tree import StarTree, Tree
+from carexplore.sim.lidar import Lidar
+from carexplore.sim.vehicle import make_follower
+from carexplore.sim.world import World
 
 # A path whose MI per metre is below this [nats/m] carries nothing worth driving for.
 _MIN_INFO_PER_M = 1e-3
@@ -69,66 +68,6 @@ class NullSink:
 
     def __getattr__(self, name: str) -> Callable[..., None]:
         return lambda *a, **k: None
-
-
-def validate_methods(methods: list[str], *, allow_frontier: bool = True) -> None:
-    """Raise `UserError` naming the first unknown method."""
-    known = EXPLORE_METHODS if allow_frontier else INFO_METHODS
-    for m in methods:
-        if m not in known:
-            raise UserError(f"unknown method {m!r}: choose from {', '.join(known)}")
-
-
-def mi_params(scenario: Scenario, method: str) -> dict[str, float]:
-    """The `carexplore.mi.evaluate` parameters of `method` from the scenario's MI and map config."""
-    c, m = scenario.mi, scenario.map
-    if method == "uniform-fsmi":
-        return {"H": c.H, "delta_occ": m.delta_occ, "delta_emp": m.delta_emp}
-    if method in ("csqmi",):
-        return {"sigma": c.sigma_m}
-    if method == "approx-csqmi":
-        return {"sigma": c.sigma_m, "delta": c.delta}
-    params: dict[str, float] = {
-        "sigma": c.sigma_m,
-        "delta_occ": m.delta_occ,
-        "delta_emp": m.delta_emp,
-    }
-    if method == "approx-fsmi":
-        params["delta"] = c.delta
-    return params
-
-
-@dataclass(frozen=True)
-class StarTree:
-    """Candidate locations as children of the robot, one sample each, in the `planner.Tree`
-    layout that `scoring.score_tree` walks; the root carries no sample, so each candidate's
-    path MI is the MI of a scan at that candidate alone."""
-
-    poses: np.ndarray
-    parent: np.ndarray
-    cost_m: np.ndarray
-    samples: np.ndarray
-    sample_vertex: np.ndarray
-    vertex_samples_start: np.ndarray
-    vertex_samples_count: np.ndarray
-    child_start: np.ndarray
-    child_index: np.ndarray
-
-    @staticmethod
-    def build(root: np.ndarray, candidates: np.ndarray, dist_m: np.ndarray) -> StarTree:
-        c = len(candidates)
-        poses = np.vstack([root[None, :], candidates])
-        return StarTree(
-            poses=poses,
-            parent=np.concatenate([[-1], np.zeros(c, np.int64)]).astype(np.int64),
-            cost_m=np.concatenate([[0.0], dist_m]),
-            samples=candidates.copy(),
-            sample_vertex=np.arange(1, c + 1, dtype=np.int64),
-            vertex_samples_start=np.concatenate([[0], np.arange(c)]).astype(np.int64),
-            vertex_samples_count=np.concatenate([[0], np.ones(c)]).astype(np.int64),
-            child_start=np.array([0] + [c] * (c + 1), dtype=np.int64),
-            child_index=np.arange(1, c + 1, dtype=np.int64),
-        )
 
 
 def score_tree(tree: Tree, grid: OccupancyGrid, scenario: Scenario, method: str) -> PathScore:

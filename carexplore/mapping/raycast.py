@@ -10,7 +10,7 @@ exactly what `carexplore.mi.evaluate` takes.
 traversal algorithm for ray tracing", Eurographics 1987): it steps to whichever cell boundary, x or
 y, the ray reaches first, so each crossed cell costs a comparison and a multiply. `traverse_uniform`
 samples the beam at a constant step instead, giving the equal-width cells that Uniform-FSMI
-(Theorem 4) assumes. The same kernel `_dda` drives the occupancy update in `carexplore.grid`.
+(Theorem 4) assumes. The same kernel `_dda` drives the occupancy update in `mapping.grid`.
 
 Conventions (INTERFACES.md): the grid is (ny, nx), cell (iy, ix) covers
 x in [x0 + ix*res, x0 + (ix+1)*res), y likewise; the flat index is iy*nx + ix.
@@ -130,11 +130,11 @@ def _dda(ny, nx, x0, y0, res, x, y, angle, length, prob_flat, stop_tolerance, ce
 
 
 @njit(cache=True)
-def _dda_fast(ny, nx, x0, y0, res, x, y, angle, length, prob_flat, stop_tolerance, cells, edges, p):
+def dda_beam(ny, nx, x0, y0, res, x, y, angle, length, prob_flat, stop_tolerance, cells, edges, p):
     """`_dda` with fewer operations per cell, bit-identical results (tests/test_raycast.py checks).
 
     Same arguments, same outputs, same float operations on every value it returns; ~1.4x faster
-    on lab beams (benchmarked in carexplore._bench_location). What it leaves out is provably dead:
+    on lab beams (benchmarked in carexplore.bench.location). What it leaves out is provably dead:
     - Only the axis that stepped gets its next boundary recomputed (the other one's is unchanged).
     - With d = fl(t_x - t_y): _dda steps x iff d <= eps and y iff -d <= eps (t_out = min of the two;
       fl(a - b) = -fl(b - a)), one subtraction for both tests.
@@ -216,7 +216,7 @@ def _dda_fast(ny, nx, x0, y0, res, x, y, angle, length, prob_flat, stop_toleranc
 
 
 @njit(cache=True)
-def _sample_uniform(
+def sample_beam(
     ny, nx, x0, y0, res, x, y, angle, n_steps, step_m, prob_flat, stop_tolerance, cells, edges, p
 ):
     """Constant-step sampling of one beam: cell k covers [k*step, (k+1)*step) and takes the grid
@@ -289,13 +289,13 @@ def _dda_kernel(count_only, prob, x0, y0, res, xs, ys, angles, range_m, tol, p, 
 def _uniform_kernel(
     count_only, prob, x0, y0, res, xs, ys, angles, range_m, step_m, tol, p, edges, n, cells
 ):
-    """`_sample_uniform` of beam b into row b of the outputs, padded."""
+    """`sample_beam` of beam b into row b of the outputs, padded."""
     ny, nx = prob.shape
     flat = prob.ravel()
     n_steps = int(math.floor(range_m / step_m + 1e-9))
     for b in range(xs.shape[0]):
         r = 0 if count_only else b
-        nb = _sample_uniform(
+        nb = sample_beam(
             ny,
             nx,
             x0,

@@ -48,8 +48,9 @@ from ompl import geometric as og
 from ompl import util as ou
 from scipy import ndimage as ndi
 
-from .config import PlannerConfig, Pose2, RobotConfig, Scenario
-from .grid import check_mask_args
+from carexplore.config import PlannerConfig, Pose2, RobotConfig, Scenario
+from carexplore.mapping.grid import check_mask_args
+from carexplore.plan.tree import Tree
 
 ou.setLogLevel(ou.LOG_WARN)
 
@@ -58,29 +59,6 @@ _SQRT2 = math.sqrt(2.0)
 _OMPL_SEED_MOD = 2**32 - 1  # OMPL seeds are uint32 and 0 is refused: seed -> seed % MOD + 1
 _STALL_ITERATIONS = 2000  # RRT* iterations without a new vertex before growth gives up
 _CUSP_BISECTIONS = 24  # halvings of the interval holding a gear change (~1e-7 of an edge)
-
-
-@dataclass(frozen=True)
-class Tree:
-    """An exploration tree; vertices in breadth-first order from the root (parent[v] < v).
-
-    poses (V,3) vertex poses, vertex 0 = root = the robot; parent (V,) int64, -1 for the root;
-    cost_m (V,) Reeds-Shepp path length from the root along the tree [m]; samples (S,3) poses every
-    `spacing_m` of arc length from the root (sample 0 is the root pose); sample_vertex (S,) int64
-    the vertex whose incoming edge holds each sample; vertex_samples_start/count (V,) int64 the
-    contiguous, arc-length-ordered samples of each vertex's incoming edge; children as CSR:
-    child_index[child_start[v]:child_start[v+1]] are the children of v.
-    """
-
-    poses: NDArray[np.float64]
-    parent: NDArray[np.int64]
-    cost_m: NDArray[np.float64]
-    samples: NDArray[np.float64]
-    sample_vertex: NDArray[np.int64]
-    vertex_samples_start: NDArray[np.int64]
-    vertex_samples_count: NDArray[np.int64]
-    child_start: NDArray[np.int64]
-    child_index: NDArray[np.int64]
 
 
 @dataclass(frozen=True)
@@ -745,7 +723,7 @@ def _children_csr(parent: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray
 
 
 def _benchmark() -> None:
-    """`python -m carexplore.planner`: growth time, validity calls and their cost in an open,
+    """`python -m carexplore.plan.rrt`: growth time, validity calls and their cost in an open,
     known 8 m x 8 m map at 0.05 m cells (a table; nothing asserted)."""
     from pathlib import Path
 

@@ -16,7 +16,7 @@ z_t^j in turn, beams in scan order, clamping after each), so a cell crossed by k
 gets k updates; a beam updates each cell it crosses once (the traversal visits a cell once). This is
 the standard inverse-sensor-model filter and matches the MI model, which scores beams one at a time.
 The beam's cells come from the same Amanatides–Woo traversal that scores beams
-(`carexplore.raycast._dda`); the hit cell is the last cell of the traversal to the hit distance,
+(`raycast._dda`); the hit cell is the last cell of the traversal to the hit distance,
 i.e. the cell containing the hit point (on a cell boundary: the cell on the sensor's side).
 """
 
@@ -29,7 +29,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from carexplore.raycast import _dda, max_cells
+from carexplore.mapping.raycast import _dda, max_cells
 
 if TYPE_CHECKING:
     from carexplore.config import MapConfig

@@ -32,8 +32,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import mi, pathscore, raycast, scoring
-from .config import Scenario, load_scenario
+from carexplore import mi
+from carexplore.config import Scenario
+from carexplore.mapping import raycast
+from carexplore.plan import pathscore, scoring
+from carexplore.sim.scenario import load_scenario
 
 PAPER_TX2_US = {"approx-csqmi": 422.7, "approx-fsmi": 148.7, "uniform-fsmi": 111.4}
 LOCATION_METHODS = ("approx-fsmi", "fsmi", "uniform-fsmi", "approx-csqmi", "csqmi")
@@ -101,7 +104,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def mid_exploration(scenario: Scenario, seed: int, sim_s: float):
     """An approx-fsmi `Explorer` stepped for `sim_s` simulated seconds: a map part explored."""
-    from .explore import Explorer
+    from carexplore.explore.loop import Explorer
 
     ex = Explorer(scenario, "approx-fsmi", seed)
     while ex.t_s < sim_s and not ex.done:
@@ -126,7 +129,7 @@ def staged(tree, prob, origin, res, scenario, method, sampling=None):
     """`explore.score_tree` before the fusion, each stage timed.
 
     Returns (path_mi (V,), counted (S*A,), beam_mi (B,), seconds per stage)."""
-    from .explore import mi_params
+    from carexplore.methods import mi_params
 
     c, s = scenario.mi, scenario.sensor
     if sampling is None:
@@ -265,7 +268,7 @@ def _location_rows(times, check, specs, n_loc, n_beams):
 
 def _julian_row(explorer, tree, prob, origin, res, scenario, k):
     """Julian et al. on k tree samples, each its own path (a star tree), staged and fused."""
-    from .explore import StarTree
+    from carexplore.plan.tree import StarTree
 
     cand = tree.samples[1 : k + 1]
     star = StarTree.build(tree.samples[0], cand, np.ones(len(cand)))
@@ -288,7 +291,7 @@ def _julian_row(explorer, tree, prob, origin, res, scenario, k):
 def _tolerance_errors(explorer, planner, prob, origin, res, scenario, methods, n_trees):
     """path MI with scenario.mi.stop_tolerance vs with 0 on n_trees trees, fused (the staged
     per-beam MI too), plus the vertex choice."""
-    from .explore import choose_vertex
+    from carexplore.explore.loop import choose_vertex
 
     tol = scenario.mi.stop_tolerance
     exact = _with_tolerance(scenario, 0.0)
@@ -334,7 +337,7 @@ def _margin_errors(tree, prob, origin, res, scenario, methods, margins):
     """What a margin would buy: beams cut `margin` cells after the stop_tolerance cell (0 = the
     current cut), path and beam MI vs untruncated beams. Staged: full beams are traversed once
     and n is lowered (mi.evaluate and scoring.score_tree ignore cells past n)."""
-    from .explore import mi_params
+    from carexplore.methods import mi_params
 
     c, s = scenario.mi, scenario.sensor
     x, y, ang = scoring.location_batch(
@@ -486,7 +489,7 @@ def run_location(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     print(f"mapping: {args.scenario}, approx-fsmi, {args.sim_s:g} s simulated ...", flush=True)
     explorer = mid_exploration(scenario, args.seed, args.sim_s)
-    from .planner import Planner
+    from carexplore.plan.rrt import Planner
 
     planner = Planner(scenario)
     tree = grow(explorer, planner, seed=1)
@@ -562,8 +565,8 @@ def _with_node_limit(scenario: Scenario, n: int) -> Scenario:
 
 
 def run_replan(args: argparse.Namespace) -> int:
-    from .explore import Explorer
-    from .planner import Planner
+    from carexplore.explore.loop import Explorer
+    from carexplore.plan.rrt import Planner
 
     limits = _list(args.node_limits, int, "--node-limits")
     seeds = _list(args.seeds, int, "--seeds")
@@ -670,10 +673,10 @@ def run(args: argparse.Namespace) -> int:
     return run_location(args)
 
 
-if __name__ == "__main__":  # python -m carexplore._bench_location {location,replan} [options]
+if __name__ == "__main__":  # python -m carexplore.bench.location {location,replan} [options]
     import sys
 
-    p = argparse.ArgumentParser(prog="python -m carexplore._bench_location")
+    p = argparse.ArgumentParser(prog="python -m carexplore.bench.location")
     p.add_argument("command", choices=("location", "replan"))
     add_arguments(p)
     sys.exit(run(p.parse_args()))

@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from carexplore.config import Pose2, RobotConfig, Scenario
-from carexplore.vehicle import bicycle_step, unicycle_step, wrap_angle
+from carexplore.sim.vehicle import bicycle_step, unicycle_step, wrap_angle
 
 WALL_CATEGORY = 0b01  # pymunk ShapeFilter category bits
 ROBOT_CATEGORY = 0b10

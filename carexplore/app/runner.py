@@ -16,10 +16,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from . import outputs
-from .config import load_scenario
-from .explore import SLOW_METHODS, Explorer
-from .ground import GroundExplorer
+from carexplore.app import outputs
+from carexplore.explore.ground import GroundExplorer
+from carexplore.explore.loop import Explorer
+from carexplore.methods import SLOW_METHODS
+from carexplore.sim.scenario import load_scenario
 
 
 @dataclass(frozen=True)
@@ -69,7 +70,9 @@ def run_trial(spec: TrialSpec) -> dict[str, Any]:
     trajectory = outputs.TrajectoryLog(run_dir / "trajectory.csv")
     recorder = None
     if spec.record:
-        from .recording import Recorder  # rerun is imported only where a recording is made
+        from carexplore.app.recording import (
+            Recorder,  # rerun is imported only where a recording is made
+        )
 
         recorder = Recorder(run_dir / "recording.rrd", spawn=spec.spawn, run_name=run_dir.name)
     status, reason = "completed", None

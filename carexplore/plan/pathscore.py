@@ -21,8 +21,8 @@ buffer. Exactness rests on three facts:
   most floor(sqrt(2) res / h) + 1 times). So `accounted` is only ever read at cells with p_c above
   `_candidate_cutoff` (walls and unknown space: ~11% of a lab beam's cells); the walk adds to and
   undoes only those, in the reference's order, so every value it compares is the reference's.
-- The traversal is `raycast._dda_fast` (bit-identical to `raycast._dda`, tests/test_raycast.py) or
-  `raycast._sample_uniform`, and the MI is `mi`'s own per-beam kernels chosen as `mi`'s batch
+- The traversal is `raycast.dda_beam` (bit-identical to `raycast._dda`, tests/test_raycast.py) or
+  `raycast.sample_beam`, and the MI is `mi`'s own per-beam kernels chosen as `mi`'s batch
   kernels choose them, on the same numbers.
 
 Scratch arrays live in a `Workspace` reused across calls, so a call allocates only a few small
@@ -39,36 +39,20 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from . import mi, raycast, scoring
-from .mi import (
-    _GAUSS_TAB,
-    _GAUSS_Y,
-    _PHI_TAB,
-    _PHI_X,
-    _approx_csqmi_uniform_beam,
-    _approx_fsmi_diag_beam,
-    _approx_fsmi_uniform_beam,
-    _csqmi_window_beam,
-    _f_table,
-    _fsmi_exact_beam,
-    _fsmi_window_beam,
-    _julian_beam,
-    _resolve,
-    _uniform_fsmi_beam,
-    _uniform_width,
+from carexplore import mi
+from carexplore.mapping import raycast
+from carexplore.mapping.raycast import dda_beam, sample_beam
+from carexplore.methods import mi_params
+from carexplore.mi.beam import (
+    GAUSS_TABLE,
+    METHOD_CODES,
+    PHI_TABLE,
+    beam_mi,
+    beam_scratch,
+    kernel_args,
 )
-from .raycast import _dda_fast, _sample_uniform
+from carexplore.plan import scoring
 
-# Method codes of the kernel: one compiled kernel serves every method (the branch is per beam and
-# always goes the same way, so it costs nothing measurable).
-_CODES = {
-    "approx-fsmi": 0,
-    "fsmi": 1,
-    "uniform-fsmi": 2,
-    "approx-csqmi": 3,
-    "csqmi": 4,
-    "julian": 5,
-}
 SAMPLINGS = ("grid", "uniform")  # Amanatides–Woo cells / constant steps of one cell width
 
 # What the kernel does (benchmarks time the stages by difference; the app uses _FULL).
@@ -130,44 +114,6 @@ def _candidate_cutoff(threshold: float, repeats: int) -> float:
 
 
 @njit(cache=True)
-def _beam_mi(
-    code, p, edges, nr, sigma, delta, hh, dz, delta_occ, delta_emp, phitab, ftab, gtab,
-    P, C, s, m, cpad, spad, g, V, mu, ppad, vpad, e, eh, dpad,
-):  # fmt: skip
-    """MI of one traversed beam (p[:nr], edges[:nr+1]) with `mi`'s per-beam kernels, chosen as
-    `mi._fsmi_batch`, `_csqmi_batch`, `_uniform_fsmi_batch` and `_julian_batch` choose them."""
-    inv_sigma = 1.0 / sigma
-    if code == 0:  # approx-fsmi (Eq. 6)
-        phi_inv_h = phitab.shape[0] / (2.0 * _PHI_X)
-        dr = min(delta, nr)
-        w = _uniform_width(edges, nr)
-        if w > 0.0:
-            return _approx_fsmi_uniform_beam(
-                p, nr, w * inv_sigma, dr, phitab, phi_inv_h, ftab, P, cpad, g
-            )
-        if 2 * dr + 2 <= nr:
-            return _approx_fsmi_diag_beam(
-                p, edges, nr, inv_sigma, dr, phitab, phi_inv_h, ftab, P, cpad, spad, m
-            )
-        return _fsmi_window_beam(p, edges, nr, inv_sigma, dr, phitab, phi_inv_h, ftab, P, C, s)
-    if code == 1:  # fsmi (Theorem 1)
-        phi_inv_h = phitab.shape[0] / (2.0 * _PHI_X)
-        return _fsmi_exact_beam(p, edges, nr, inv_sigma, phitab, phi_inv_h, ftab, P, C, s, m)
-    if code == 2:  # uniform-fsmi (Theorem 4)
-        return _uniform_fsmi_beam(p, nr, hh, ftab, P, dpad)
-    if code == 3 or code == 4:  # approx-csqmi, csqmi (Eq. 3)
-        g_inv_h = gtab.shape[0] / _GAUSS_Y
-        d = min(delta, nr + 1) if code == 3 else nr + 1
-        w = _uniform_width(edges, nr) if code == 3 else -1.0
-        if w > 0.0:
-            return _approx_csqmi_uniform_beam(
-                p, nr, w * inv_sigma, d, gtab, g_inv_h, P, V, ppad, vpad, e, eh
-            )
-        return _csqmi_window_beam(p, edges, nr, inv_sigma, d, gtab, g_inv_h, P, V, mu)
-    return _julian_beam(p, edges, nr, sigma, dz, delta_occ, delta_emp, P)
-
-
-@njit(cache=True)
 def _score_paths_kernel(
     mode, code, uniform, prob, x0, y0, res, sx, sy, syaw, rel, range_m, step_m, stop_tolerance,
     cap, cutoff, threshold, child_start, child_index, vertex_samples_start, vertex_samples_count,
@@ -192,22 +138,7 @@ def _score_paths_kernel(
     p = np.empty(cap)
     cand_cell = np.empty(cap + 1, dtype=np.int64)
     cand_hit = np.empty(cap + 1)
-    # mi's per-beam work arrays, sized as its batch kernels size them for a batch of width cap
-    dmax = min(delta, cap + 1)
-    P = np.empty(cap + 1)
-    C = np.empty(cap + 2)
-    s_buf = np.empty(cap + 1)
-    m_buf = np.empty(cap + 1)
-    cpad = np.empty(cap + 2 * dmax + 2)
-    spad = np.empty(cap + 2 * dmax + 3)
-    g = np.empty(dmax + 1)
-    V = np.empty(cap + 1)
-    mu = np.empty(cap + 1)
-    ppad = np.empty(cap + 2 * dmax + 1)
-    vpad = np.empty(cap + 2 * dmax + 1)
-    e = np.empty(dmax + 1)
-    eh = np.empty(dmax + 1)
-    dpad = np.empty(cap + 2 * min(hh, cap) + 2)
+    w = beam_scratch(cap, delta, hh)  # mi's per-beam work arrays, for beams of up to cap cells
     stack_size = stack_cell.shape[0]
 
     n_vertices = child_start.shape[0] - 1
@@ -230,12 +161,12 @@ def _score_paths_kernel(
             for a in range(a_count):
                 ang = syaw[smp] + rel[a]
                 if uniform:
-                    nr = _sample_uniform(
+                    nr = sample_beam(
                         ny, nx, x0, y0, res, sx[smp], sy[smp], ang, n_steps, step_m, flat,
                         stop_tolerance, cells, edges, p,
                     )  # fmt: skip
                 else:
-                    nr = _dda_fast(
+                    nr = dda_beam(
                         ny, nx, x0, y0, res, sx[smp], sy[smp], ang, range_m, flat,
                         stop_tolerance, cells, edges, p,
                     )  # fmt: skip
@@ -264,10 +195,9 @@ def _score_paths_kernel(
                     own[cand_cell[i]] = 0.0
                 bm = 0.0
                 if mode == _ALL_MI or (mode == _FULL and not shared):
-                    bm = _beam_mi(
+                    bm = beam_mi(
                         code, p, edges, nr, sigma, delta, hh, dz, delta_occ, delta_emp,
-                        phitab, ftab, gtab, P, C, s_buf, m_buf, cpad, spad, g, V, mu, ppad,
-                        vpad, e, eh, dpad,
+                        phitab, ftab, gtab, w,
                     )  # fmt: skip
                 if shared:
                     continue
@@ -330,7 +260,7 @@ def score_paths(
     """MI of every root-to-vertex path of `tree` with `method` (§VI.C), as `explore.score_tree`
     computes it (traversal, `mi.evaluate`, `scoring.score_tree`), in one fused pass.
 
-    tree: a `carexplore.planner.Tree` (or anything with its attributes); prob (ny, nx) the
+    tree: a `carexplore.plan.tree.Tree` (or anything with its attributes); prob (ny, nx) the
     occupancy probabilities; origin_xy_m = (x0, y0) [m] the grid's lower-left corner,
     resolution_m [m] its cell size; scenario: its sensor, map and mi sections give the beams, the
     MI parameters, the independence threshold and the stop tolerance; method: one of `mi.METHODS`.
@@ -341,7 +271,7 @@ def score_paths(
     Timed end to end (`seconds`), validation included.
     """
     t0 = time.perf_counter()
-    if method not in _CODES:
+    if method not in METHOD_CODES:
         raise ValueError(f"method: must be one of {', '.join(mi.METHODS)}; got {method!r}")
     if sampling is None:
         sampling = "uniform" if method == "uniform-fsmi" else "grid"
@@ -389,14 +319,8 @@ def score_paths(
         cap = raycast.max_cells(range_m, res)
         repeats = 1
     cutoff = _candidate_cutoff(threshold, repeats)
-    q = _resolve(method, _mi_params(scenario, method))
-    sigma = float(q.get("sigma", 1.0))
-    delta = int(q.get("delta", 0))
-    hh = int(q.get("H", 0))
-    dz = float(q.get("dz", 1.0))
-    d_occ = float(q.get("delta_occ", scenario.map.delta_occ))
-    d_emp = float(q.get("delta_emp", 1.0 / d_occ))
-    ftab = _f_table(d_occ, d_emp)
+    q = mi.resolve_params(method, mi_params(scenario, method))
+    code, sigma, delta, hh, dz, d_occ, d_emp, ftab = kernel_args(method, q)
 
     ws = _DEFAULT_WORKSPACE if workspace is None else workspace
     n_vertices = child_start.shape[0] - 1
@@ -407,9 +331,9 @@ def score_paths(
         path_mi = np.zeros(n_vertices)
         counted = np.zeros(n_rows, dtype=np.bool_)
         reached = _score_paths_kernel(
-            _mode, _CODES[method], uniform, prob, x0, y0, res, sx, sy, syaw, rel, range_m, step,
+            _mode, code, uniform, prob, x0, y0, res, sx, sy, syaw, rel, range_m, step,
             tol, cap, cutoff, threshold, child_start, child_index, vs_start, vs_count,
-            sigma, delta, hh, dz, d_occ, d_emp, _PHI_TAB, ftab, _GAUSS_TAB,
+            sigma, delta, hh, dz, d_occ, d_emp, PHI_TABLE, ftab, GAUSS_TABLE,
             ws.accounted, ws.own, ws.stack_cell, ws.stack_old, path_mi, counted,
         )  # fmt: skip
         if reached >= 0:
@@ -423,8 +347,3 @@ def score_paths(
     return PathScore(method, path_mi, counted, n_samples, n_rows, time.perf_counter() - t0)
 
 
-def _mi_params(scenario, method: str) -> dict[str, float]:
-    """`explore.mi_params`, imported when first needed: explore imports this module."""
-    from .explore import mi_params
-
-    return mi_params(scenario, method)

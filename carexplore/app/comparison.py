@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from .errors import UserError
-from .runner import TrialSpec, run_trial
+from carexplore.app.runner import TrialSpec, run_trial
+from carexplore.errors import UserError
 
 # The paper's figures, for the tables (µs): §VI.B per beam (Xeon E5-2695), §VI.C per location (TX2).
 PAPER_US_PER_BEAM = {"approx-csqmi": 12.4, "approx-fsmi": 8.3, "uniform-fsmi": 4.9}
@@ -120,7 +120,7 @@ def _figures(doc: dict[str, Any], folder: Path) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .outputs import load_map
+    from carexplore.app.outputs import load_map
 
     methods = doc["methods"]
     names = list(methods)
@@ -214,7 +214,7 @@ def _figures(doc: dict[str, Any], folder: Path) -> list[Path]:
 
 
 def _read_trajectory(path: Path) -> dict[str, np.ndarray] | None:
-    from .outputs import read_trajectory
+    from carexplore.app.outputs import read_trajectory
 
     try:
         return read_trajectory(path)
@@ -235,7 +235,7 @@ def run_comparison(
     **common: Any,
 ) -> Path:
     """Run every method x trial, then write the comparison folder; returns its path."""
-    from .config import load_scenario
+    from carexplore.sim.scenario import load_scenario
 
     name = load_scenario(scenario).name
     specs = trial_specs(scenario, methods, trials, seed, out_dir, **common)

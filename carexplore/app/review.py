@@ -1,8 +1,8 @@
 """`python run.py review DIR`: a finished (or interrupted) run's summary, timing and figure.
 
-Reads the run folder's files (`carexplore.outputs`): `summary.json` and `timing.csv` for the text;
-`final_map.npz` (with its optional walls) and `trajectory.csv` for `review.png`: the final map
-with the trajectory, and the entropy and explored fraction over simulated time. A missing or
+Reads the run folder's files (`carexplore.app.outputs`): `summary.json` and `timing.csv` for
+the text; `final_map.npz` (with its optional walls) and `trajectory.csv` for `review.png`: the final
+map with the trajectory, and the entropy and explored fraction over simulated time. A missing or
 unreadable file is a `UserError` naming it.
 """
 
@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from carexplore import outputs
+from carexplore.app import outputs
 from carexplore.errors import UserError
 
 FIGURE_NAME = "review.png"

@@ -19,8 +19,9 @@ import scipy.ndimage as ndi
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from .explore import _MIN_INFO_PER_M, Explorer, StarTree, score_tree
-from .pathscore import PathScore
+from carexplore.explore.loop import _MIN_INFO_PER_M, Explorer, score_tree
+from carexplore.plan.pathscore import PathScore
+from carexplore.plan.tree import StarTree
 
 # Candidate scanning locations: one every this many metres of the grid (both axes).
 _CANDIDATE_SPACING_M = 0.5

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from . import mi
+from carexplore import mi
 
 SIGMA = 0.05  # [m]
 DELTA_OCC = 1.5

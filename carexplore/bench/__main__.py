@@ -1,0 +1,7 @@
+"""`python -m carexplore.bench SUBCOMMAND [options]`."""
+
+import sys
+
+from carexplore.bench import main
+
+sys.exit(main())

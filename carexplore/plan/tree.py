@@ -1,0 +1,69 @@
+"""Exploration trees as plain arrays: what the planner grows and the scorers walk (no OMPL here).
+
+`Tree` is the RRT* tree of `plan.rrt.Planner.grow`; `StarTree` puts candidate locations as
+children of the robot in the same layout, for the scorers that rank single scan locations
+(the ground robot of §VI.B, global goals).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+@dataclass(frozen=True)
+class Tree:
+    """An exploration tree; vertices in breadth-first order from the root (parent[v] < v).
+
+    poses (V,3) vertex poses, vertex 0 = root = the robot; parent (V,) int64, -1 for the root;
+    cost_m (V,) Reeds-Shepp path length from the root along the tree [m]; samples (S,3) poses every
+    `spacing_m` of arc length from the root (sample 0 is the root pose); sample_vertex (S,) int64
+    the vertex whose incoming edge holds each sample; vertex_samples_start/count (V,) int64 the
+    contiguous, arc-length-ordered samples of each vertex's incoming edge; children as CSR:
+    child_index[child_start[v]:child_start[v+1]] are the children of v.
+    """
+
+    poses: NDArray[np.float64]
+    parent: NDArray[np.int64]
+    cost_m: NDArray[np.float64]
+    samples: NDArray[np.float64]
+    sample_vertex: NDArray[np.int64]
+    vertex_samples_start: NDArray[np.int64]
+    vertex_samples_count: NDArray[np.int64]
+    child_start: NDArray[np.int64]
+    child_index: NDArray[np.int64]
+
+
+@dataclass(frozen=True)
+class StarTree:
+    """Candidate locations as children of the robot, one sample each, in the `planner.Tree`
+    layout that `scoring.score_tree` walks; the root carries no sample, so each candidate's
+    path MI is the MI of a scan at that candidate alone."""
+
+    poses: np.ndarray
+    parent: np.ndarray
+    cost_m: np.ndarray
+    samples: np.ndarray
+    sample_vertex: np.ndarray
+    vertex_samples_start: np.ndarray
+    vertex_samples_count: np.ndarray
+    child_start: np.ndarray
+    child_index: np.ndarray
+
+    @staticmethod
+    def build(root: np.ndarray, candidates: np.ndarray, dist_m: np.ndarray) -> StarTree:
+        c = len(candidates)
+        poses = np.vstack([root[None, :], candidates])
+        return StarTree(
+            poses=poses,
+            parent=np.concatenate([[-1], np.zeros(c, np.int64)]).astype(np.int64),
+            cost_m=np.concatenate([[0.0], dist_m]),
+            samples=candidates.copy(),
+            sample_vertex=np.arange(1, c + 1, dtype=np.int64),
+            vertex_samples_start=np.concatenate([[0], np.arange(c)]).astype(np.int64),
+            vertex_samples_count=np.concatenate([[0], np.ones(c)]).astype(np.int64),
+            child_start=np.array([0] + [c] * (c + 1), dtype=np.int64),
+            child_index=np.arange(1, c + 1, dtype=np.int64),
+        )
