@@ -9,8 +9,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parent.parent
 SUBPACKAGES = sorted(
     "carexplore." + p.parent.relative_to(ROOT / "carexplore").as_posix().replace("/", ".")
@@ -37,7 +35,8 @@ def test_wheel_installs_every_subpackage(tmp_path: Path) -> None:
     shutil.copytree(ROOT / "carexplore", src / "carexplore",
                     ignore=shutil.ignore_patterns("__pycache__"))
     uv = _uv()
-    env = {k: v for k, v in os.environ.items() if k not in ("VIRTUAL_ENV", "UV_PROJECT_ENVIRONMENT")}
+    drop = ("VIRTUAL_ENV", "UV_PROJECT_ENVIRONMENT")
+    env = {k: v for k, v in os.environ.items() if k not in drop}
     subprocess.run([*uv, "build", "--wheel", "--out-dir", str(tmp_path / "dist"), str(src)],
                    check=True, capture_output=True, env=env, timeout=300)
     wheels = list((tmp_path / "dist").glob("carexplore-*.whl"))

@@ -8,16 +8,15 @@ the optional extra `carexplore[cluster]`). The results land in the usual run fol
 
 from __future__ import annotations
 
-import json
 import math
-import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from carexplore.app import outputs
+from carexplore.app.pool import run_local
 from carexplore.app.runner import TrialSpec, run_trial
 from carexplore.errors import UserError
 
@@ -242,37 +241,16 @@ def run_comparison(
     if ray_address is not None:
         summaries = _run_on_ray(specs, ray_address, progress)
     else:
-        summaries = _run_local(specs, workers, progress)
+        summaries = run_local(specs, workers, progress).summaries
     folder = Path(out_dir) / f"{name}_comparison"
     folder.mkdir(parents=True, exist_ok=True)
     doc = aggregate(summaries, methods)
     doc["scenario"] = name
     doc["seeds"] = [seed + i for i in range(trials)]
-    (folder / "comparison.json").write_text(json.dumps(doc, indent=2, default=float))
+    outputs.write_json(folder / "comparison.json", doc)
     (folder / "comparison.md").write_text(markdown(doc, name))
     _figures(doc, folder)
     return folder
-
-
-def _run_local(specs: list[TrialSpec], workers: int, progress: Any) -> list[dict[str, Any]]:
-    if workers < 1:
-        raise UserError(f"--workers must be >= 1, got {workers}")
-    if workers == 1:
-        out = []
-        for spec in specs:
-            out.append(run_trial(spec))
-            if progress:
-                progress(out[-1])
-        return out
-    # Worker processes share the numba on-disk cache, so JIT compiles happen once.
-    results = []
-    with ProcessPoolExecutor(max_workers=min(workers, len(specs), os.cpu_count() or 1)) as pool:
-        futures = [pool.submit(run_trial, spec) for spec in specs]
-        for fut in as_completed(futures):
-            results.append(fut.result())
-            if progress:
-                progress(results[-1])
-    return results
 
 
 def _run_on_ray(specs: list[TrialSpec], address: str, progress: Any) -> list[dict[str, Any]]:

@@ -318,11 +318,17 @@ def _jsonable(obj: Any) -> Any:
     raise ValueError(f"summary: value {obj!r} of type {type(obj).__name__} is not JSON-able")
 
 
-def write_summary(path: Path, summary: Mapping[str, Any]) -> None:
-    """Write `summary` as JSON, atomically; numpy values converted, NaN/inf written as null."""
-    text = json.dumps(_jsonable(summary), indent=2, allow_nan=False) + "\n"
+def write_json(path: Path, doc: Mapping[str, Any]) -> None:
+    """Write `doc` as strict JSON, atomically: numpy values converted, NaN/inf written as null
+    (every JSON file the project writes goes through here)."""
+    text = json.dumps(_jsonable(doc), indent=2, allow_nan=False) + "\n"
     with _atomic(Path(path), "w") as f:
         f.write(text)
+
+
+def write_summary(path: Path, summary: Mapping[str, Any]) -> None:
+    """Write a run's `summary.json` (`write_json`)."""
+    write_json(path, summary)
 
 
 def read_summary(path: Path) -> dict[str, Any]:
