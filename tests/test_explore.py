@@ -146,3 +146,14 @@ def test_fused_scoring_equals_the_staged_pipeline():
         np.testing.assert_allclose(fused.path_mi, staged.path_mi, rtol=1e-12, atol=1e-15)
         np.testing.assert_array_equal(fused.counted, staged.counted)
         assert (fused.locations, fused.beams) == (staged.locations, staged.beams)
+
+
+def test_coverage_metrics_on_a_hand_made_trajectory() -> None:
+    from carexplore.explore.coverage import coverage_metrics
+
+    t = [0.0, 1.0, 2.0, 3.0, 4.0]
+    d = [0.0, 0.5, 1.5, 2.0, 4.0]
+    f = [0.1, 0.5, 0.9, 0.93, 0.96]
+    assert coverage_metrics(t, d, f) == {"t90_s": 2.0, "d90_m": 1.5, "t95_s": 4.0, "d95_m": 4.0}
+    never = coverage_metrics(t, d, [0.1] * 5)
+    assert never == {"t90_s": None, "d90_m": None, "t95_s": None, "d95_m": None}

@@ -318,6 +318,77 @@ def _jsonable(obj: Any) -> Any:
     raise ValueError(f"summary: value {obj!r} of type {type(obj).__name__} is not JSON-able")
 
 
+SCHEMA_VERSION = 2  # of summary.json / comparison.json; raised whenever a field changes meaning
+_LIBRARIES = ("numpy", "numba", "ompl", "pymunk", "rerun-sdk", "scipy")
+
+
+def _git_commit() -> str | None:
+    """The checkout's commit (with "-dirty" if it has uncommitted changes), None outside git."""
+    import subprocess
+
+    root = Path(__file__).resolve().parent.parent.parent
+    if not (root / ".git").exists():
+        return None
+    try:
+        sha = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=True,
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return sha + ("-dirty" if dirty else "")
+
+
+def _scenario_doc(scenario: Any) -> dict[str, Any]:
+    """The fully resolved scenario: every section with its defaults (radians, SI units)."""
+    import dataclasses
+
+    doc = {}
+    for f in dataclasses.fields(scenario):
+        v = getattr(scenario, f.name)
+        if f.name == "walls":
+            doc["walls"] = [np.asarray(w).tolist() for w in v]
+        elif dataclasses.is_dataclass(v):
+            doc[f.name] = dataclasses.asdict(v)
+        else:
+            doc[f.name] = v
+    return doc
+
+
+def provenance(scenario: Any = None) -> dict[str, Any]:
+    """What produced a result: schema and package versions, the git commit when run from a
+    checkout, the versions of the libraries that shape the numbers, and the resolved scenario."""
+    from importlib import metadata
+
+    import carexplore
+
+    libs = {}
+    for name in _LIBRARIES:
+        try:
+            libs[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            libs[name] = None
+    doc: dict[str, Any] = {
+        "schema_version": SCHEMA_VERSION,
+        "carexplore_version": carexplore.__version__,
+        "git_commit": _git_commit(),
+        "libraries": libs,
+    }
+    if scenario is not None:
+        doc["scenario"] = _scenario_doc(scenario)
+    return doc
+
+
 def write_json(path: Path, doc: Mapping[str, Any]) -> None:
     """Write `doc` as strict JSON, atomically: numpy values converted, NaN/inf written as null
     (every JSON file the project writes goes through here)."""
