@@ -4,46 +4,137 @@ SI units everywhere inside (metres, seconds, radians); angles are degrees only i
 (keys ending in `_deg`), converted at load time. The defaults are the paper's values
 (§VI.A-C of Zhang et al., ICRA 2019): sigma = 0.05 m, delta_occ = 1/delta_emp = 1.5,
 0.05 m cells for the car, a 230 deg / 3 m / 920-beam lidar.
+
+Every dataclass checks its own fields when it is built (`__post_init__`), so a scenario made in
+code is held to the same ranges as one loaded from a file; a bad value raises `ConfigError`
+naming "section.field". Each field's metadata holds its meaning (`doc`) and its check, which
+`sim.scenario.scenario_keys_reference` turns into the README's table of scenario keys. Checks
+that need the world (the start pose, the walls) live in `sim.scenario`.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields
 from pathlib import Path
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
+from carexplore.errors import ConfigError
+from carexplore.methods import MI_METHODS
+
 # (3,) x [m], y [m], yaw [rad]
 Pose2 = NDArray[np.float64]
+
+Check = Callable[[Any], "str | None"]  # a value -> None if fine, else what is wrong
+
+
+def _gt(lo: float) -> Check:
+    return lambda v: None if v > lo else f"must be > {lo:g}"
+
+
+def _ge(lo: float) -> Check:
+    return lambda v: None if v >= lo else f"must be >= {lo:g}"
+
+
+def _lt(hi: float) -> Check:
+    return lambda v: None if v < hi else f"must be < {hi:g}"
+
+
+def _between(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False) -> Check:
+    def check(v: Any) -> str | None:
+        ok_lo = v > lo if lo_open else v >= lo
+        ok_hi = v < hi if hi_open else v <= hi
+        if ok_lo and ok_hi:
+            return None
+        return f"must be in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+
+    return check
+
+
+def _one_of(options: tuple[str, ...]) -> Check:
+    return lambda v: None if v in options else f"must be one of {', '.join(options)}"
+
+
+def _f(default: Any, doc: str, check: Check | None = None) -> Any:
+    """A dataclass field with its meaning and its range check in the metadata."""
+    return field(default=default, metadata={"doc": doc, "check": check})
+
+
+_TYPES: dict[str, tuple[type, ...]] = {
+    "float": (int, float, np.integer, np.floating),
+    "int": (int, np.integer),
+    "str": (str,),
+    "bool": (bool, np.bool_),
+}
+
+
+def check_fields(obj: Any, section: str, *, documented_only: bool = False) -> None:
+    """Check the fields of a config dataclass against their types and their metadata's ranges;
+    raise `ConfigError("section.field", ...)` at the first bad one. `documented_only`: only the
+    fields that are keys of a scenario file (the scenario's geometry is checked by its loader)."""
+    for f in fields(obj):
+        if documented_only and "doc" not in f.metadata:
+            continue
+        value = getattr(obj, f.name)
+        key = f"{section}.{f.name}" if section else f.name
+        kinds = _TYPES.get(str(f.type))
+        if kinds is not None:
+            if (isinstance(value, bool) and bool not in kinds) or not isinstance(value, kinds):
+                raise ConfigError(key, f"expected {f.type}, got {type(value).__name__} {value!r}")
+            if isinstance(value, float | np.floating) and not math.isfinite(value):
+                raise ConfigError(key, f"expected a finite number, got {value!r}")
+        check = f.metadata.get("check")
+        problem = check(value) if check is not None else None
+        if problem is not None:
+            raise ConfigError(key, f"{value!r} {problem}")
 
 
 @dataclass(frozen=True)
 class SensorConfig:
     """A planar lidar. Defaults: Hokuyo UST-10LX limited as in §VI.C."""
 
-    fov_rad: float = math.radians(230.0)  # [rad] total field of view, centred on the mount yaw
-    range_m: float = 3.0  # [m] maximum range; returns at range_m are max-range returns
-    n_beams: int = 920
-    mount_x_m: float = 0.15  # [m] sensor position in the robot frame (forward)
-    mount_y_m: float = 0.0  # [m] sensor position in the robot frame (left)
-    mount_yaw_rad: float = 0.0  # [rad] sensor heading in the robot frame
-    noise_std_m: float = 0.0  # [m] Gaussian range noise of the simulated scans (0: none)
-    rate_hz: float = 10.0  # [1/s] scans per simulated second
+    SECTION: ClassVar[str] = "sensor"
+
+    fov_rad: float = _f(math.radians(230.0), "total field of view, centred on the mount yaw",
+                        _between(0.0, 2 * math.pi, lo_open=True))
+    range_m: float = _f(3.0, "maximum range; returns at range_m are max-range returns", _gt(0.0))
+    n_beams: int = _f(920, "beams per scan, evenly spread over the field of view", _ge(1))
+    mount_x_m: float = _f(0.15, "sensor position in the robot frame (forward)")
+    mount_y_m: float = _f(0.0, "sensor position in the robot frame (left)")
+    mount_yaw_rad: float = _f(0.0, "sensor heading in the robot frame")
+    noise_std_m: float = _f(0.0, "Gaussian range noise of the simulated scans (0: none)", _ge(0.0))
+    rate_hz: float = _f(10.0, "scans per simulated second", _gt(0.0))
+
+    def __post_init__(self) -> None:
+        check_fields(self, self.SECTION)
 
 
 @dataclass(frozen=True)
 class MapConfig:
     """The occupancy grid and its inverse sensor model (Eq. 1)."""
 
-    resolution_m: float = 0.05  # [m] cell size
-    delta_occ: float = 1.5  # odds-ratio inverse sensor model of a hit cell (> 1)
-    delta_emp: float = 1.0 / 1.5  # odds-ratio inverse sensor model of a passed cell (< 1)
-    logodds_min: float = -6.0  # clamp of the log-odds
-    logodds_max: float = 6.0
-    p_free: float = 0.25  # a cell is known free below this occupancy probability
-    p_occupied: float = 0.75  # a cell is known occupied above this occupancy probability
+    SECTION: ClassVar[str] = "map"
+
+    resolution_m: float = _f(0.05, "cell size", _gt(0.0))
+    delta_occ: float = _f(1.5, "odds ratio of the inverse sensor model for a hit cell (Eq. 1)",
+                          _gt(1.0))
+    delta_emp: float = _f(1.0 / 1.5, "odds ratio of the inverse sensor model for a passed cell",
+                          _between(0.0, 1.0, lo_open=True, hi_open=True))
+    logodds_min: float = _f(-6.0, "lower clamp of a cell's log-odds", _lt(0.0))
+    logodds_max: float = _f(6.0, "upper clamp of a cell's log-odds", _gt(0.0))
+    p_free: float = _f(0.25, "a cell is known free below this occupancy probability",
+                       _between(0.0, 0.5, lo_open=True, hi_open=True))
+    p_occupied: float = _f(0.75, "a cell is known occupied above this occupancy probability",
+                           _between(0.5, 1.0, lo_open=True, hi_open=True))
+
+    def __post_init__(self) -> None:
+        check_fields(self, self.SECTION)
+        if not self.p_free < self.p_occupied:
+            raise ConfigError("map.p_free", "must be < map.p_occupied")
 
 
 @dataclass(frozen=True)
@@ -51,20 +142,34 @@ class RobotConfig:
     """The robot body. `kind = "car"`: a 1/10-scale car (MIT RACECAR-like) driven by a kinematic
     bicycle model, forward and reverse. `kind = "ground"`: the disk robot of §VI.B."""
 
-    kind: str = "car"  # "car" | "ground"
-    length_m: float = 0.55  # [m] body length (car)
-    width_m: float = 0.30  # [m] body width (car)
-    wheelbase_m: float = 0.325  # [m] rear axle to front axle (car)
-    rear_overhang_m: float = 0.11  # [m] rear axle to the back of the body (car)
-    max_steer_rad: float = 0.34  # [rad] maximum steering angle (car)
-    max_speed_mps: float = 1.0  # [m/s] maximum forward speed
-    max_reverse_mps: float = 1.0  # [m/s] maximum reverse speed (car)
-    radius_m: float = 0.2  # [m] body radius (ground robot)
-    lookahead_m: float = 0.4  # [m] follower length scale: the disk's look-ahead; the car's gains
-    control_dt_s: float = 0.05  # [s] simulation and control step
-    max_yaw_rate_radps: float = 1.5  # [rad/s] maximum turn rate (ground robot)
-    max_accel_mps2: float = 1.0  # [m/s^2] braking the follower plans with (cusps, path end)
-    goal_tolerance_m: float = 0.05  # [m] the follower is done within this of the final pose
+    SECTION: ClassVar[str] = "robot"
+    KINDS: ClassVar[tuple[str, ...]] = ("car", "ground")
+
+    kind: str = _f("car", "`car` (bicycle model, Reeds-Shepp RRT*) or `ground` (§VI.B disk robot)",
+                   _one_of(("car", "ground")))
+    length_m: float = _f(0.55, "body length (car)", _gt(0.0))
+    width_m: float = _f(0.30, "body width (car)", _gt(0.0))
+    wheelbase_m: float = _f(0.325, "rear axle to front axle (car)", _gt(0.0))
+    rear_overhang_m: float = _f(0.11, "rear axle to the back of the body (car)", _ge(0.0))
+    max_steer_rad: float = _f(0.34, "maximum steering angle (car)",
+                              _between(0.0, math.pi / 2, lo_open=True, hi_open=True))
+    max_speed_mps: float = _f(1.0, "maximum forward speed", _gt(0.0))
+    max_reverse_mps: float = _f(1.0, "maximum reverse speed (car)", _gt(0.0))
+    radius_m: float = _f(0.2, "body radius (ground robot)", _gt(0.0))
+    lookahead_m: float = _f(0.4, "follower length scale: the disk's look-ahead; the car's gains",
+                            _gt(0.0))
+    control_dt_s: float = _f(0.05, "simulation and control step", _gt(0.0))
+    max_yaw_rate_radps: float = _f(1.5, "maximum turn rate (ground robot)", _gt(0.0))
+    max_accel_mps2: float = _f(1.0, "braking the follower plans with (cusps, path end)", _gt(0.0))
+    goal_tolerance_m: float = _f(0.05, "the follower is done within this of the final pose",
+                                 _gt(0.0))
+
+    def __post_init__(self) -> None:
+        check_fields(self, self.SECTION)
+        if self.rear_overhang_m + self.wheelbase_m > self.length_m:
+            raise ConfigError("robot.length_m", (
+                f"{self.length_m:g} m is shorter than rear_overhang_m + wheelbase_m = "
+                f"{self.rear_overhang_m + self.wheelbase_m:g} m"))
 
     @property
     def turning_radius_m(self) -> float:
@@ -76,39 +181,66 @@ class RobotConfig:
 class PlannerConfig:
     """RRT* in a Reeds-Shepp state space (§VI.C)."""
 
-    # Tree vertices grown before scoring. Measured in lab (180 s, seeds 0 and 9, min_path 1 m):
-    # 100 -> 95-96% explored, 12 s wall; 150 / 200 -> 99.2-99.4%, 18-21 s / 25-26 s; 300 -> 97%,
-    # 43 s (python -m carexplore.bench replan --quality prints the sweep).
-    node_limit: int = 200
-    range_m: float = 1.5  # [m] RRT* maximum edge length ("range")
-    margin_m: float = 0.05  # [m] footprint inflation for validity checks
-    check_resolution_m: float = 0.05  # [m] motion validity-check step
-    max_time_s: float = 2.0  # [s] wall-clock cap on one tree growth
-    # [m] shortest path worth following: MI per metre favours short paths; at 0.4 m the car
-    # replanned every ~1.8 s (104 replans in 180 s), at 1.0 m about every 3 s, exploring as well.
-    min_path_m: float = 1.0
+    SECTION: ClassVar[str] = "planner"
+
+    # Measured in lab (180 s, seeds 0 and 9, min_path 1 m): 100 -> 95-96% explored, 12 s wall;
+    # 150 / 200 -> 99.2-99.4%, 18-21 s / 25-26 s; 300 -> 97%, 43 s (python -m carexplore.bench
+    # replan --quality prints the sweep). At least 2: a tree of the root alone has no path.
+    node_limit: int = _f(200, "tree vertices grown before scoring", _ge(2))
+    range_m: float = _f(1.5, "RRT* maximum edge length (OMPL's range)", _gt(0.0))
+    margin_m: float = _f(0.05, "footprint inflation for validity checks", _ge(0.0))
+    check_resolution_m: float = _f(0.05, "motion validity-check step", _gt(0.0))
+    max_time_s: float = _f(2.0, "wall-clock cap on one tree growth", _gt(0.0))
+    # MI per metre favours short paths; at 0.4 m the car replanned every ~1.8 s (104 replans in
+    # 180 s), at 1.0 m about every 3 s, exploring as well.
+    min_path_m: float = _f(1.0, "shortest path worth following", _ge(0.0))
+
+    def __post_init__(self) -> None:
+        check_fields(self, self.SECTION)
 
 
 @dataclass(frozen=True)
 class MIConfig:
     """Mutual-information scoring of candidate paths (§VI.C)."""
 
-    method: str = "approx-fsmi"
-    sigma_m: float = 0.05  # [m] Gaussian range noise of the MI sensor model
-    delta: int = 3  # Gaussian truncation width in cells (Approx-FSMI / Approx-CSQMI, Eq. 6)
-    H: int = 1  # half-width of the uniform noise in cells (Uniform-FSMI, Theorem 4)
-    beams_per_location: int = 50  # beams over the field of view at each scored pose
-    pose_spacing_m: float = 0.2  # [m] scored poses along each path
-    independence_threshold: float = 0.1  # Charrow et al. shared-cell hit-probability threshold
-    # A beam may stop once P(it passes every cell so far) < this (0: off). Off by default: at 1e-4
-    # it cost approx-fsmi up to ~6% of a path's MI (Eq. 6's window needs cells past the wall) and
-    # saved only 5-10% of the time (python -m carexplore.bench location prints both).
-    stop_tolerance: float = 0.0
+    SECTION: ClassVar[str] = "mi"
+
+    method: str = _f("approx-fsmi", "the run's method (overridden by --method)",
+                     _one_of(MI_METHODS))
+    sigma_m: float = _f(0.05, "Gaussian range noise of the MI sensor model", _gt(0.0))
+    delta: int = _f(3, "Gaussian truncation width in cells (Approx-FSMI / -CSQMI, Eq. 6)", _ge(1))
+    H: int = _f(1, "half-width of the uniform noise in cells (Uniform-FSMI, Theorem 4)", _ge(1))
+    beams_per_location: int = _f(50, "beams over the field of view at each scored pose", _ge(1))
+    pose_spacing_m: float = _f(0.2, "distance between scored poses along each path", _gt(0.0))
+    independence_threshold: float = _f(0.1, "Charrow et al.'s shared-cell hit-probability "
+                                       "threshold", _between(0.0, 1.0))
+    # Off by default: at 1e-4 it cost approx-fsmi up to ~6% of a path's MI (Eq. 6's window needs
+    # cells past the wall) and saved only 5-10% of the time (bench location prints both).
+    stop_tolerance: float = _f(0.0, "a beam stops once P(it passes every cell so far) is below "
+                               "this (0: off)", _between(0.0, 1.0, hi_open=True))
+
+    def __post_init__(self) -> None:
+        check_fields(self, self.SECTION)
+
+
+SECTIONS: dict[str, type] = {
+    "robot": RobotConfig,
+    "sensor": SensorConfig,
+    "map": MapConfig,
+    "planner": PlannerConfig,
+    "mi": MIConfig,
+}
 
 
 @dataclass(frozen=True)
 class Scenario:
-    """One world: its walls, the robot, the sensor and every algorithm parameter."""
+    """One world: its walls, the robot, the sensor and every algorithm parameter.
+
+    Fields with a `doc` in their metadata are top-level keys of a scenario file; the world's
+    geometry (bounds, walls, start, `open_world`) comes from its `[world]` and `[start]` tables.
+    """
+
+    SECTION: ClassVar[str] = ""
 
     name: str
     source: Path  # the file it was loaded from
@@ -120,10 +252,32 @@ class Scenario:
     map: MapConfig = field(default_factory=MapConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     mi: MIConfig = field(default_factory=MIConfig)
-    duration_s: float = 180.0  # [s] simulated time budget of one run
-    stop_entropy_fraction: float = 0.0  # stop once entropy < this x initial entropy (0: off)
-    seed: int = 0  # default seed of a run (the command line overrides it)
-    description: str = ""
+    duration_s: float = _f(180.0, "simulated time budget of one run (overridden by --duration)",
+                           _gt(0.0))
+    stop_entropy_fraction: float = _f(0.0, "stop once the map's entropy is below this x its "
+                                      "initial entropy (0: off)",
+                                      _between(0.0, 1.0, hi_open=True))
+    seed: int = _f(0, "default seed of a run (overridden by --seed)", _ge(0))
+    description: str = _f("", "one line shown in listings")
     # Indices into `walls` of the closed polylines whose inside is solid (boxes, polygons): a
     # robot inside one collides even without touching its outline. Room outlines are not solid.
     solids: tuple[int, ...] = ()
+    # `[world] open = true`: the walls need not enclose the start (the free space may reach the
+    # bounds' edge); off, `sim.scenario` rejects a start whose free space leaks to the edge.
+    open_world: bool = False
+
+    def __post_init__(self) -> None:
+        check_fields(self, self.SECTION, documented_only=True)
+        for name, cls in SECTIONS.items():
+            if not isinstance(getattr(self, name), cls):
+                raise ConfigError(name, f"expected a {cls.__name__}, got "
+                                  f"{type(getattr(self, name)).__name__}")
+        b = [float(v) for v in self.bounds_m]
+        if len(b) != 4 or not all(math.isfinite(v) for v in b):
+            raise ConfigError("world.bounds_m", f"expected [xmin, ymin, xmax, ymax], got {b!r}")
+        if not (b[0] < b[2] and b[1] < b[3]):
+            raise ConfigError("world.bounds_m", f"{b}: need xmin < xmax and ymin < ymax")
+        pose = [float(v) for v in self.start_pose]
+        if len(pose) != 3 or not all(math.isfinite(v) for v in pose):
+            raise ConfigError("start", f"expected a finite (x, y, yaw), got {pose!r}")
+

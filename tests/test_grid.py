@@ -220,15 +220,15 @@ def test_world_to_cell_and_cell_centers_agree():
 @pytest.mark.parametrize(
     ("bounds", "cfg"),
     [
-        ((0.0, 0.0, 0.0, 1.0), MapConfig()),
-        ((0.0, 0.0, 1.0, 1.0), MapConfig(resolution_m=0.0)),
-        ((0.0, 0.0, 1.0, 1.0), MapConfig(delta_occ=0.9)),
-        ((0.0, 0.0, 1.0, 1.0), MapConfig(p_free=0.6)),
+        ((0.0, 0.0, 0.0, 1.0), {}),
+        ((0.0, 0.0, 1.0, 1.0), {"resolution_m": 0.0}),
+        ((0.0, 0.0, 1.0, 1.0), {"delta_occ": 0.9}),
+        ((0.0, 0.0, 1.0, 1.0), {"p_free": 0.6}),
     ],
 )
 def test_bad_configuration_raises(bounds, cfg):
-    with pytest.raises(ValueError):
-        OccupancyGrid(bounds, cfg)
+    with pytest.raises(ValueError):  # MapConfig checks its own fields; the grid its bounds
+        OccupancyGrid(bounds, MapConfig(**cfg))
 
 
 def test_bad_scan_input_raises():

@@ -351,14 +351,7 @@ class Planner:
     def __init__(self, scenario: Scenario):
         self.robot: RobotConfig = scenario.robot
         self.cfg: PlannerConfig = scenario.planner
-        cfg = self.cfg
-        if cfg.node_limit < 1:
-            raise ValueError(f"planner.node_limit: must be >= 1, got {cfg.node_limit}")
-        for name in ("range_m", "check_resolution_m", "max_time_s"):
-            if not getattr(cfg, name) > 0:
-                raise ValueError(f"planner.{name}: must be positive, got {getattr(cfg, name)}")
-        if cfg.margin_m < 0:
-            raise ValueError(f"planner.margin_m: must be >= 0, got {cfg.margin_m}")
+        cfg = self.cfg  # PlannerConfig checks its own ranges (node_limit >= 2, ...)
         # The ground robot turns in place; a tiny turning radius makes Reeds-Shepp curves nearly
         # straight segments between headings (the §VI.B robot plans on the grid in ground.py).
         self.turning_radius_m = self.robot.turning_radius_m if self.robot.kind == "car" else 1e-3

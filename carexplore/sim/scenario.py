@@ -14,16 +14,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from carexplore.config import (
-    MapConfig,
-    MIConfig,
-    PlannerConfig,
-    RobotConfig,
-    Scenario,
-    SensorConfig,
-)
-from carexplore.errors import ScenarioError
-from carexplore.methods import MI_METHODS
+from carexplore.config import SECTIONS, Scenario
+from carexplore.errors import ConfigError, ScenarioError
 from carexplore.sim.rosmap import load_ros_map, ros_map_start, ros_map_walls, ros_pixel_free
 from carexplore.sim.world import World
 
@@ -50,94 +42,38 @@ from carexplore.sim.world import World
 
 WORLDS_DIR = Path(__file__).resolve().parent.parent.parent / "worlds"
 
-_SECTIONS: dict[str, type] = {
-    "robot": RobotConfig,
-    "sensor": SensorConfig,
-    "map": MapConfig,
-    "planner": PlannerConfig,
-    "mi": MIConfig,
-}
-_TOP_KEYS = ("name", "description", "duration_s", "stop_entropy_fraction", "seed")
-_TOP_TYPES = {"name": "str", "description": "str", "duration_s": "float",
-              "stop_entropy_fraction": "float", "seed": "int"}
-_WORLD_KEYS = ("bounds_m", "map", "walls", "boxes", "polygons", "wall_thickness_m")
+_SECTIONS = SECTIONS
+# The top-level keys of a file: the documented fields of `Scenario` (duration_s, seed, ...).
+_TOP_TYPES = {"name": "str", **{
+    f.name: str(f.type) for f in dataclasses.fields(Scenario) if "doc" in f.metadata}}
+_TOP_KEYS = tuple(_TOP_TYPES)
 # [m] walls drawn as polylines are solid slabs this thick (centred on the line). A wall of zero
 # thickness that lies on a grid-cell boundary is seen from either side as a row of *free* cells
 # by grazing beams (the wall is on their boundary, not inside them), and its free-looking tip
 # cells let planned paths clip it; a slab always shows the map a face and an unseen interior.
 DEFAULT_WALL_THICKNESS_M = 0.1
+# The keys of [world] and [start], which are not dataclass fields: (section, key, type, unit,
+# default, meaning), for the loader's key checks and the README's reference.
+GEOMETRY_KEYS: tuple[tuple[str, str, str, str, str, str], ...] = (
+    ("world", "bounds_m", "[xmin, ymin, xmax, ymax]", "m", "the map's extent (required "
+     "without `map`)", "the mapped rectangle; every wall must lie inside it"),
+    ("world", "map", "str", "", "none", "a ROS map_server .yaml, relative to this file; its "
+     "occupied pixels become walls"),
+    ("world", "wall_thickness_m", "float", "m", f"{DEFAULT_WALL_THICKNESS_M:g}",
+     "polyline walls are solid slabs this thick (0: thin segments)"),
+    ("world", "open", "bool", "", "false", "true: the walls need not enclose the start (by "
+     "default a start whose free space reaches the bounds' edge is an error)"),
+    ("world.walls", "polyline", "[[x, y], ...]", "m", "", "an open polyline wall, >= 2 points"),
+    ("world.boxes", "center, size, yaw_deg", "[x, y], [w, h], float", "m, m, deg", "yaw 0",
+     "a solid rectangle"),
+    ("world.polygons", "points", "[[x, y], ...]", "m", "", "a solid polygon, >= 3 points "
+     "(closed automatically)"),
+    ("start", "x, y", "float", "m", "required (with `map`: the free pixel of most clearance)",
+     "the robot's start position (the rear axle for the car)"),
+    ("start", "yaw_deg", "float", "deg", "0", "the robot's start heading"),
+)
+_WORLD_KEYS = ("bounds_m", "map", "walls", "boxes", "polygons", "wall_thickness_m", "open")
 _START_KEYS = ("x", "y", "yaw_deg")
-_ROBOT_KINDS = ("car", "ground")
-
-
-def _gt(lo: float):
-    return lambda v: None if v > lo else f"must be > {lo:g}"
-
-
-def _ge(lo: float):
-    return lambda v: None if v >= lo else f"must be >= {lo:g}"
-
-
-def _between(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False):
-    def check(v):
-        ok_lo = v > lo if lo_open else v >= lo
-        ok_hi = v < hi if hi_open else v <= hi
-        if ok_lo and ok_hi:
-            return None
-        return f"must be in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
-    return check
-
-
-def _one_of(options: tuple[str, ...]):
-    return lambda v: None if v in options else f"must be one of {', '.join(options)}"
-
-
-# Range checks per "section.field" (values in SI units, radians).
-_CHECKS = {
-    "duration_s": _gt(0.0),
-    "stop_entropy_fraction": _between(0.0, 1.0, hi_open=True),
-    "seed": _ge(0),
-    "robot.kind": _one_of(_ROBOT_KINDS),
-    "robot.length_m": _gt(0.0),
-    "robot.width_m": _gt(0.0),
-    "robot.wheelbase_m": _gt(0.0),
-    "robot.rear_overhang_m": _ge(0.0),
-    "robot.max_steer_rad": _between(0.0, math.pi / 2, lo_open=True, hi_open=True),
-    "robot.max_speed_mps": _gt(0.0),
-    "robot.max_reverse_mps": _gt(0.0),
-    "robot.radius_m": _gt(0.0),
-    "robot.lookahead_m": _gt(0.0),
-    "robot.control_dt_s": _gt(0.0),
-    "robot.max_yaw_rate_radps": _gt(0.0),
-    "robot.max_accel_mps2": _gt(0.0),
-    "robot.goal_tolerance_m": _gt(0.0),
-    "sensor.fov_rad": _between(0.0, 2 * math.pi, lo_open=True),
-    "sensor.range_m": _gt(0.0),
-    "sensor.n_beams": _ge(1),
-    "sensor.noise_std_m": _ge(0.0),
-    "sensor.rate_hz": _gt(0.0),
-    "map.resolution_m": _gt(0.0),
-    "map.delta_occ": _gt(1.0),
-    "map.delta_emp": _between(0.0, 1.0, lo_open=True, hi_open=True),
-    "map.logodds_min": lambda v: None if v < 0 else "must be < 0",
-    "map.logodds_max": _gt(0.0),
-    "map.p_free": _between(0.0, 0.5, lo_open=True, hi_open=True),
-    "map.p_occupied": _between(0.5, 1.0, lo_open=True, hi_open=True),
-    "planner.node_limit": _ge(2),
-    "planner.range_m": _gt(0.0),
-    "planner.margin_m": _ge(0.0),
-    "planner.check_resolution_m": _gt(0.0),
-    "planner.max_time_s": _gt(0.0),
-    "planner.min_path_m": _ge(0.0),
-    "mi.method": _one_of(MI_METHODS),
-    "mi.sigma_m": _gt(0.0),
-    "mi.delta": _ge(1),
-    "mi.H": _ge(1),
-    "mi.beams_per_location": _ge(1),
-    "mi.pose_spacing_m": _gt(0.0),
-    "mi.independence_threshold": _between(0.0, 1.0),
-    "mi.stop_tolerance": _between(0.0, 1.0, hi_open=True),
-}
 
 
 def _fail(path: Path, key: str, problem: str) -> ScenarioError:
@@ -169,13 +105,6 @@ def _typed(path: Path, key: str, value, kind: str):
     raise TypeError(f"unsupported field type {kind}")  # a programming error, not a user error
 
 
-def _check_range(path: Path, key: str, value) -> None:
-    check = _CHECKS.get(key)
-    problem = check(value) if check is not None else None
-    if problem is not None:
-        raise _fail(path, key, f"{value!r} {problem}")
-
-
 def _table(path: Path, key: str, value) -> dict:
     if not isinstance(value, dict):
         raise _fail(path, key, f"expected a table ([{key}]), got {type(value).__name__}")
@@ -195,7 +124,8 @@ def _file_key(field_name: str) -> str:
 
 
 def _load_section(path: Path, section: str, cls: type, table: dict):
-    """A config dataclass from its TOML table; `*_deg` keys fill the `*_rad` fields."""
+    """A config dataclass from its TOML table; `*_deg` keys fill the `*_rad` fields. The
+    dataclass checks the ranges; its `ConfigError` becomes the file's one-line error."""
     fields_ = {f.name: f for f in dataclasses.fields(cls)}
     to_file = {n: _file_key(n) for n in fields_}
     from_file = {k: n for n, k in to_file.items()}
@@ -208,23 +138,16 @@ def _load_section(path: Path, section: str, cls: type, table: dict):
             raise _unknown(path, full, list(to_file.values()))
         name = from_file[key]
         v = _typed(path, full, value, str(fields_[name].type))
-        if name != key:
-            v = math.radians(v)
-        _check_range(path, f"{section}.{name}", v)
-        kwargs[name] = v
-    cfg = cls(**kwargs)
-    _check_consistency(path, section, cfg)
-    return cfg
+        kwargs[name] = math.radians(v) if name != key else v
+    return _built(path, cls, **kwargs)
 
 
-def _check_consistency(path: Path, section: str, cfg) -> None:
-    """Checks that involve two fields of one section."""
-    if section == "robot" and cfg.rear_overhang_m + cfg.wheelbase_m > cfg.length_m:
-        raise _fail(path, "robot.length_m", (
-            f"{cfg.length_m:g} m is shorter than rear_overhang_m + wheelbase_m = "
-            f"{cfg.rear_overhang_m + cfg.wheelbase_m:g} m"))
-    if section == "map" and not cfg.p_free < cfg.p_occupied:
-        raise _fail(path, "map.p_free", "must be < map.p_occupied")
+def _built(path: Path, cls: type, **kwargs):
+    """`cls(**kwargs)`, its own range checks failing as "FILE: section.key: problem"."""
+    try:
+        return cls(**kwargs)
+    except ConfigError as e:
+        raise _fail(path, e.key, e.problem) from None
 
 
 def _point(path: Path, key: str, value) -> tuple[float, float]:
@@ -279,11 +202,15 @@ def slab_polylines(polyline: NDArray[np.float64], thickness_m: float) -> list[ND
     return out
 
 
-def _load_walls(path: Path, world: dict) -> tuple[list[NDArray[np.float64]], list[int]]:
-    """The polylines of walls, boxes and polygons, and the indices of the solid (closed) ones.
-    Wall polylines become solid slabs of `world.wall_thickness_m` (0: thin segments)."""
+def _load_walls(
+    path: Path, world: dict
+) -> tuple[list[NDArray[np.float64]], list[int], list[tuple[str, NDArray[np.float64]]]]:
+    """The polylines of walls, boxes and polygons, the indices of the solid (closed) ones, and
+    the geometry as written (key, points) for the bounds check. Wall polylines become solid
+    slabs of `world.wall_thickness_m` (0: thin segments)."""
     walls: list[NDArray[np.float64]] = []
     solids: list[int] = []
+    drawn: list[tuple[str, NDArray[np.float64]]] = []
     thickness = _typed(path, "world.wall_thickness_m",
                        world.get("wall_thickness_m", DEFAULT_WALL_THICKNESS_M), "float")
     if thickness < 0:
@@ -294,6 +221,7 @@ def _load_walls(path: Path, world: dict) -> tuple[list[NDArray[np.float64]], lis
         if "polyline" not in t:
             raise _fail(path, f"{key}.polyline", "missing (a list of points [[x, y], ...])")
         line = _points(path, f"{key}.polyline", t["polyline"], 2)
+        drawn.append((key, line))
         if thickness > 0:
             for slab in slab_polylines(line, thickness):
                 solids.append(len(walls))
@@ -313,6 +241,7 @@ def _load_walls(path: Path, world: dict) -> tuple[list[NDArray[np.float64]], lis
         yaw = math.radians(_typed(path, f"{key}.yaw_deg", t.get("yaw_deg", 0.0), "float"))
         solids.append(len(walls))
         walls.append(box_polyline(center, size, yaw))
+        drawn.append((key, walls[-1]))
     for i, t in enumerate(_array_of_tables(path, "world.polygons", world.get("polygons", []))):
         key = f"world.polygons[{i}]"
         _check_keys(path, key, t, ("points",))
@@ -323,7 +252,8 @@ def _load_walls(path: Path, world: dict) -> tuple[list[NDArray[np.float64]], lis
             pts = np.vstack([pts, pts[:1]])
         solids.append(len(walls))
         walls.append(pts)
-    return walls, solids
+        drawn.append((key, pts))
+    return walls, solids, drawn
 
 
 def _read_toml(path: Path) -> dict:
@@ -343,14 +273,13 @@ def _load_toml_scenario(path: Path) -> Scenario:
         if k not in known:
             raise _unknown(path, k, known)
     top = {k: _typed(path, k, data[k], _TOP_TYPES[k]) for k in _TOP_KEYS if k in data}
-    for k, v in top.items():
-        _check_range(path, k, v)
     sections = {s: _load_section(path, s, cls, _table(path, s, data.get(s, {})))
                 for s, cls in _SECTIONS.items()}
 
     world = _table(path, "world", data.get("world", {}))
     _check_keys(path, "world", world, _WORLD_KEYS)
-    walls, solids = _load_walls(path, world)
+    walls, solids, drawn = _load_walls(path, world)
+    open_world = _typed(path, "world.open", world.get("open", False), "bool")
     ros = None
     if "map" in world:
         ros_path = (path.parent / _typed(path, "world.map", world["map"], "str")).resolve()
@@ -360,13 +289,12 @@ def _load_toml_scenario(path: Path) -> Scenario:
         ros_walls = ros_map_walls(ros)
         walls = [*ros_walls, *walls]
         solids = [i + len(ros_walls) for i in solids]
+        drawn = [*((f"world.map ({ros_path.name})", w) for w in ros_walls), *drawn]
     if "bounds_m" in world:
         b = world["bounds_m"]
         if not isinstance(b, list) or len(b) != 4:
             raise _fail(path, "world.bounds_m", f"expected [xmin, ymin, xmax, ymax], got {b!r}")
         bounds = tuple(_typed(path, "world.bounds_m", v, "float") for v in b)
-        if not (bounds[0] < bounds[2] and bounds[1] < bounds[3]):
-            raise _fail(path, "world.bounds_m", f"{list(bounds)}: need xmin < xmax and ymin < ymax")
     elif ros is not None:
         bounds = ros.bounds_m
     else:
@@ -390,37 +318,79 @@ def _load_toml_scenario(path: Path) -> Scenario:
     else:
         raise _fail(path, "start", "missing ([start] x = .., y = .., yaw_deg = ..)")
 
-    scenario = Scenario(
-        name=top.get("name", path.stem), source=path, bounds_m=bounds,  # type: ignore[arg-type]
-        walls=tuple(walls), solids=tuple(solids), start_pose=start, **sections,
-        duration_s=top.get("duration_s", 180.0),
-        stop_entropy_fraction=top.get("stop_entropy_fraction", 0.0),
-        seed=top.get("seed", 0), description=top.get("description", ""))
-    _check_start(path, scenario)
+    scenario = _built(
+        path, Scenario, name=top.get("name", path.stem), source=path, bounds_m=bounds,
+        walls=tuple(walls), solids=tuple(solids), start_pose=start, open_world=open_world,
+        **sections, **{k: v for k, v in top.items() if k != "name"})
+    check_world(scenario, [label for label, _ in drawn], [pts for _, pts in drawn])
     return scenario
 
 
 def _load_yaml_scenario(path: Path) -> Scenario:
-    """A ROS map_server map alone: default (car) parameters, the start pose of most clearance."""
+    """A ROS map_server map alone: the dataclass defaults (the car, 180 s, seed 0) and the
+    start of most clearance (`sim.rosmap.ros_map_start`, yaw 0)."""
     ros = load_ros_map(path)
-    scenario = Scenario(name=path.stem, source=path, bounds_m=ros.bounds_m,
-                        walls=tuple(ros_map_walls(ros)), start_pose=ros_map_start(ros),
-                        description=f"ROS map {path.name}")
-    _check_start(path, scenario)
+    walls = ros_map_walls(ros)
+    scenario = _built(path, Scenario, name=path.stem, source=path, bounds_m=ros.bounds_m,
+                      walls=tuple(walls), start_pose=ros_map_start(ros),
+                      description=f"ROS map {path.name}")
+    check_world(scenario, [f"the occupied pixels of {path.name}"] * len(walls))
     return scenario
 
 
-def _check_start(path: Path, scenario: Scenario) -> None:
-    """The start pose must lie in the bounds with the robot's body clear of every wall."""
-    x, y, yaw = scenario.start_pose
+# [m] slack of the walls-in-bounds test: coordinates written with a few decimals may round.
+_BOUNDS_SLACK_M = 1e-9
+
+
+def check_world(
+    scenario: Scenario,
+    labels: list[str] | None = None,
+    drawn: list[NDArray[np.float64]] | None = None,
+) -> None:
+    """The checks that need the world; each failure is one `ScenarioError` line naming the file
+    (`scenario.source`) and the key:
+
+    - every wall lies inside `bounds_m` (an error naming the wall: the grid would cut it off and
+      the explored fraction would count only part of the world);
+    - the start lies in the bounds, with the robot's body clear of every wall;
+    - the walls enclose the start: the free cells 4-connected to the start's cell
+      (`World.truth_free_mask`, a flood fill at the map's resolution) do not reach the edge of
+      the bounds, unless `scenario.open_world` (`[world] open = true`).
+
+    `drawn` are the walls as written (before thick walls became slabs), with their keys in
+    `labels`; by default `scenario.walls` as `walls[i]`.
+    """
+    path = scenario.source
+    drawn = list(scenario.walls) if drawn is None else drawn
+    labels = [f"walls[{i}]" for i in range(len(drawn))] if labels is None else labels
     xmin, ymin, xmax, ymax = scenario.bounds_m
+    for label, pts in zip(labels, drawn, strict=True):
+        p = np.asarray(pts, dtype=np.float64)
+        out = ((p[:, 0] < xmin - _BOUNDS_SLACK_M) | (p[:, 0] > xmax + _BOUNDS_SLACK_M)
+               | (p[:, 1] < ymin - _BOUNDS_SLACK_M) | (p[:, 1] > ymax + _BOUNDS_SLACK_M))
+        if out.any():
+            q = p[int(np.argmax(out))]
+            raise _fail(path, label, (
+                f"the point ({q[0]:g}, {q[1]:g}) lies outside world.bounds_m "
+                f"{list(scenario.bounds_m)}; widen bounds_m to [{min(xmin, p[:, 0].min()):g}, "
+                f"{min(ymin, p[:, 1].min()):g}, {max(xmax, p[:, 0].max()):g}, "
+                f"{max(ymax, p[:, 1].max()):g}] or more"))
+    x, y, yaw = scenario.start_pose
     where = f"({x:g}, {y:g}, yaw {math.degrees(yaw):g} deg)"
     if not (xmin <= x <= xmax and ymin <= y <= ymax):
         raise _fail(path, "start", f"{where} lies outside world.bounds_m {list(scenario.bounds_m)}")
-    if World(scenario).collides(np.array(scenario.start_pose)):
+    world = World(scenario)
+    if world.collides(np.array(scenario.start_pose)):
         raise _fail(path, "start", (
             f"{where}: the robot's body there touches or lies inside a wall/obstacle; "
             "move the start into free space"))
+    if not scenario.open_world:
+        free = world.truth_free_mask(scenario.bounds_m, scenario.map.resolution_m)
+        if free[0].any() or free[-1].any() or free[:, 0].any() or free[:, -1].any():
+            raise _fail(path, "start", (
+                f"{where}: the free space around the start reaches the edge of world.bounds_m "
+                f"{list(scenario.bounds_m)}, so the walls do not enclose it; close the walls, "
+                "move the start inside them, or set `open = true` in [world]"))
 
 
 def list_scenarios() -> list[str]:
