@@ -4,6 +4,9 @@
                   [--time-methods LIST|all] [--quiet] [--spawn] [--force]
     python run.py review DIR
 
+SIGINT, SIGTERM and SIGHUP stop a run (or a set of trials) cleanly: its files are complete, one
+line says where they are, and the exit status is 128 + the signal's number (130, 143, 129).
+
 Bad input (an unknown world or method, a negative duration, a malformed file) prints one line
 naming the problem and exits with status 2, before anything is written.
 """
@@ -15,7 +18,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from carexplore.errors import UserError
+from carexplore.errors import Interrupted, UserError
 
 DEFAULT_SCENARIO = "lab"
 
@@ -94,14 +97,46 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def build_review_parser() -> argparse.ArgumentParser:
+    p = _Parser(
+        prog="run.py review",
+        description="Summarise a finished run folder: its summary, a timing table, and "
+        "review.png (the final map with the ground-truth walls and the path).",
+    )
+    p.add_argument("dir", metavar="DIR", help="a run folder (holding summary.json)")
+    return p
+
+
+def _review(argv: list[str]) -> int:
+    if not argv:
+        raise UserError("usage: python run.py review DIR (one run folder)")
+    args = build_review_parser().parse_args(argv)
+    from carexplore.app.review import review
+
+    print(review(Path(args.dir)))
+    return 0
+
+
+def _check_job(args: argparse.Namespace, methods: list[str]) -> None:
+    """Options that would do nothing are errors (one line, exit 2)."""
+    seen: set[str] = set()
+    for m in methods:
+        if m in seen:
+            raise UserError(f"--method names {m} twice; name each method once")
+        seen.add(m)
+    if args.workers < 1:
+        raise UserError(f"--workers must be >= 1, got {args.workers}")
+    if args.workers > 1 and args.trials is None and args.ray is None:
+        what = "a single run" if len(methods) == 1 else "runs without --trials (they run in turn)"
+        raise UserError(
+            f"--workers {args.workers} on {what} does nothing: it runs the trials of --trials "
+            "in parallel (add --trials K, or drop --workers)"
+        )
+
+
 def _run(argv: list[str]) -> int:
     if argv[:1] == ["review"]:
-        if len(argv) != 2:
-            raise UserError("usage: python run.py review DIR (one run folder)")
-        from carexplore.app.review import review
-
-        print(review(Path(argv[1])))
-        return 0
+        return _review(argv[1:])
 
     from carexplore.app.runner import TrialSpec, format_summary, run_trial
     from carexplore.methods import INFO_METHODS, SLOW_METHODS, validate_methods
@@ -127,8 +162,7 @@ def _run(argv: list[str]) -> int:
     if seed < 0:
         raise UserError(f"--seed must be >= 0, got {seed}")
 
-    if args.workers < 1:
-        raise UserError(f"--workers must be >= 1, got {args.workers}")
+    _check_job(args, methods)
     if args.trials is not None or args.ray is not None:
         return _compare(args, methods, time_methods, seed)
     for method in methods:
@@ -176,6 +210,8 @@ def _compare(
                 flush=True,
             )
 
+    from carexplore.app import pool
+
     folder = run_comparison(
         str(args.scenario),
         methods,
@@ -191,20 +227,40 @@ def _compare(
         force=args.force,
         record=not args.no_record,
     )
+    if pool.last_interrupt is not None:  # the comparison of what finished is written
+        raise Interrupted(pool.last_interrupt, f"the comparison of the trials that finished is "
+                          f"in {folder}")
     if not args.quiet:
         print((folder / "comparison.md").read_text())
     print(f"comparison written to {folder}")
     return 0
 
 
+def _interrupt_line(exc: Interrupted) -> str:
+    """The one true line about an interruption: what holds the files, if anything does."""
+    if exc.detail:
+        where = exc.detail
+    elif exc.run_dir is not None:
+        where = f'{exc.run_dir} holds what was recorded so far (summary status "interrupted")'
+    else:
+        where = "no run folder had been created yet"
+    return f"run.py: interrupted by {exc.signal_name}; {where}"
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     warnings.simplefilter("default")
+    from carexplore.app.runner import interrupt_signals
+
     try:
-        return _run(argv)
+        with interrupt_signals():
+            return _run(argv)
     except UserError as exc:
         print(f"run.py: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("run.py: interrupted; the run folder holds what was recorded so far", file=sys.stderr)
+    except Interrupted as exc:
+        print(_interrupt_line(exc), file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:  # SIGINT before our handler was installed
+        print(_interrupt_line(Interrupted("SIGINT")), file=sys.stderr)
         return 130

@@ -23,8 +23,8 @@ import json
 import math
 import os
 import re
+import secrets
 import shutil
-import tempfile
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
@@ -142,6 +142,16 @@ class _CsvLog:
         self.close()
 
 
+# Simulated times are sums of control steps; rounding to 1 µs writes 49.95 instead of
+# 49.9499999999993 (the step is far coarser, so nothing is lost).
+SIM_TIME_DECIMALS = 6
+
+
+def sim_time(t_s: float) -> float:
+    """A simulated time as written to files: rounded to `SIM_TIME_DECIMALS` decimals."""
+    return round(float(t_s), SIM_TIME_DECIMALS)
+
+
 def _per_unit_us(seconds: float, count: float) -> float:
     """Microseconds per unit, NaN when there are no units."""
     return 1e6 * seconds / count if count > 0 else math.nan
@@ -168,7 +178,7 @@ class TimingLog(_CsvLog):
         seconds = float(seconds)
         self._row(
             [
-                float(sim_time_s),
+                sim_time(sim_time_s),
                 method,
                 int(locations),
                 int(beams),
@@ -211,7 +221,7 @@ class TrajectoryLog(_CsvLog):
         """Append one row (entropy in nats)."""
         self._row(
             [
-                float(sim_time_s),
+                sim_time(sim_time_s),
                 float(x_m),
                 float(y_m),
                 float(yaw_rad),
@@ -285,9 +295,14 @@ def read_trajectory(path: Path) -> dict[str, np.ndarray]:
 
 @contextmanager
 def _atomic(path: Path, mode: str) -> Iterator[IO[Any]]:
-    """Write to a temporary file beside `path`, then rename it over `path` (os.replace)."""
+    """Write to a temporary file beside `path`, then rename it over `path` (os.replace).
+
+    The file is created with mode 0666 less the umask, like every other file a run writes
+    (`tempfile.mkstemp` would give 0600).
+    """
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    tmp = path.parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
     try:
         with os.fdopen(fd, mode) as f:
             yield f
@@ -295,7 +310,7 @@ def _atomic(path: Path, mode: str) -> Iterator[IO[Any]]:
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
 
 

@@ -3,24 +3,39 @@
 `run_trial` is a plain top-level function of picklable arguments so that a process pool or a
 distributed engine (Ray) can call it. Everything it writes lands in one run folder:
 `summary.json`, `timing.csv`, `trajectory.csv`, `final_map.npz`, `recording.rrd`. An interrupted
-run (Ctrl-C, SIGTERM, an exception) still closes the recording and writes a summary whose `status`
-is `"interrupted"` with the reason.
+run (SIGINT, SIGTERM, SIGHUP, an exception) still closes its logs and the recording and writes a
+summary whose `status` is `"interrupted"` with the reason; a signal then leaves `run_trial` as
+`errors.Interrupted`, whose `run_dir` names the folder.
 """
 
 from __future__ import annotations
 
+import math
+import os
 import signal
+import sys
+import threading
+import time
 import traceback
 import warnings
+from collections.abc import Iterator
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from carexplore.app import outputs
+from carexplore.errors import Interrupted
 from carexplore.explore.ground import GroundExplorer
 from carexplore.explore.loop import Explorer
 from carexplore.methods import SLOW_METHODS
 from carexplore.sim.scenario import load_scenario
+
+# The signals that stop a run cleanly (files complete, exit 128 + the signal's number).
+INTERRUPT_SIGNALS: tuple[str, ...] = ("SIGINT", "SIGTERM", "SIGHUP")
+BAR_REFRESH_SIM_S = 0.5  # [s simulated] between progress-bar refreshes on a terminal
+LOG_EVERY_FRACTION = 0.1  # off a terminal: one progress line per this fraction of the run...
+LOG_EVERY_WALL_S = 30.0  # [s wall] ...or after this long without one, whichever comes first
 
 
 @dataclass(frozen=True)
@@ -39,110 +54,209 @@ class TrialSpec:
     record: bool = True
 
 
-class _Terminated(Exception):
-    """SIGTERM, turned into an exception so the run's `finally` still writes its files."""
+# -- signals ------------------------------------------------------------------------------------
 
 
-def _on_sigterm(signum: int, frame: Any) -> None:
-    raise _Terminated("terminated by SIGTERM")
+@contextmanager
+def interrupt_signals() -> Iterator[None]:
+    """While active (in the main thread), SIGINT, SIGTERM and SIGHUP raise `errors.Interrupted`.
+
+    Only the first signal raises: one that arrives while the run's files are being closed is
+    ignored, so that the summary is complete. Elsewhere than the main thread it does nothing
+    (Python delivers signals to the main thread only). The previous handlers come back on exit.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    raised = False
+
+    def handler(signum: int, frame: Any) -> None:
+        nonlocal raised
+        if not raised:
+            raised = True
+            raise Interrupted(signal.Signals(signum).name)
+
+    previous = {}
+    for name in INTERRUPT_SIGNALS:
+        sig = getattr(signal, name, None)
+        if sig is not None:
+            previous[sig] = signal.signal(sig, handler)
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def _reason(signal_name: str) -> str:
+    return f"interrupted by {signal_name}" + (" (Ctrl-C)" if signal_name == "SIGINT" else "")
+
+
+# -- progress -----------------------------------------------------------------------------------
 
 
 def _progress_text(explorer: Explorer) -> str:
     return f"explored {100 * explorer.explored:.1f}% H={explorer.entropy:.0f} nats"
 
 
-def run_trial(spec: TrialSpec) -> dict[str, Any]:
-    """Run one exploration and write its folder; returns the summary (with `run_dir`)."""
-    scenario = load_scenario(spec.scenario)
-    if spec.method in SLOW_METHODS:
-        warnings.warn(
-            f"{spec.method} is the slow numerical-integration baseline: expect long replans",
-            stacklevel=2,
-        )
-    cls = GroundExplorer if scenario.robot.kind == "ground" else Explorer
-    explorer = cls(
-        scenario, spec.method, spec.seed, duration_s=spec.duration_s, time_methods=spec.time_methods
-    )
-    run_dir = outputs.make_run_dir(
-        Path(spec.out_dir), scenario.name, spec.method, spec.seed, force=spec.force
-    )
-    timing = outputs.TimingLog(run_dir / "timing.csv")
-    trajectory = outputs.TrajectoryLog(run_dir / "trajectory.csv")
-    recorder = None
-    if spec.record:
-        from carexplore.app.recording import (
-            Recorder,  # rerun is imported only where a recording is made
-        )
+class _Progress:
+    """A tqdm bar on a terminal; off one (piped, redirected) a line per tenth of the run or per
+    half minute of wall time, so that a log stays short; nothing when quiet."""
 
-        recorder = Recorder(run_dir / "recording.rrd", spawn=spec.spawn, run_name=run_dir.name)
-    status, reason = "completed", None
-    previous = None
-    try:
-        previous = signal.signal(signal.SIGTERM, _on_sigterm)
-    except ValueError:  # not the main thread (e.g. a worker thread): no handler
-        previous = None
-    bar = None
-    try:
-        explorer.sink = recorder if recorder is not None else explorer.sink
-        explorer.timing_log = timing
-        explorer.trajectory_log = trajectory
-        explorer.start()
-        if not spec.quiet:
+    def __init__(self, explorer: Explorer, label: str, quiet: bool) -> None:
+        self.explorer = explorer
+        self.label = label
+        self.total_s = explorer.duration_s
+        self.bar = None
+        self.lines = not quiet and not (sys.stdout.isatty() and sys.stderr.isatty())
+        self._shown_s = 0.0
+        self._next_s = 0.0
+        self._last_wall = time.monotonic()
+        self._next_fraction = LOG_EVERY_FRACTION
+        if not quiet and not self.lines:
             from tqdm import tqdm
 
-            bar = tqdm(
-                total=round(explorer.duration_s, 1),
+            self.bar = tqdm(
+                total=round(self.total_s, 1),
                 unit="s",
-                desc=f"{scenario.name} {spec.method}",
+                desc=label,
                 bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.0f} s sim "
                 "[{elapsed}<{remaining}]{postfix}",
                 dynamic_ncols=True,
             )
-        last = 0.0
-        next_bar = 0.0
-        while not explorer.done:
-            explorer.step()
-            if bar is not None and explorer.t_s >= next_bar:
-                bar.update(min(explorer.t_s, explorer.duration_s) - last)
-                last = min(explorer.t_s, explorer.duration_s)
-                bar.set_postfix_str(_progress_text(explorer))
-                next_bar = explorer.t_s + 0.5
-        if bar is not None:  # the last steps since the final refresh
-            bar.update(min(explorer.t_s, explorer.duration_s) - last)
-            bar.set_postfix_str(_progress_text(explorer))
-    except KeyboardInterrupt:
-        status, reason = "interrupted", "interrupted by the user (Ctrl-C / SIGINT)"
+
+    def update(self, final: bool = False) -> None:
+        t = min(self.explorer.t_s, self.total_s)
+        if self.bar is not None and (final or self.explorer.t_s >= self._next_s):
+            self.bar.update(t - self._shown_s)
+            self._shown_s = t
+            self.bar.set_postfix_str(_progress_text(self.explorer))
+            self._next_s = self.explorer.t_s + BAR_REFRESH_SIM_S
+        elif self.lines:
+            fraction = t / self.total_s
+            now = time.monotonic()
+            # The 1e-9 absorbs float noise in t_s, a sum of control steps.
+            at_step = fraction + 1e-9 >= self._next_fraction
+            if at_step or now - self._last_wall >= LOG_EVERY_WALL_S:
+                print(f"{self.label}: {100 * fraction:3.0f}% {t:.1f}/{self.total_s:g} s sim, "
+                      f"{_progress_text(self.explorer)}", flush=True)
+                self._last_wall = now
+                while self._next_fraction <= fraction + 1e-9:
+                    self._next_fraction += LOG_EVERY_FRACTION
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+# -- one run ------------------------------------------------------------------------------------
+
+
+class _Outcome:
+    """How a run ended, filled in as the run unwinds; the summary is written from it."""
+
+    def __init__(self) -> None:
+        self.status = "completed"
+        self.reason: str | None = None
+        self.summary: dict[str, Any] = {}
+
+
+def _make_explorer(spec: TrialSpec) -> Explorer:
+    scenario = load_scenario(spec.scenario)
+    if spec.method in SLOW_METHODS:
+        warnings.warn(
+            f"{spec.method} is the slow numerical-integration baseline: expect long replans",
+            stacklevel=3,
+        )
+    cls = GroundExplorer if scenario.robot.kind == "ground" else Explorer
+    return cls(
+        scenario, spec.method, spec.seed, duration_s=spec.duration_s, time_methods=spec.time_methods
+    )
+
+
+def has_display() -> bool:
+    """Whether a viewer window can open: on Linux a DISPLAY or WAYLAND_DISPLAY must be set."""
+    if not sys.platform.startswith("linux"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def _open_recorder(spec: TrialSpec, run_dir: Path) -> Any:
+    from carexplore.app.recording import Recorder  # rerun is imported only where one is made
+
+    path = run_dir / "recording.rrd"
+    spawn = spec.spawn
+    if spawn and not has_display():
+        print(f"run.py: --spawn needs a display; the recording is still written to {path}",
+              file=sys.stderr, flush=True)
+        spawn = False
+    return Recorder(path, spawn=spawn, run_name=run_dir.name)
+
+
+@contextmanager
+def _noting_outcome(outcome: _Outcome, run_dir: Path) -> Iterator[None]:
+    """Record why the run stopped early (and the traceback of an unexpected exception)."""
+    try:
+        yield
+    except Interrupted as exc:
+        outcome.status, outcome.reason = "interrupted", _reason(exc.signal_name)
+        exc.run_dir = str(run_dir)
         raise
-    except _Terminated as exc:
-        status, reason = "interrupted", str(exc)
+    except KeyboardInterrupt:  # SIGINT where no handler of ours was installed
+        outcome.status, outcome.reason = "interrupted", _reason("SIGINT")
         raise
     except BaseException as exc:
-        status, reason = "interrupted", f"exception: {type(exc).__name__}: {exc}"
+        outcome.status, outcome.reason = "interrupted", f"exception: {type(exc).__name__}: {exc}"
         (run_dir / "error.txt").write_text(traceback.format_exc())
         raise
+
+
+def _write_results(
+    explorer: Explorer, spec: TrialSpec, run_dir: Path, outcome: _Outcome
+) -> None:
+    """The final map and summary.json (with provenance), whatever ended the run."""
+    summary = explorer.summary(outcome.status, outcome.reason)
+    summary["run_dir"] = str(run_dir)
+    summary["time_methods"] = list(spec.time_methods)
+    summary["provenance"] = outputs.provenance(explorer.scenario)
+    outcome.summary = summary
+    try:
+        outputs.save_map(
+            run_dir / "final_map.npz",
+            explorer.grid.probabilities(),
+            explorer.grid.origin_xy_m,
+            explorer.grid.resolution_m,
+            walls=explorer.world.wall_segments(),
+        )
     finally:
-        if bar is not None:
-            bar.close()
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
-        summary = explorer.summary(status, reason)
-        summary["run_dir"] = str(run_dir)
-        summary["time_methods"] = list(spec.time_methods)
-        try:
-            outputs.save_map(
-                run_dir / "final_map.npz",
-                explorer.grid.probabilities(),
-                explorer.grid.origin_xy_m,
-                explorer.grid.resolution_m,
-                walls=explorer.world.wall_segments(),
-            )
-        finally:
-            timing.close()
-            trajectory.close()
-            if recorder is not None:
-                recorder.close()
-            outputs.write_summary(run_dir / "summary.json", summary)
-    return summary
+        outputs.write_summary(run_dir / "summary.json", summary)
+
+
+def run_trial(spec: TrialSpec) -> dict[str, Any]:
+    """Run one exploration and write its folder; returns the summary (with `run_dir`)."""
+    outcome = _Outcome()
+    with ExitStack() as stack:  # unwinds in reverse: the summary is written last but one
+        stack.enter_context(interrupt_signals())
+        explorer = _make_explorer(spec)
+        run_dir = outputs.make_run_dir(
+            Path(spec.out_dir), explorer.scenario.name, spec.method, spec.seed, force=spec.force
+        )
+        stack.callback(_write_results, explorer, spec, run_dir, outcome)
+        stack.enter_context(_noting_outcome(outcome, run_dir))
+        explorer.timing_log = stack.enter_context(outputs.TimingLog(run_dir / "timing.csv"))
+        explorer.trajectory_log = stack.enter_context(
+            outputs.TrajectoryLog(run_dir / "trajectory.csv")
+        )
+        if spec.record:
+            explorer.sink = stack.enter_context(_open_recorder(spec, run_dir))
+        progress = _Progress(explorer, f"{explorer.scenario.name} {spec.method}", spec.quiet)
+        stack.callback(progress.close)
+        explorer.start()
+        while not explorer.done:
+            explorer.step()
+            progress.update()
+        progress.update(final=True)
+    return outcome.summary
 
 
 def format_summary(s: dict[str, Any]) -> str:
@@ -156,6 +270,8 @@ def format_summary(s: dict[str, Any]) -> str:
         f"{s['entropy_initial']:.0f} -> {s['entropy_final']:.0f} nats",
     ]
     for m, us in s["mi_us_per_location"].items():
-        lines.append(f"  MI {m}: {us:.1f} us/location, {s['mi_us_per_beam'][m]:.2f} us/beam")
+        us_beam = s["mi_us_per_beam"][m]
+        if math.isfinite(us) and math.isfinite(us_beam):
+            lines.append(f"  MI {m}: {us:.1f} us/location, {us_beam:.2f} us/beam")
     lines.append(f"  files: {s['run_dir']}")
     return "\n".join(lines)
