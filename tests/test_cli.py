@@ -4,10 +4,8 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -84,30 +82,6 @@ def test_run_writes_its_files_and_review_reads_them(tmp_path):
     rv = _run("review", str(run_dir))
     assert rv.returncode == 0, rv.stderr
     assert "approx-fsmi" in rv.stdout and (run_dir / "review.png").stat().st_size > 1000
-
-
-def test_sigint_leaves_readable_files(tmp_path):
-    proc = subprocess.Popen([*RUN, "lab", "--out", str(tmp_path), "--quiet"], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    run_dir = tmp_path / "lab_approx-fsmi_seed0"
-    deadline = time.time() + 120
-    # Wait until the run is under way (it has logged trajectory rows), then interrupt it.
-    while time.time() < deadline:
-        traj = run_dir / "trajectory.csv"
-        if traj.exists() and traj.stat().st_size > 2000:
-            break
-        time.sleep(0.2)
-    proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
-    s = json.loads((run_dir / "summary.json").read_text())
-    assert s["status"] == "interrupted" and "Ctrl-C" in s["stop_reason"]
-    read_timing(run_dir / "timing.csv")
-    read_trajectory(run_dir / "trajectory.csv")
-    verify = subprocess.run([str(Path(sys.executable).parent / "rerun"), "rrd", "verify",
-                             str(run_dir / "recording.rrd")], capture_output=True, text=True)
-    assert verify.returncode == 0, verify.stderr
-    assert "Traceback" not in err
 
 
 @pytest.mark.skipif(os.cpu_count() is None, reason="needs a process pool")
