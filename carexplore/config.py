@@ -32,36 +32,46 @@ Pose2 = NDArray[np.float64]
 Check = Callable[[Any], "str | None"]  # a value -> None if fine, else what is wrong
 
 
-def _gt(lo: float) -> Check:
-    return lambda v: None if v > lo else f"must be > {lo:g}"
-
-
-def _ge(lo: float) -> Check:
-    return lambda v: None if v >= lo else f"must be >= {lo:g}"
-
-
-def _lt(hi: float) -> Check:
-    return lambda v: None if v < hi else f"must be < {hi:g}"
-
-
-def _between(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False) -> Check:
-    def check(v: Any) -> str | None:
-        ok_lo = v > lo if lo_open else v >= lo
-        ok_hi = v < hi if hi_open else v <= hi
-        if ok_lo and ok_hi:
-            return None
-        return f"must be in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
-
+def _rule(check: Check, fmt: str, *bounds: float) -> Check:
+    """`check` with its allowed range in words: `check.rule(scale)` formats `fmt` with the
+    bounds times `scale` (180/pi shows a range in radians in degrees, as files write it)."""
+    check.rule = lambda scale=1.0: fmt.format(*(f"{b * scale:g}" for b in bounds))  # type: ignore[attr-defined]
     return check
 
 
+def _gt(lo: float) -> Check:
+    return _rule(lambda v: None if v > lo else f"must be > {lo:g}", "> {}", lo)
+
+
+def _ge(lo: float) -> Check:
+    return _rule(lambda v: None if v >= lo else f"must be >= {lo:g}", ">= {}", lo)
+
+
+def _lt(hi: float) -> Check:
+    return _rule(lambda v: None if v < hi else f"must be < {hi:g}", "< {}", hi)
+
+
+def _between(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False) -> Check:
+    fmt = f"{'(' if lo_open else '['}{{}}, {{}}{')' if hi_open else ']'}"
+    text = fmt.format(f"{lo:g}", f"{hi:g}")
+
+    def check(v: Any) -> str | None:
+        ok_lo = v > lo if lo_open else v >= lo
+        ok_hi = v < hi if hi_open else v <= hi
+        return None if ok_lo and ok_hi else f"must be in {text}"
+
+    return _rule(check, "in " + fmt, lo, hi)
+
+
 def _one_of(options: tuple[str, ...]) -> Check:
-    return lambda v: None if v in options else f"must be one of {', '.join(options)}"
+    text = ", ".join(options)
+    return _rule(lambda v: None if v in options else f"must be one of {text}", "one of " + text)
 
 
-def _f(default: Any, doc: str, check: Check | None = None) -> Any:
-    """A dataclass field with its meaning and its range check in the metadata."""
-    return field(default=default, metadata={"doc": doc, "check": check})
+def _f(default: Any, doc: str, check: Check | None = None, unit: str = "") -> Any:
+    """A dataclass field with its meaning, its range check and (where the name does not say
+    it) its unit in the metadata."""
+    return field(default=default, metadata={"doc": doc, "check": check, "unit": unit})
 
 
 _TYPES: dict[str, tuple[type, ...]] = {
@@ -102,7 +112,8 @@ class SensorConfig:
     fov_rad: float = _f(math.radians(230.0), "total field of view, centred on the mount yaw",
                         _between(0.0, 2 * math.pi, lo_open=True))
     range_m: float = _f(3.0, "maximum range; returns at range_m are max-range returns", _gt(0.0))
-    n_beams: int = _f(920, "beams per scan, evenly spread over the field of view", _ge(1))
+    n_beams: int = _f(920, "beams per scan, evenly spread over the field of view", _ge(1),
+                      "beams")
     mount_x_m: float = _f(0.15, "sensor position in the robot frame (forward)")
     mount_y_m: float = _f(0.0, "sensor position in the robot frame (left)")
     mount_yaw_rad: float = _f(0.0, "sensor heading in the robot frame")
@@ -186,7 +197,7 @@ class PlannerConfig:
     # Measured in lab (180 s, seeds 0 and 9, min_path 1 m): 100 -> 95-96% explored, 12 s wall;
     # 150 / 200 -> 99.2-99.4%, 18-21 s / 25-26 s; 300 -> 97%, 43 s (python -m carexplore.bench
     # replan --quality prints the sweep). At least 2: a tree of the root alone has no path.
-    node_limit: int = _f(200, "tree vertices grown before scoring", _ge(2))
+    node_limit: int = _f(200, "tree vertices grown before scoring", _ge(2), "vertices")
     range_m: float = _f(1.5, "RRT* maximum edge length (OMPL's range)", _gt(0.0))
     margin_m: float = _f(0.05, "footprint inflation for validity checks", _ge(0.0))
     check_resolution_m: float = _f(0.05, "motion validity-check step", _gt(0.0))
@@ -208,9 +219,10 @@ class MIConfig:
     method: str = _f("approx-fsmi", "the run's method (overridden by --method)",
                      _one_of(MI_METHODS))
     sigma_m: float = _f(0.05, "Gaussian range noise of the MI sensor model", _gt(0.0))
-    delta: int = _f(3, "Gaussian truncation width in cells (Approx-FSMI / -CSQMI, Eq. 6)", _ge(1))
-    H: int = _f(1, "half-width of the uniform noise in cells (Uniform-FSMI, Theorem 4)", _ge(1))
-    beams_per_location: int = _f(50, "beams over the field of view at each scored pose", _ge(1))
+    delta: int = _f(3, "Gaussian truncation width (Approx-FSMI / -CSQMI, Eq. 6)", _ge(1), "cells")
+    H: int = _f(1, "half-width of the uniform noise (Uniform-FSMI, Theorem 4)", _ge(1), "cells")
+    beams_per_location: int = _f(50, "beams over the field of view at each scored pose", _ge(1),
+                                 "beams")
     pose_spacing_m: float = _f(0.2, "distance between scored poses along each path", _gt(0.0))
     independence_threshold: float = _f(0.1, "Charrow et al.'s shared-cell hit-probability "
                                        "threshold", _between(0.0, 1.0))

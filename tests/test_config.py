@@ -381,3 +381,122 @@ def test_parse_map_yaml_handles_comments_and_quotes(tmp_path):
 
 def test_a_wrong_suffix_is_rejected(tmp_path):
     _rejects(_write(tmp_path, GOOD, "w.json"), ".toml")
+
+
+# --------------------------------------------------------------------------- the key reference
+
+
+def test_the_readme_lists_every_scenario_key_as_the_code_does():
+    from carexplore.sim.scenario import scenario_keys_reference
+
+    text = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    start, end = "<!-- scenario-keys:start -->\n", "\n<!-- scenario-keys:end -->"
+    assert start in text and end in text
+    readme = text[text.index(start) + len(start): text.index(end)]
+    assert readme == scenario_keys_reference(), (
+        "README.md's scenario-keys table is out of date: replace it with the output of "
+        "python -c 'from carexplore.sim.scenario import scenario_keys_reference as r; print(r())'")
+
+
+def test_the_reference_covers_every_field_and_the_loader_accepts_every_key(tmp_path):
+    """Each section key of the reference is accepted by the loader (its default written back
+    loads to the dataclass default), and every dataclass field appears once."""
+    import dataclasses
+
+    from carexplore.config import SECTIONS
+    from carexplore.sim.scenario import scenario_key_rows
+
+    rows = scenario_key_rows()
+    for section, cls in SECTIONS.items():
+        keys = [r[1] for r in rows if r[0] == section]
+        assert len(keys) == len(dataclasses.fields(cls)) == len(set(keys))
+        body = "\n".join(f"{r[1]} = {r[4]}" for r in rows if r[0] == section)
+        sc = load_scenario(_write(tmp_path, GOOD.replace("[robot]\nmax_steer_deg = 20.0\n", "")
+                                  .replace("[sensor]\nfov_deg = 180.0\nrange_m = 4.0\n", "")
+                                  + f"[{section}]\n{body}\n", f"{section}.toml"))
+        for f in dataclasses.fields(cls):
+            got, want = getattr(getattr(sc, section), f.name), getattr(cls(), f.name)
+            if isinstance(want, str):
+                assert got == want, (section, f.name)
+            else:  # the table shows 6 significant digits
+                assert got == pytest.approx(want, rel=1e-5), (section, f.name)
+
+
+# --------------------------------------------------------------------------- checks needing the world
+
+L_ROOM = """\
+[world]
+bounds_m = {bounds}
+{extra}
+[[world.walls]]
+polyline = [[0.0, 0.0], [8.0, 0.0], [8.0, 4.0], [4.0, 4.0], [4.0, 8.0], [0.0, 8.0], [0.0, 0.0]]
+[start]
+x = {x}
+y = {y}
+"""
+
+
+def _l_room(tmp_path, bounds="[-0.5, -0.5, 8.5, 8.5]", x=1.0, y=1.0, extra=""):
+    return _write(tmp_path, L_ROOM.format(bounds=bounds, x=x, y=y, extra=extra))
+
+
+def test_an_l_room_inside_its_bounds_loads(tmp_path):
+    sc = load_scenario(_l_room(tmp_path))
+    assert sc.open_world is False and sc.bounds_m == (-0.5, -0.5, 8.5, 8.5)
+
+
+def test_a_wall_outside_the_bounds_is_named(tmp_path):
+    msg = _rejects(_l_room(tmp_path, bounds="[-0.5, -0.5, 4.0, 4.0]"),
+                   "world.walls[0]:", "(8, 0) lies outside world.bounds_m")
+    assert "widen bounds_m to [-0.5, -0.5, 8, 8]" in msg
+    box = "[[world.boxes]]\ncenter = [8.3, 2.0]\nsize = [1.0, 1.0]\n"
+    _rejects(_write(tmp_path, L_ROOM.format(bounds="[-0.5, -0.5, 8.5, 8.5]", x=1.0, y=1.0,
+                                            extra="") + box), "world.boxes[0]:", "outside")
+
+
+def test_a_start_outside_the_walls_is_rejected_unless_the_world_is_open(tmp_path):
+    # The missing quadrant of the L: inside the bounds, clear of every wall, but not enclosed.
+    _rejects(_l_room(tmp_path, x=6.0, y=6.0), "start:", "do not enclose", "open = true")
+    sc = load_scenario(_l_room(tmp_path, x=6.0, y=6.0, extra="open = true"))
+    assert sc.open_world is True
+    _rejects(_l_room(tmp_path, extra="open = 1"), "world.open", "expected true or false")
+
+
+def test_a_room_with_a_gap_to_the_edge_is_open(tmp_path):
+    gap = GOOD.replace("[5.0, 4.0], [0.0, 4.0], [0.0, 0.0]]", "[5.0, 4.0], [0.0, 4.0], [0.0, 2.5]]")
+    assert gap != GOOD
+    _rejects(_write(tmp_path, gap), "start:", "reaches the edge of world.bounds_m")
+    load_scenario(_write(tmp_path, gap.replace("[world]\n", "[world]\nopen = true\n")))
+
+
+def test_a_scenario_built_in_code_is_checked_too():
+    from carexplore.config import PlannerConfig, Scenario
+    from carexplore.errors import ConfigError
+    from carexplore.sim.scenario import check_world
+
+    base = dict(name="t", source=Path("t.toml"), bounds_m=(0.0, 0.0, 4.0, 4.0),
+                walls=(np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [0.0, 4.0], [0.0, 0.0]]),),
+                start_pose=(1.0, 1.0, 0.0))
+    check_world(Scenario(**base))
+    for kwargs, key in [
+        ({"duration_s": -1.0}, "duration_s"),
+        ({"seed": -2}, "seed"),
+        ({"bounds_m": (0.0, 0.0, -1.0, 4.0)}, "world.bounds_m"),
+        ({"planner": "fast"}, "planner"),
+    ]:
+        with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+            Scenario(**{**base, **kwargs})
+    for build, key in [
+        (lambda: PlannerConfig(node_limit=1), "planner.node_limit: 1 must be >= 2"),
+        (lambda: PlannerConfig(node_limit=2.5), "planner.node_limit: expected int"),
+        (lambda: RobotConfig(length_m=0.3), "robot.length_m"),
+        (lambda: MapConfig(p_free=0.4, p_occupied=0.35), "map.p_occupied"),
+        (lambda: SensorConfig(range_m=float("nan")), "sensor.range_m: expected a finite"),
+        (lambda: MIConfig(method="fastest"), "mi.method"),
+    ]:
+        with pytest.raises(ConfigError) as info:
+            build()
+        assert key in str(info.value)
+    outside = Scenario(**{**base, "bounds_m": (0.0, 0.0, 3.0, 4.0)})
+    with pytest.raises(ScenarioError, match=r"t\.toml: walls\[0\]: the point \(4, 0\)"):
+        check_world(outside)

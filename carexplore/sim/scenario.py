@@ -424,3 +424,61 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     if path.suffix.lower() != ".toml":
         raise ScenarioError(f"{path}: a scenario file must be .toml or a ROS map .yaml")
     return _load_toml_scenario(path)
+
+
+# -- the reference of every key (README "Scenario keys") -------------------------------------
+
+_UNITS = (("_mps2", "m/s²"), ("_mps", "m/s"), ("_degps", "deg/s"), ("_deg", "deg"),
+          ("_hz", "Hz"), ("_m", "m"), ("_s", "s"))
+
+
+def _unit(file_key: str) -> str:
+    return next((u for suffix, u in _UNITS if file_key.endswith(suffix)), "")
+
+
+def _default_text(value, degrees: bool) -> str:
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, float):
+        return f"{math.degrees(value) if degrees else value:.6g}"
+    if isinstance(value, str):
+        return f'"{value}"'
+    return str(value)
+
+
+def _rule(f, degrees: bool = False) -> str:
+    """A field's allowed range in words (in degrees for an angle written in degrees)."""
+    rule = getattr(f.metadata.get("check"), "rule", None)
+    return rule(180.0 / math.pi if degrees else 1.0) if rule is not None else ""
+
+
+def scenario_key_rows() -> list[tuple[str, ...]]:
+    """(section, key, type, unit, default, allowed, meaning) of every key a scenario file may
+    hold, read from the config dataclasses (their fields, types, defaults and metadata) and
+    from `GEOMETRY_KEYS`; angles as written in files (degrees; their range in radians)."""
+    rows: list[tuple[str, ...]] = [
+        ("(top)", "name", "str", "", "the file's stem", "", "the scenario's name in folder names")
+    ]
+    for f in dataclasses.fields(Scenario):
+        if "doc" in f.metadata:
+            rows.append(("(top)", f.name, str(f.type), f.metadata["unit"] or _unit(f.name),
+                         _default_text(f.default, False), _rule(f), f.metadata["doc"]))
+    rows += [(s, k, t, u, d, "", m) for s, k, t, u, d, m in GEOMETRY_KEYS]
+    for section, cls in SECTIONS.items():
+        for f in dataclasses.fields(cls):
+            key = _file_key(f.name)
+            degrees = key != f.name
+            rows.append((section, key, str(f.type), f.metadata["unit"] or _unit(key),
+                         _default_text(f.default, degrees), _rule(f, degrees), f.metadata["doc"]))
+    return rows
+
+
+def scenario_keys_reference() -> str:
+    """The README's table of scenario keys, as Markdown (`tests/test_config.py` checks that the
+    README holds exactly this between its `scenario-keys` markers)."""
+    lines = ["| section | key | type | unit | default | allowed | meaning |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for row in scenario_key_rows():
+        section, key, *rest = (c.replace("|", "\\|") for c in row)
+        lines.append(f"| `{section}` | `{key}` | " + " | ".join(rest) + " |")
+    return "\n".join(lines)
