@@ -36,6 +36,9 @@ def _run(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
         (["lab", "--seed", "x"], "invalid int value"),
         (["lab", "--trials", "0"], "--trials must be >= 1"),
         (["review"], "usage: python run.py review DIR"),
+        (["lab", "--method", "fsmi,approx-fsmi,fsmi"], "--method names fsmi twice"),
+        (["lab", "--workers", "2"], "--workers 2 on a single run does nothing"),
+        (["lab", "--method", "fsmi,frontier", "--workers", "2"], "runs without --trials"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(tmp_path, args, needle):
@@ -59,13 +62,78 @@ def test_malformed_world_file_exits_2(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
+def _strict_json(path: Path):
+    """json.loads that rejects NaN / Infinity, as JavaScript's JSON.parse and jq do."""
+
+    def reject(name):
+        raise ValueError(f"{path}: {name} is not JSON")
+
+    return json.loads(path.read_text(), parse_constant=reject)
+
+
+def _same_modes(folder: Path) -> None:
+    """Every file written has the mode a plain open() gives under the current umask."""
+    umask = os.umask(0)
+    os.umask(umask)
+    for p in folder.rglob("*"):
+        if p.is_file():
+            assert p.stat().st_mode & 0o777 == 0o666 & ~umask, p
+
+
+def test_a_world_outside_its_walls_exits_2(tmp_path):
+    room = tmp_path / "room.toml"
+    room.write_text("[world]\nbounds_m = [-0.5, -0.5, 4, 4]\n[[world.walls]]\npolyline = [[0, 0], "
+                    "[8, 0], [8, 4], [0, 4], [0, 0]]\n[start]\nx = 1\ny = 1\n")
+    r = _run(str(room), "--out", str(tmp_path / "out"))
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "world.walls[0]" in r.stderr and not (tmp_path / "out").exists()
+
+
+def test_review_help_gives_help():
+    r = _run("review", "--help")
+    assert r.returncode == 0 and "usage: run.py review" in r.stdout and "DIR" in r.stdout
+
+
+def test_spawn_without_a_display_is_one_line_and_the_recording_is_written(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    r = subprocess.run([*RUN, "lab", "--duration", "0.5", "--spawn", "--quiet", "--out",
+                        str(tmp_path)], capture_output=True, text=True, timeout=240, cwd=ROOT,
+                       env=env)
+    assert r.returncode == 0, r.stderr
+    rrd = tmp_path / "lab_approx-fsmi_seed0" / "recording.rrd"
+    assert r.stderr.strip() == f"run.py: --spawn needs a display; the recording is still " \
+        f"written to {rrd}"
+    assert rrd.stat().st_size > 0
+
+
+def test_off_a_terminal_progress_is_a_line_per_tenth(tmp_path):
+    r = _run("lab", "--duration", "2", "--out", str(tmp_path), "--no-record")
+    assert r.returncode == 0, r.stderr
+    progress = [ln for ln in r.stdout.splitlines() if ln.startswith("lab approx-fsmi:")]
+    s = json.loads((tmp_path / "lab_approx-fsmi_seed0" / "summary.json").read_text())
+    # One line per 10% of the run, plus one per 30 s of wall time at most.
+    assert 10 <= len(progress) <= 10 + int(s["wall_time_s"] // 30) + 1, r.stdout
+    assert progress[-1].startswith("lab approx-fsmi: 100%")
+    assert "\r" not in r.stdout + r.stderr and "completed" in r.stdout
+
+
 def test_run_writes_its_files_and_review_reads_them(tmp_path):
     r = _run("lab", "--duration", "4", "--seed", "3", "--out", str(tmp_path), "--quiet",
              "--time-methods", "uniform-fsmi")
     assert r.returncode == 0, r.stderr
     run_dir = tmp_path / "lab_approx-fsmi_seed3"
-    s = json.loads((run_dir / "summary.json").read_text())
+    s = _strict_json(run_dir / "summary.json")
     assert SUMMARY_KEYS <= set(s)
+    prov = s["provenance"]
+    assert prov["schema_version"] >= 2 and prov["libraries"]["numpy"]
+    assert prov["scenario"]["planner"]["node_limit"] == 200  # the resolved scenario
+    assert prov["scenario"]["duration_s"] == 180.0 and s["duration_s"] == 4.0
+    _same_modes(tmp_path)
+    # Simulated times are exact multiples of the 0.05 s step as written.
+    for t in [*read_trajectory(run_dir / "trajectory.csv")["sim_time_s"],
+              *(float(line.split(",")[0]) for line in
+                (run_dir / "timing.csv").read_text().splitlines()[1:])]:
+        assert t == round(round(t / 0.05) * 0.05, 6), t
     assert s["status"] == "completed" and s["collisions"] == 0
     assert set(s["mi_us_per_location"]) == {"approx-fsmi", "uniform-fsmi"}
     timing = read_timing(run_dir / "timing.csv")
@@ -90,6 +158,9 @@ def test_comparison_with_two_workers(tmp_path):
              "--duration", "3", "--out", str(tmp_path), "--quiet", "--no-record", timeout=400)
     assert r.returncode == 0, r.stderr
     folder = tmp_path / "lab_comparison"
+    for p in tmp_path.rglob("*.json"):  # every JSON a comparison writes parses strictly
+        _strict_json(p)
+    _same_modes(tmp_path)
     doc = json.loads((folder / "comparison.json").read_text())
     assert set(doc["methods"]) == {"approx-fsmi", "frontier"}
     for m, e in doc["methods"].items():

@@ -422,7 +422,7 @@ def test_the_reference_covers_every_field_and_the_loader_accepts_every_key(tmp_p
                 assert got == pytest.approx(want, rel=1e-5), (section, f.name)
 
 
-# --------------------------------------------------------------------------- checks needing the world
+# ------------------------------------------------------------------ checks needing the world
 
 L_ROOM = """\
 [world]

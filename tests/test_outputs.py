@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -190,3 +191,55 @@ def test_map_errors(tmp_path: Path) -> None:
     np.savez(tmp_path / "partial.npz", prob=np.zeros((2, 2)))
     with pytest.raises(UserError, match="partial.npz: missing array"):
         outputs.load_map(tmp_path / "partial.npz")
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077, 0o002])
+def test_every_file_gets_the_umask_mode(tmp_path: Path, umask: int) -> None:
+    """The atomically written files (summary, map) get the same mode as the CSV logs: 0666
+    less the umask, not mkstemp's 0600."""
+    old = os.umask(umask)
+    try:
+        outputs.write_summary(tmp_path / "summary.json", {"a": 1})
+        outputs.save_map(tmp_path / "final_map.npz", np.zeros((2, 3)), (0.0, 0.0), 0.5)
+        with outputs.TimingLog(tmp_path / "timing.csv"):
+            pass
+    finally:
+        os.umask(old)
+    modes = {p.name: p.stat().st_mode & 0o777 for p in tmp_path.iterdir()}
+    assert modes == dict.fromkeys(["summary.json", "final_map.npz", "timing.csv"], 0o666 & ~umask)
+
+
+def test_simulated_times_are_written_without_float_noise(tmp_path: Path) -> None:
+    t = 0.0
+    for _ in range(3600):  # 180 s of 0.05 s steps, summed as the loop does
+        t += 0.05
+    assert t != 180.0  # the noise this guards against
+    with outputs.TrajectoryLog(tmp_path / "trajectory.csv") as log:
+        log.write(t, 0.0, 0.0, 0.0, 0.0, 1.0, 0.5, 0)
+    with outputs.TimingLog(tmp_path / "timing.csv") as timing:
+        timing.write(t, "fsmi", 1, 50, 0.001)
+    for name in ("trajectory.csv", "timing.csv"):
+        assert (tmp_path / name).read_text().splitlines()[1].startswith("180.0,"), name
+
+
+def test_write_json_is_strict_and_provenance_is_complete(tmp_path: Path) -> None:
+    from carexplore.sim.scenario import load_scenario
+
+    doc = {"nan": math.nan, "inf": np.float64(np.inf), "prov": outputs.provenance(
+        load_scenario("lab"))}
+    outputs.write_json(tmp_path / "d.json", doc)
+
+    def reject(name: str) -> None:
+        raise ValueError(name)
+
+    back = json.loads((tmp_path / "d.json").read_text(), parse_constant=reject)
+    assert back["nan"] is None and back["inf"] is None
+    prov = back["prov"]
+    assert set(prov) == {"schema_version", "carexplore_version", "git_commit", "libraries",
+                         "scenario"}
+    assert set(prov["libraries"]) >= {"numpy", "numba", "ompl", "pymunk", "rerun-sdk"}
+    sc = prov["scenario"]
+    assert {"robot", "sensor", "map", "planner", "mi", "walls", "start_pose", "open_world"} <= set(
+        sc
+    )
+    assert sc["sensor"]["fov_rad"] == pytest.approx(math.radians(230.0))
