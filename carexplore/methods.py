@@ -8,12 +8,9 @@ This module imports neither numba nor the kernels, so loading a scenario compile
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Any
 
 from carexplore.errors import UserError
-
-if TYPE_CHECKING:
-    from carexplore.config import Scenario
 
 MI_METHODS: tuple[str, ...] = (
     "julian",
@@ -57,8 +54,9 @@ def validate_methods(methods: list[str], *, allow_frontier: bool = True) -> None
             raise UserError(f"unknown method {m!r}: choose from {', '.join(known)}")
 
 
-def mi_params(scenario: Scenario, method: str) -> dict[str, float]:
-    """The `carexplore.mi.evaluate` parameters of `method` from the scenario's MI and map config
+def mi_params(scenario: Any, method: str) -> dict[str, float]:
+    """The `carexplore.mi.evaluate` parameters of `method` from a `config.Scenario`'s MI and map
+    config (typed Any: config imports this module for the method list, not the other way round)
     (sigma = `mi.sigma_m`, delta = `mi.delta`, H = `mi.H`, the map's delta_occ / delta_emp)."""
     c, m = scenario.mi, scenario.map
     available: dict[str, float] = {

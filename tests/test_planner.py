@@ -447,7 +447,7 @@ def test_ground_robot_disk_stays_in_known_free_space() -> None:
 
 def test_boxed_in_start_and_tiny_limits_return_quickly() -> None:
     """Unknown all round: the start's own footprint is taken as free, nothing else, so growth
-    stalls (it does not spin until max_time_s); node_limit 1 is the root alone."""
+    stalls (it does not spin until max_time_s); node_limit 1, the root alone, is refused."""
     planner = Planner(scenario(node_limit=50))
     start = np.array([4.0, 4.0, 7.0])  # yaw outside [-pi, pi]: wrapped
     tree = planner.grow(np.zeros((160, 160), bool), ORIGIN, RES, start, seed=1)
@@ -455,6 +455,5 @@ def test_boxed_in_start_and_tiny_limits_return_quickly() -> None:
     assert stats is not None and stats.stalled and stats.start_assumed_free
     assert not stats.hit_time_cap and len(tree.poses) < 50
     assert tree.poses[0, 2] == pytest.approx(7.0 - 2 * math.pi)
-    one = Planner(scenario(node_limit=1)).grow(open_grid(), ORIGIN, RES, start, seed=1)
-    assert len(one.poses) == 1 and one.parent.tolist() == [-1] and len(one.samples) == 1
-    assert one.child_start.tolist() == [0, 0] and len(one.child_index) == 0
+    with pytest.raises(ValueError, match=r"planner\.node_limit: 1 must be >= 2"):
+        scenario(node_limit=1)  # PlannerConfig checks itself: a root alone has no path

@@ -145,12 +145,11 @@ def _worker(conn: Connection, parent_pid: int) -> None:
 
 
 @contextmanager
-def _signal_flag() -> Iterator[list[str]]:
-    """While active, the interrupt signals only note their name in the yielded list (the driver
-    loop polls it), so that the driver is never interrupted halfway through its bookkeeping."""
-    caught: list[str] = []
+def _signal_flag(caught: list[str]) -> Iterator[None]:
+    """While active, the interrupt signals only append their name to `caught` (the driver loop
+    polls it), so that the driver is never interrupted halfway through its bookkeeping."""
     if threading.current_thread() is not threading.main_thread():
-        yield caught
+        yield
         return
     previous = {}
     for name in INTERRUPT_SIGNALS:
@@ -159,7 +158,7 @@ def _signal_flag() -> Iterator[list[str]]:
             previous[sig] = signal.signal(sig, lambda signum, frame: caught.append(
                 signal.Signals(signum).name))
     try:
-        yield caught
+        yield
     finally:
         for sig, old in previous.items():
             signal.signal(sig, old)
@@ -194,6 +193,7 @@ def _run_pool(
     finished: set[int] = set()
     workers: list[_Worker] = []
     error: list[BaseException] = []
+    caught: list[str] = []
 
     def feed(w: _Worker) -> None:
         """Give `w` the next trial (or tell it to exit); a worker that died meanwhile is
@@ -224,13 +224,15 @@ def _run_pool(
         workers.remove(w)
         w.proc.join()
         w.conn.close()
+        if caught:  # it died of the signal that stops the set (Ctrl-C reaches every worker)
+            return
         if w.task is not None and attempts[w.task] <= RETRIES:
             pending.appendleft(w.task)  # run it once more; a second death leaves it missing
         if pending:
             workers.append(_Worker(ctx))
             feed(workers[-1])
 
-    with _signal_flag() as caught:
+    with _signal_flag(caught):
         try:
             for _ in range(n_workers):
                 workers.append(_Worker(ctx))
