@@ -193,3 +193,22 @@ def test_task_results_raise_interrupted_with_the_exit_code():
     with pytest.raises(Interrupted) as info:
         res.raise_if_interrupted()
     assert info.value.exit_code == 129 and "1 of 2 trials finished" in str(info.value)
+
+
+def test_one_worker_stops_at_a_signal_during_or_between_trials(tmp_path, monkeypatch):
+    def trial(spec: TrialSpec) -> dict:
+        if spec.seed == 1:
+            raise Interrupted("SIGTERM")  # what run_trial raises after writing its folder
+        return {"seed": spec.seed}
+
+    monkeypatch.setattr(pool, "run_trial", trial)
+    specs = [TrialSpec("lab", "frontier", s, str(tmp_path)) for s in range(3)]
+    res = pool.run_local(specs, 1)
+    assert [s["seed"] for s in res.summaries] == [0] and res.interrupted == "SIGTERM"
+    assert [s.seed for s in res.missing] == [1, 2]
+
+    monkeypatch.setattr(pool, "run_trial", lambda spec: {"seed": spec.seed})
+    res = pool.run_local(specs, 1, progress=lambda s: os.kill(os.getpid(), signal.SIGHUP))
+    assert [s["seed"] for s in res.summaries] == [0] and res.interrupted == "SIGHUP"
+    assert [s.seed for s in res.missing] == [1, 2] and pool.last_interrupt == "SIGHUP"
+    assert signal.getsignal(signal.SIGHUP) is signal.SIG_DFL  # the handlers are restored

@@ -165,6 +165,7 @@ def _run(argv: list[str]) -> int:
     _check_job(args, methods)
     if args.trials is not None or args.ray is not None:
         return _compare(args, methods, time_methods, seed)
+    finished: list[str] = []
     for method in methods:
         spec = TrialSpec(
             scenario=str(args.scenario),
@@ -178,7 +179,13 @@ def _run(argv: list[str]) -> int:
             force=args.force,
             record=not args.no_record,
         )
-        summary = run_trial(spec)
+        try:
+            summary = run_trial(spec)
+        except Interrupted as exc:
+            if exc.run_dir is None and finished:  # between runs: say where the earlier ones are
+                exc.detail = f"the finished runs are in {', '.join(finished)}"
+            raise
+        finished.append(summary["run_dir"])
         if args.quiet:
             print(
                 f"{summary['run_dir']}: {summary['status']}, explored "
@@ -212,21 +219,28 @@ def _compare(
 
     from carexplore.app import pool
 
-    folder = run_comparison(
-        str(args.scenario),
-        methods,
-        trials,
-        seed,
-        args.out,
-        workers=args.workers,
-        ray_address=args.ray,
-        progress=progress,
-        duration_s=args.duration,
-        time_methods=tuple(time_methods),
-        quiet=True,
-        force=args.force,
-        record=not args.no_record,
-    )
+    pool.last_interrupt = None
+    try:
+        folder = run_comparison(
+            str(args.scenario),
+            methods,
+            trials,
+            seed,
+            args.out,
+            workers=args.workers,
+            ray_address=args.ray,
+            progress=progress,
+            duration_s=args.duration,
+            time_methods=tuple(time_methods),
+            quiet=True,
+            force=args.force,
+            record=not args.no_record,
+        )
+    except Interrupted as exc:  # stopped outside the pool's own handling (e.g. on Ray)
+        if not exc.detail:
+            exc.detail = (f"the run folders under {args.out} hold what was recorded so far; "
+                          "no comparison was written")
+        raise
     if pool.last_interrupt is not None:  # the comparison of what finished is written
         raise Interrupted(pool.last_interrupt, f"the comparison of the trials that finished is "
                           f"in {folder}")

@@ -85,17 +85,23 @@ def _run_here(
     specs: list[TrialSpec], progress: Callable[[dict[str, Any]], None] | None
 ) -> TaskResults:
     res = TaskResults()
-    for i, spec in enumerate(specs):
-        try:
-            res.summaries.append(run_trial(spec))
-        except Interrupted as exc:
-            res.interrupted, res.missing = exc.signal_name, list(specs[i:])
-            return res
-        except KeyboardInterrupt:
-            res.interrupted, res.missing = "SIGINT", list(specs[i:])
-            return res
-        if progress:
-            progress(res.summaries[-1])
+    caught: list[str] = []
+    with _signal_flag(caught):  # between trials a signal is noted; during one run_trial's raises
+        for i, spec in enumerate(specs):
+            try:
+                if caught:
+                    raise Interrupted(caught[0])
+                res.summaries.append(run_trial(spec))
+            except Interrupted as exc:
+                res.interrupted, res.missing = exc.signal_name, list(specs[i:])
+                return res
+            except KeyboardInterrupt:
+                res.interrupted, res.missing = "SIGINT", list(specs[i:])
+                return res
+            if progress:
+                progress(res.summaries[-1])
+    if caught:  # after the last trial: nothing is missing, but the set was asked to stop
+        res.interrupted = caught[0]
     return res
 
 
