@@ -1,7 +1,10 @@
 """Loading a scenario: a TOML file of `worlds/` or a ROS map_server map into a `config.Scenario`.
 
 This is the part of configuration that needs the simulation layer: ROS maps become wall
-polylines (`sim.rosmap`) and the start pose is checked against a pymunk `World`.
+polylines (`sim.rosmap`), and `check_world` tests what needs the world: walls inside the bounds,
+a start clear of the walls (a pymunk `World`) and enclosed by them. Each field's own range is
+checked by its dataclass in `config`; the loader turns that `ConfigError` into its one line
+"FILE: section.key: problem". `scenario_keys_reference` is the README's table of every key.
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from carexplore.sim.world import World
 #   [world]
 #   bounds_m = [xmin, ymin, xmax, ymax]   # required unless `map` is given (then: the map's extent)
 #   map = "maps/office.yaml"              # a ROS map_server map, relative to this file
+#   open = false                          # true: the walls need not enclose the start
 #   [[world.walls]]    polyline = [[x, y], ...]                    # open polyline, >= 2 points
 #   [[world.boxes]]    center = [x, y]  size = [w, h]  yaw_deg = 0  # closed rectangle
 #   [[world.polygons]] points = [[x, y], ...]                      # closed, >= 3 points
