@@ -212,3 +212,22 @@ def test_one_worker_stops_at_a_signal_during_or_between_trials(tmp_path, monkeyp
     assert [s["seed"] for s in res.summaries] == [0] and res.interrupted == "SIGHUP"
     assert [s.seed for s in res.missing] == [1, 2] and pool.last_interrupt == "SIGHUP"
     assert signal.getsignal(signal.SIGHUP) is signal.SIG_DFL  # the handlers are restored
+
+
+def test_interrupt_signals_raise_once_and_can_be_held_back():
+    from carexplore.app.runner import interrupt_signals
+
+    reached = []
+    with pytest.raises(Interrupted) as info:
+        with interrupt_signals():
+            os.kill(os.getpid(), signal.SIGTERM)
+            reached.append("after the signal")  # not reached: the handler raised
+    assert info.value.signal_name == "SIGTERM" and info.value.exit_code == 143 and not reached
+    with pytest.raises(Interrupted) as info:
+        with interrupt_signals() as guard:
+            guard.defer()  # e.g. while the summary is written
+            os.kill(os.getpid(), signal.SIGHUP)
+            os.kill(os.getpid(), signal.SIGTERM)  # a second signal changes nothing
+            reached.append("files written")
+    assert reached == ["files written"] and info.value.signal_name == "SIGHUP"
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL

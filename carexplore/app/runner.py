@@ -57,24 +57,42 @@ class TrialSpec:
 # -- signals ------------------------------------------------------------------------------------
 
 
+class SignalGuard:
+    """What `interrupt_signals` yields: `defer()` makes later signals wait (noted, not raised)
+    until the context ends, for code that must finish writing files."""
+
+    def __init__(self) -> None:
+        self.raised = False
+        self.deferring = False
+        self.deferred: str | None = None
+
+    def defer(self) -> None:
+        self.deferring = True
+
+
 @contextmanager
-def interrupt_signals() -> Iterator[None]:
+def interrupt_signals() -> Iterator[SignalGuard]:
     """While active (in the main thread), SIGINT, SIGTERM and SIGHUP raise `errors.Interrupted`.
 
     Only the first signal raises: one that arrives while the run's files are being closed is
-    ignored, so that the summary is complete. Elsewhere than the main thread it does nothing
-    (Python delivers signals to the main thread only). The previous handlers come back on exit.
+    ignored, so that the summary is complete. After `guard.defer()` a first signal is held back
+    and raised when the context ends (the files written first). Elsewhere than the main thread
+    it does nothing (Python delivers signals to the main thread only). The previous handlers
+    come back on exit.
     """
+    guard = SignalGuard()
     if threading.current_thread() is not threading.main_thread():
-        yield
+        yield guard
         return
-    raised = False
 
     def handler(signum: int, frame: Any) -> None:
-        nonlocal raised
-        if not raised:
-            raised = True
-            raise Interrupted(signal.Signals(signum).name)
+        if guard.raised or guard.deferred is not None:
+            return
+        if guard.deferring:
+            guard.deferred = signal.Signals(signum).name
+            return
+        guard.raised = True
+        raise Interrupted(signal.Signals(signum).name)
 
     previous = {}
     for name in INTERRUPT_SIGNALS:
@@ -82,10 +100,12 @@ def interrupt_signals() -> Iterator[None]:
         if sig is not None:
             previous[sig] = signal.signal(sig, handler)
     try:
-        yield
+        yield guard
     finally:
         for sig, old in previous.items():
             signal.signal(sig, old)
+    if guard.deferred is not None:
+        raise Interrupted(guard.deferred, "it came as the run was ending")
 
 
 def _reason(signal_name: str) -> str:
@@ -235,8 +255,18 @@ def _write_results(
 def run_trial(spec: TrialSpec) -> dict[str, Any]:
     """Run one exploration and write its folder; returns the summary (with `run_dir`)."""
     outcome = _Outcome()
+    try:
+        return _run_trial(spec, outcome)
+    except Interrupted as exc:
+        if exc.run_dir is None and outcome.summary:  # held back until the files were written
+            exc.detail = (f"the run had {outcome.summary['status']}; its files are complete in "
+                          f"{outcome.summary['run_dir']}")
+        raise
+
+
+def _run_trial(spec: TrialSpec, outcome: _Outcome) -> dict[str, Any]:
     with ExitStack() as stack:  # unwinds in reverse: the summary is written last but one
-        stack.enter_context(interrupt_signals())
+        guard = stack.enter_context(interrupt_signals())
         explorer = _make_explorer(spec)
         run_dir = outputs.make_run_dir(
             Path(spec.out_dir), explorer.scenario.name, spec.method, spec.seed, force=spec.force
@@ -251,6 +281,7 @@ def run_trial(spec: TrialSpec) -> dict[str, Any]:
             explorer.sink = stack.enter_context(_open_recorder(spec, run_dir))
         progress = _Progress(explorer, f"{explorer.scenario.name} {spec.method}", spec.quiet)
         stack.callback(progress.close)
+        stack.callback(guard.defer)  # unwinding first of all: files before any later signal
         explorer.start()
         while not explorer.done:
             explorer.step()
