@@ -7,13 +7,16 @@ contract):
                     one row per timed MI evaluation;
 - `trajectory.csv`  `sim_time_s,x_m,y_m,yaw_rad,path_length_m,entropy,explored_fraction,
                     collisions`;
-- `summary.json`    the run's summary (non-finite numbers are written as null);
+- `summary.json`    the run's summary with its `provenance` (non-finite numbers are written as
+                    null);
 - `final_map.npz`   `prob (ny, nx)`, `origin_xy_m (2,)`, `resolution_m ()`, optional
                     `walls (S, 2, 2)`;
 - `recording.rrd`   the rerun recording (`carexplore.app.recording`).
 
 The CSV logs flush every row, so an interrupted run leaves readable files; the summary and the
-map are written to a temporary file and renamed, so a reader never sees half a file.
+map are written to a temporary file and renamed, so a reader never sees half a file. Every file
+gets mode 0666 less the umask; simulated times are written rounded to 1 µs (`sim_time`), so a
+sum of 0.05 s steps reads 180.0, not 180.00000000000668.
 """
 
 from __future__ import annotations
