@@ -2,7 +2,8 @@
 
     python run.py [SCENARIO] [--method M[,M...]] [--seed N] [--duration S] [--out DIR]
                   [--time-methods LIST|all] [--quiet] [--spawn] [--force]
-    python run.py review DIR
+    python run.py review DIR [--video] [--speedup X]
+    python run.py W1,W2,... --method M1,M2 --trials N    (a sweep over worlds)
 
 Bad input (an unknown world or method, a negative duration, a malformed file) prints one line
 naming the problem and exits with status 2, before anything is written.
@@ -42,7 +43,8 @@ def build_parser() -> argparse.ArgumentParser:
         "scenario",
         nargs="?",
         default=DEFAULT_SCENARIO,
-        help="a name in worlds/ or a path to a TOML or ROS map .yaml "
+        help="a name in worlds/ or a path to a TOML or ROS map .yaml, or a comma list of "
+        "them for a sweep over worlds (OUT/sweep.json, sweep.md, one comparison per world) "
         f"(default: {DEFAULT_SCENARIO})",
     )
     p.add_argument(
@@ -96,19 +98,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _run(argv: list[str]) -> int:
     if argv[:1] == ["review"]:
-        if len(argv) != 2:
-            raise UserError("usage: python run.py review DIR (one run folder)")
-        from carexplore.app.review import review
-
-        print(review(Path(argv[1])))
-        return 0
+        return _review(argv[1:])
 
     from carexplore.app.runner import TrialSpec, format_summary, run_trial
     from carexplore.methods import INFO_METHODS, SLOW_METHODS, validate_methods
     from carexplore.sim.scenario import load_scenario
 
     args = build_parser().parse_args(argv)
-    scenario = load_scenario(args.scenario)  # fails early, before any file is written
+    worlds = _comma_list(args.scenario)
+    if len(worlds) > 1:
+        for w in worlds:  # every world fails early, before any file is written
+            load_scenario(w)
+        scenario = load_scenario(worlds[0])
+    else:
+        scenario = load_scenario(args.scenario)  # fails early, before any file is written
     methods = _comma_list(args.method) if args.method else [scenario.mi.method]
     if not methods:
         raise UserError("--method is empty: give one method or a comma list")
@@ -129,8 +132,8 @@ def _run(argv: list[str]) -> int:
 
     if args.workers < 1:
         raise UserError(f"--workers must be >= 1, got {args.workers}")
-    if args.trials is not None or args.ray is not None:
-        return _compare(args, methods, time_methods, seed)
+    if args.trials is not None or args.ray is not None or len(worlds) > 1:
+        return _compare(args, methods, time_methods, seed, worlds)
     for method in methods:
         spec = TrialSpec(
             scenario=str(args.scenario),
@@ -155,33 +158,82 @@ def _run(argv: list[str]) -> int:
     return 0
 
 
+def _review(argv: list[str]) -> int:
+    rp = _Parser(
+        prog="run.py review",
+        description="Summarise a finished run folder (text + review.png); --video also renders "
+        "the exploration from its recording.",
+    )
+    rp.add_argument("dir", help="a run folder")
+    rp.add_argument(
+        "--video",
+        action="store_true",
+        help="render DIR/exploration.mp4 (or .gif without an mp4 encoder) from recording.rrd",
+    )
+    rp.add_argument(
+        "--speedup", type=float, default=4.0, help="video speed-up over simulated time (default 4)"
+    )
+    args = rp.parse_args(argv)
+    if not args.speedup > 0:
+        raise UserError(f"--speedup must be a positive number, got {args.speedup}")
+    from carexplore.app.review import review
+
+    run_dir = Path(args.dir)
+    print(review(run_dir))
+    if args.video:
+        from carexplore.app.video import render_video
+
+        print(f"video: {render_video(run_dir / 'recording.rrd', speedup=args.speedup)}")
+    return 0
+
+
+def _progress_bar(total: int, quiet: bool):  # noqa: ANN202 - (callback, close)
+    """One progress bar over a whole trial set (done/total, ETA); the callback takes a summary."""
+    if quiet:
+        return None, lambda: None
+    if not sys.stderr.isatty():  # a log: one plain line per finished trial, no bar redraws
+        done = [0]
+
+        def line(summary: dict) -> None:
+            done[0] += 1
+            print(
+                f"[{done[0]}/{total}] {summary['scenario']} {summary['method']} seed "
+                f"{summary['seed']}: {summary['status']}, explored "
+                f"{100 * summary['explored_fraction']:.1f}%, {summary['wall_time_s']:.0f} s wall",
+                file=sys.stderr,
+                flush=True,
+            )
+
+        return line, lambda: None
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, unit="run", desc="trials", dynamic_ncols=True)
+
+    def progress(summary: dict) -> None:
+        bar.update(1)
+        bar.set_postfix_str(
+            f"last: {summary['scenario']} {summary['method']} seed {summary['seed']} "
+            f"{100 * summary['explored_fraction']:.0f}%"
+        )
+
+    return progress, bar.close
+
+
 def _compare(
-    args: argparse.Namespace, methods: list[str], time_methods: list[str], seed: int
+    args: argparse.Namespace,
+    methods: list[str],
+    time_methods: list[str],
+    seed: int,
+    worlds: list[str],
 ) -> int:
     from carexplore.app.comparison import run_comparison
+    from carexplore.app.sweep import run_sweep
 
     trials = 1 if args.trials is None else args.trials
     if trials < 1:
         raise UserError(f"--trials must be >= 1, got {trials}")
-    done: list[int] = []
-
-    def progress(summary: dict) -> None:
-        done.append(1)
-        if not args.quiet:
-            print(
-                f"[{len(done)}/{trials * len(methods)}] {summary['method']} "
-                f"seed {summary['seed']}: "
-                f"{summary['status']}, path {summary['path_length_m']:.1f} m, explored "
-                f"{100 * summary['explored_fraction']:.1f}%, {summary['wall_time_s']:.0f} s wall",
-                flush=True,
-            )
-
-    folder = run_comparison(
-        str(args.scenario),
-        methods,
-        trials,
-        seed,
-        args.out,
+    progress, close = _progress_bar(trials * len(methods) * len(worlds), args.quiet)
+    common = dict(
         workers=args.workers,
         ray_address=args.ray,
         progress=progress,
@@ -191,9 +243,27 @@ def _compare(
         force=args.force,
         record=not args.no_record,
     )
-    if not args.quiet:
-        print((folder / "comparison.md").read_text())
-    print(f"comparison written to {folder}")
+    try:
+        if len(worlds) > 1:
+            outcome = run_sweep(worlds, methods, trials, seed, args.out, **common)
+        else:
+            outcome = run_comparison(str(args.scenario), methods, trials, seed, args.out, **common)
+    finally:
+        close()
+    if len(worlds) > 1:
+        if not args.quiet:
+            print(outcome.folder.with_suffix(".md").read_text())
+        print(f"sweep written to {outcome.folder} ({outcome.status})")
+    else:
+        if not args.quiet:
+            print((outcome.folder / "comparison.md").read_text())
+        print(f"comparison written to {outcome.folder} ({outcome.status})")
+    if outcome.interrupted:
+        print(
+            f"run.py: stopped by {outcome.interrupted}; {len(outcome.missing)} trial(s) missing",
+            file=sys.stderr,
+        )
+        return {"SIGTERM": 143, "SIGHUP": 129}.get(outcome.interrupted, 130)
     return 0
 
 

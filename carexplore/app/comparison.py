@@ -1,29 +1,47 @@
 """Multi-trial comparisons of exploration methods (§VI.B-C, Figs. 3-4 of Zhang et al.).
 
 Every method x trial runs as one `runner.run_trial` task (trial i uses seed base + i, the same
-seeds for every method), on a local process pool (`workers`) or on a Ray cluster (`ray_address`,
-the optional extra `carexplore[cluster]`). The results land in the usual run folders and in
-`OUT/<scenario>_comparison/`: `comparison.json`, `comparison.md` and the PNG figures.
+seeds for every method), on a local process pool (`workers`, `pool.run_local`) or on a Ray
+cluster (`ray_address`, `cluster.run_on_ray`, the extra `carexplore[cluster]`). The results land
+in the usual run folders and in `OUT/<scenario>_comparison/` (`-2`, `-3`, ... when that exists,
+unless `force`): `comparison.json`, `comparison.md` and the PNG figures (`figures.py`).
+
+`comparison.json` per method: the trials' summaries, mean/std of each statistic, the coverage
+metrics `t90_s`, `d90_m`, `t95_s`, `d95_m` as {"mean", "std", "reached"} (over the trials that
+reached the level; null when none did), the MI timings, the stop reasons; at the top `status`
+("completed", or "partial" with `missing` trials when some did not finish), `seeds` and
+`provenance`. Path lengths are compared with frontier's only at equal coverage (`relative`).
 """
 
 from __future__ import annotations
 
 import math
+import shutil
+from collections import Counter
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from carexplore.app import outputs
-from carexplore.app.pool import run_local
-from carexplore.app.runner import TrialSpec, run_trial
+from carexplore.app.pool import TaskResults, run_local
+from carexplore.app.runner import TrialSpec
 from carexplore.errors import UserError
+from carexplore.explore.coverage import coverage_metrics
 
 # The paper's figures, for the tables (µs): §VI.B per beam (Xeon E5-2695), §VI.C per location (TX2).
 PAPER_US_PER_BEAM = {"approx-csqmi": 12.4, "approx-fsmi": 8.3, "uniform-fsmi": 4.9}
 PAPER_US_PER_LOCATION = {"approx-csqmi": 422.7, "approx-fsmi": 148.7, "uniform-fsmi": 111.4}
+PAPER_RATIO = 0.84  # §VI.B: the MI methods' paths about 16% shorter than nearest-frontier's
 STAT_KEYS = ("path_length_m", "sim_time_s", "explored_fraction", "collisions", "wall_time_s")
+OPTIONAL_STAT_KEYS = ("recoveries",)  # aggregated when the summaries carry them
+COVERAGE_KEYS = ("t90_s", "d90_m", "t95_s", "d95_m")
+TIMING_KEYS = ("mi_us_per_beam", "mi_us_per_location", "mi_only_us_per_beam")
+ENTROPY_STOP = "entropy below threshold"
+BOOTSTRAP_RESAMPLES = 10_000
+BOOTSTRAP_SEED = 0  # the confidence intervals are reproducible
 
 
 def trial_specs(
@@ -39,186 +57,367 @@ def trial_specs(
     ]
 
 
-def _mean_std(values: Sequence[float]) -> dict[str, float]:
-    a = np.asarray(values, dtype=float)
+# -- statistics ---------------------------------------------------------------------------------
+
+
+def _mean_std(values: Sequence[float]) -> dict[str, float | None]:
+    a = np.asarray([v for v in values if v is not None], dtype=float)
     if a.size == 0:
-        return {"mean": math.nan, "std": math.nan}
+        return {"mean": None, "std": None}
     return {"mean": float(a.mean()), "std": float(a.std(ddof=1)) if a.size > 1 else 0.0}
 
 
-def aggregate(summaries: Sequence[dict[str, Any]], methods: Sequence[str]) -> dict[str, Any]:
-    """The `comparison.json` document: per method, its trials and mean/std of each statistic."""
-    out: dict[str, Any] = {"methods": {}}
-    for m in methods:
-        trials = sorted((s for s in summaries if s["method"] == m), key=lambda s: s["seed"])
-        entry: dict[str, Any] = {"trials": trials}
-        for key in STAT_KEYS:
-            entry[key] = _mean_std([s[key] for s in trials])
-        for key in ("mi_us_per_beam", "mi_us_per_location"):
-            entry[key] = _mean_std([s[key][m] for s in trials if m in s.get(key, {})])
-        entry["completed"] = sum(s["status"] == "completed" for s in trials)
-        out["methods"][m] = entry
+def trial_coverage(summary: dict[str, Any]) -> dict[str, float | None]:
+    """t90_s, d90_m, t95_s, d95_m of one trial: from its summary, or computed from its
+    trajectory.csv when the summary predates them (None: not reached, or no trajectory)."""
+    if all(k in summary for k in COVERAGE_KEYS):
+        return {k: summary[k] for k in COVERAGE_KEYS}
+    try:
+        tr = outputs.read_trajectory(Path(summary["run_dir"]) / "trajectory.csv")
+    except (UserError, OSError, KeyError):
+        return dict.fromkeys(COVERAGE_KEYS)
+    return coverage_metrics(tr["sim_time_s"], tr["path_length_m"], tr["explored_fraction"])
+
+
+def _reached(values: Sequence[float | None]) -> dict[str, Any]:
+    got = [v for v in values if v is not None]
+    return {**_mean_std(got), "reached": len(got)}
+
+
+def method_entry(trials: list[dict[str, Any]], method: str) -> dict[str, Any]:
+    """The per-method fields of comparison.json (and of sweep.json's methods)."""
+    trials = sorted(trials, key=lambda s: s["seed"])
+    for s in trials:
+        for k, v in trial_coverage(s).items():
+            s.setdefault(k, v)
+    entry: dict[str, Any] = {"trials": trials}
+    for key in STAT_KEYS:
+        entry[key] = _mean_std([s[key] for s in trials])
+    for key in OPTIONAL_STAT_KEYS:
+        if any(key in s for s in trials):
+            entry[key] = _mean_std([s[key] for s in trials if key in s])
+    for key in COVERAGE_KEYS:
+        entry[key] = _reached([s[key] for s in trials])
+    for key in TIMING_KEYS:
+        if key != "mi_only_us_per_beam" or any(key in s for s in trials):
+            entry[key] = _mean_std([s[key][method] for s in trials if method in s.get(key, {})])
+    entry["completed"] = sum(s["status"] == "completed" for s in trials)
+    entry["stop_reasons"] = dict(Counter(s.get("stop_reason") or s["status"] for s in trials))
+    return entry
+
+
+def bootstrap_ratio(
+    a: Sequence[float], b: Sequence[float], *, seed: int = BOOTSTRAP_SEED
+) -> dict[str, float] | None:
+    """mean(a) / mean(b) with a 95% percentile-bootstrap interval (trials resampled
+    independently in each group, fixed seed); None when either group has under 2 values."""
+    x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if x.size < 2 or y.size < 2 or not y.mean() > 0:
+        return None
+    rng = np.random.default_rng(seed)
+    mx = x[rng.integers(0, x.size, (BOOTSTRAP_RESAMPLES, x.size))].mean(axis=1)
+    my = y[rng.integers(0, y.size, (BOOTSTRAP_RESAMPLES, y.size))].mean(axis=1)
+    ok = my > 0
+    lo, hi = np.percentile(mx[ok] / my[ok], [2.5, 97.5])
+    return {"ratio": float(x.mean() / y.mean()), "ci95": [float(lo), float(hi)], "n": [x.size, y.size]}
+
+
+def comparable_measure(methods: dict[str, Any]) -> tuple[str | None, str]:
+    """Which path-length measure compares methods at equal coverage, and why: the whole path
+    when every run stopped at the entropy threshold (§VI.B), else the distance to 95% / 90%
+    coverage when every method reached it at least twice, else none."""
+    trials = [s for e in methods.values() for s in e["trials"]]
+    if trials and all(s.get("stop_reason") == ENTROPY_STOP for s in trials):
+        return "path_length_m", "every run stopped at the entropy threshold (as in §VI.B)"
+    for key, pct in (("d95_m", 95), ("d90_m", 90)):
+        if all(e[key]["reached"] >= 2 for e in methods.values()):
+            return key, (
+                f"distance driven until {pct}% of the free area was known, over the trials "
+                "that got there (runs did not all stop at the entropy threshold)"
+            )
+    return None, (
+        "the runs ended on the time budget or before 90% coverage in fewer "
+        "than 2 trials of some method, so their path lengths measure different amounts of "
+        "exploration"
+    )
+
+
+def relative(methods: dict[str, Any]) -> dict[str, Any]:
+    """Each MI method's path relative to frontier's (and to each other) at equal coverage."""
+    key, why = comparable_measure(methods)
+    out: dict[str, Any] = {"measure": key, "why": why, "vs_frontier": {}, "pairs": {}}
+    if key is None or "frontier" not in methods:
+        return out
+
+    def values(m: str) -> list[float]:
+        return [s[key] for s in methods[m]["trials"] if s.get(key) is not None]
+
+    mi = [m for m in methods if m != "frontier"]
+    for m in mi:
+        r = bootstrap_ratio(values(m), values("frontier"))
+        if r is not None:
+            r["paper_holds"] = r["ratio"] <= PAPER_RATIO
+            r["separated"] = r["ci95"][1] < 1.0 or r["ci95"][0] > 1.0
+        out["vs_frontier"][m] = r
+    for i, m1 in enumerate(mi):
+        for m2 in mi[i + 1 :]:
+            r = bootstrap_ratio(values(m1), values(m2))
+            if r is not None:
+                r["separated"] = r["ci95"][1] < 1.0 or r["ci95"][0] > 1.0
+            out["pairs"][f"{m1} / {m2}"] = r
     return out
 
 
-def _fmt(d: dict[str, float], digits: int = 2) -> str:
-    if not np.isfinite(d["mean"]):
+def aggregate(summaries: Sequence[dict[str, Any]], methods: Sequence[str]) -> dict[str, Any]:
+    """The `comparison.json` document body: per method its trials and statistics, and the
+    equal-coverage path-length comparison."""
+    out: dict[str, Any] = {"methods": {}}
+    for m in methods:
+        out["methods"][m] = method_entry([dict(s) for s in summaries if s["method"] == m], m)
+    out["relative"] = relative(out["methods"])
+    return out
+
+
+# -- markdown -----------------------------------------------------------------------------------
+
+
+def _fmt(d: dict[str, Any] | None, digits: int = 2) -> str:
+    if not d or d.get("mean") is None or not math.isfinite(d["mean"]):
         return "-"
     return f"{d['mean']:.{digits}f} ± {d['std']:.{digits}f}"
+
+
+def _cov(d: dict[str, Any], n: int, digits: int = 1) -> str:
+    return f"{_fmt(d, digits)} ({d['reached']}/{n})"
+
+
+def _stops(e: dict[str, Any]) -> str:
+    return ", ".join(f"{r}: {n}" for r, n in e["stop_reasons"].items()) or "-"
+
+
+def _ratio_text(r: dict[str, Any] | None) -> str:
+    if r is None:
+        return "- (needs >= 2 trials on each side)"
+    lo, hi = r["ci95"]
+    return f"{r['ratio']:.3f}× [95% CI {lo:.3f}, {hi:.3f}]"
 
 
 def markdown(doc: dict[str, Any], scenario: str) -> str:
     """The tables a reader of the paper looks for (Fig. 3b, §VI.B and §VI.C timings)."""
     methods = doc["methods"]
     lines = [f"# {scenario}: comparison of exploration methods", ""]
+    if doc.get("status") == "partial":
+        lines += [
+            f"**Partial**: {len(doc.get('missing', []))} trial(s) did not finish "
+            f"({'; '.join(m['trial'] for m in doc.get('missing', []))}).",
+            "",
+        ]
     lines += [
         "## Trajectory length and exploration (Fig. 3b)",
         "",
-        "| method | trials | path length [m] | sim time [s] | explored | collisions |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "| method | trials | path length [m] | sim time [s] | explored | collisions "
+        "| stop reasons |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for m, e in methods.items():
         lines.append(
             f"| {m} | {len(e['trials'])} | {_fmt(e['path_length_m'])} | {_fmt(e['sim_time_s'], 1)} "
-            f"| {_fmt(e['explored_fraction'], 3)} | {_fmt(e['collisions'], 1)} |"
+            f"| {_fmt(e['explored_fraction'], 3)} | {_fmt(e['collisions'], 1)} | {_stops(e)} |"
         )
-    if "frontier" in methods and np.isfinite(methods["frontier"]["path_length_m"]["mean"]):
-        f_len = methods["frontier"]["path_length_m"]["mean"]
+    budget = [
+        s for e in methods.values() for s in e["trials"] if s.get("stop_reason") != ENTROPY_STOP
+    ]
+    if budget:
         lines += [
             "",
-            "Path length relative to nearest-frontier (the paper: MI methods ~16% shorter):",
-            "",
+            f"Note: {len(budget)} of {sum(len(e['trials']) for e in methods.values())} runs "
+            "did not stop at the entropy threshold (most on the time budget); their whole path "
+            "lengths measure different amounts of exploration and are not compared.",
         ]
-        for m, e in methods.items():
-            if m != "frontier" and np.isfinite(e["path_length_m"]["mean"]) and f_len > 0:
-                gain = 100 * (1 - e["path_length_m"]["mean"] / f_len)
-                word = "shorter" if gain >= 0 else "longer"
-                lines.append(f"- {m}: {abs(gain):.1f}% {word}")
     lines += [
         "",
-        "## MI evaluation cost (this machine vs the paper)",
+        "## Coverage (Explore-Bench): time and distance to 90% / 95% of the free area",
         "",
-        "| method | µs/beam | paper µs/beam (§VI.B, Xeon) | µs/location "
-        "| paper µs/location (§VI.C, TX2) |",
+        "mean ± std over the trials that got there (reached/trials).",
+        "",
+        "| method | t90 [s] | d90 [m] | t95 [s] | d95 [m] |",
         "| --- | --- | --- | --- | --- |",
     ]
     for m, e in methods.items():
-        if m == "frontier":
-            continue
+        n = len(e["trials"])
         lines.append(
-            f"| {m} | {_fmt(e['mi_us_per_beam'])} | {PAPER_US_PER_BEAM.get(m, '-')} "
-            f"| {_fmt(e['mi_us_per_location'], 1)} | {PAPER_US_PER_LOCATION.get(m, '-')} |"
+            f"| {m} | {_cov(e['t90_s'], n)} | {_cov(e['d90_m'], n, 2)} | {_cov(e['t95_s'], n)} "
+            f"| {_cov(e['d95_m'], n, 2)} |"
         )
+    lines += _relative_lines(doc.get("relative") or relative(methods), methods)
+    lines += _timing_lines(methods)
     lines.append("")
     return "\n".join(lines)
 
 
-def _figures(doc: dict[str, Any], folder: Path) -> list[Path]:
-    import matplotlib
+def _relative_lines(rel: dict[str, Any], methods: dict[str, Any]) -> list[str]:
+    lines = ["", "## Path length relative to nearest-frontier, at equal coverage (§VI.B)", ""]
+    if "frontier" not in methods:
+        return lines + ["(no frontier runs in this comparison)"]
+    if rel["measure"] is None:
+        return lines + [f"Not compared: {rel['why']}."]
+    lines += [
+        f"Measure: `{rel['measure']}`: {rel['why']}. Ratio of means, 95% percentile-bootstrap "
+        f"interval over trials ({BOOTSTRAP_RESAMPLES} resamples, seed {BOOTSTRAP_SEED}). "
+        f"The paper: MI methods about 16% shorter, i.e. <= {PAPER_RATIO}×.",
+        "",
+        "| method | / frontier | about 16% shorter? | interval excludes 1? |",
+        "| --- | --- | --- | --- |",
+    ]
+    for m, r in rel["vs_frontier"].items():
+        holds = "-" if r is None else ("yes" if r["paper_holds"] else "no")
+        sep = "-" if r is None else ("yes" if r["separated"] else "no")
+        lines.append(f"| {m} | {_ratio_text(r)} | {holds} | {sep} |")
+    rs = [r for r in rel["vs_frontier"].values() if r is not None]
+    if rs:
+        n_hold = sum(r["paper_holds"] for r in rs)
+        n_sep = sum(r["separated"] for r in rs)
+        lines += [
+            "",
+            f"The paper's \"about 16% shorter\" holds for {n_hold} of {len(rs)} MI methods "
+            f"(point estimate <= {PAPER_RATIO}×); the interval separates {n_sep} of {len(rs)} "
+            "from frontier.",
+        ]
+    if rel["pairs"]:
+        lines += ["", "Between MI methods:", ""]
+        for pair, r in rel["pairs"].items():
+            verdict = "" if r is None else (" separated" if r["separated"] else " not separated")
+            lines.append(f"- {pair}: {_ratio_text(r)}{verdict}")
+    return lines
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    from carexplore.app.outputs import load_map
-
-    methods = doc["methods"]
-    names = list(methods)
-    written = []
-
-    fig, ax = plt.subplots(figsize=(5, 3.5))
-    means = [methods[m]["path_length_m"]["mean"] for m in names]
-    stds = [methods[m]["path_length_m"]["std"] for m in names]
-    ax.bar(names, means, yerr=stds, capsize=4, color="tab:blue")
-    ax.set_ylabel("trajectory length [m]")
-    ax.set_title("Trajectory length per method (Fig. 3b)")
-    fig.tight_layout()
-    written.append(folder / "trajectory_length.png")
-    fig.savefig(written[-1], dpi=120)
-    plt.close(fig)
-
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.8))
-    for i, m in enumerate(names):
-        for k, s in enumerate(methods[m]["trials"]):
-            tr = _read_trajectory(Path(s["run_dir"]) / "trajectory.csv")
-            if tr is None:
-                continue
-            kw = {"color": f"C{i}", "alpha": 0.8, "label": m if k == 0 else None}
-            a1.plot(tr["sim_time_s"], tr["entropy"], **kw)
-            a2.plot(tr["path_length_m"], tr["entropy"], **kw)
-    a1.set_xlabel("simulated time [s]")
-    a2.set_xlabel("distance travelled [m]")
-    for a in (a1, a2):
-        a.set_ylabel("map entropy [nats]")
-        a.legend(fontsize=8)
-    fig.suptitle("Map entropy during exploration (Fig. 4d)")
-    fig.tight_layout()
-    written.append(folder / "entropy.png")
-    fig.savefig(written[-1], dpi=120)
-    plt.close(fig)
-
-    timed = [m for m in names if np.isfinite(methods[m]["mi_us_per_beam"]["mean"])]
-    if timed:
-        fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.5))
-        a1.bar(
-            timed,
-            [methods[m]["mi_us_per_beam"]["mean"] for m in timed],
-            yerr=[methods[m]["mi_us_per_beam"]["std"] for m in timed],
-            capsize=4,
+def _timing_lines(methods: dict[str, Any]) -> list[str]:
+    timed = [m for m in methods if m != "frontier"]
+    if not timed:
+        return []
+    has_only = any("mi_only_us_per_beam" in methods[m] for m in timed)
+    lines = [
+        "",
+        "## MI evaluation cost (this machine vs the paper)",
+        "",
+        "Pipeline µs = beam traversal + the independence walk + MI of the counted beams; "
+        "MI-only µs = the MI stage alone. The paper's per-beam figure (§VI.B, Xeon) is set "
+        "beside the MI-only number, its per-location figure (§VI.C, TX2) beside the pipeline "
+        "number. Uniform-FSMI samples each beam at a constant step, so one cell can be counted "
+        "twice.",
+        "",
+        "| method | MI-only µs/beam | paper µs/beam (§VI.B, Xeon) | pipeline µs/beam "
+        "| pipeline µs/location | paper µs/location (§VI.C, TX2) |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for m in timed:
+        e = methods[m]
+        only = _fmt(e.get("mi_only_us_per_beam")) if has_only else "- (not measured)"
+        lines.append(
+            f"| {m} | {only} | {PAPER_US_PER_BEAM.get(m, '-')} | {_fmt(e['mi_us_per_beam'])} "
+            f"| {_fmt(e['mi_us_per_location'], 1)} | {PAPER_US_PER_LOCATION.get(m, '-')} |"
         )
-        a1.set_ylabel("µs per beam")
-        a2.bar(
-            timed,
-            [methods[m]["mi_us_per_location"]["mean"] for m in timed],
-            yerr=[methods[m]["mi_us_per_location"]["std"] for m in timed],
-            capsize=4,
-            color="tab:orange",
-        )
-        a2.set_ylabel("µs per sensor location")
-        fig.suptitle("MI evaluation cost, traversal and independence included")
-        fig.tight_layout()
-        written.append(folder / "timing.png")
-        fig.savefig(written[-1], dpi=120)
-        plt.close(fig)
+    return lines
 
-    fig, axes = plt.subplots(1, len(names), figsize=(4 * len(names), 4), squeeze=False)
-    for ax, m in zip(axes[0], names, strict=True):
-        ax.set_title(m)
-        ax.set_aspect("equal")
-        if not methods[m]["trials"]:
-            continue
-        run = Path(methods[m]["trials"][0]["run_dir"])
+
+# -- running ------------------------------------------------------------------------------------
+
+
+@dataclass
+class Outcome:
+    """What a comparison or sweep wrote: its folder (or the sweep's DIR), "completed" or
+    "partial", the missing trials and the signal that stopped it (None if none)."""
+
+    folder: Path
+    status: str
+    missing: list[dict[str, Any]] = field(default_factory=list)
+    interrupted: str | None = None
+    folders: dict[str, Path] = field(default_factory=dict)  # sweep: world -> comparison folder
+
+
+def output_folder(parent: Path, name: str, *, force: bool) -> Path:
+    """`parent/name`, or with --force that folder emptied; else the first free `name-N`, so a
+    second comparison never silently replaces the first (the run folders' suffix rule)."""
+    parent.mkdir(parents=True, exist_ok=True)
+    if force:
+        folder = parent / name
+        if folder.is_dir() and not folder.is_symlink():
+            shutil.rmtree(folder)
+        elif folder.exists() or folder.is_symlink():
+            folder.unlink()
+        folder.mkdir()
+        return folder
+    n = 1
+    while True:
+        folder = parent / (name if n == 1 else f"{name}-{n}")
         try:
-            mp = load_map(run / "final_map.npz")
-        except Exception:  # a run that died before saving its map: leave the panel empty
-            continue
-        prob, (x0, y0), res = mp["prob"], mp["origin_xy_m"], float(mp["resolution_m"])
-        ny, nx = prob.shape
-        ax.imshow(
-            1 - prob,
-            cmap="gray",
-            origin="lower",
-            vmin=0,
-            vmax=1,
-            extent=(x0, x0 + nx * res, y0, y0 + ny * res),
+            folder.mkdir()
+            return folder
+        except FileExistsError:
+            n += 1
+
+
+def execute(
+    specs: list[TrialSpec],
+    *,
+    workers: int,
+    ray_address: str | None,
+    progress: Callable[[dict[str, Any]], None] | None,
+    worker_recording_dir: str | None = None,
+) -> tuple[TaskResults, dict[str, str]]:
+    """Run a trial set on the pool or on Ray; (results, reason per missing trial key)."""
+    if ray_address is not None:
+        from carexplore.app.cluster import run_on_ray
+
+        res = run_on_ray(specs, ray_address, progress, worker_recording_dir=worker_recording_dir)
+        return res, res.reasons
+    res = run_local(specs, workers, progress)
+    return res, dict(getattr(res, "reasons", {}) or {})
+
+
+def missing_list(res: TaskResults, reasons: dict[str, str]) -> list[dict[str, Any]]:
+    """The missing trials as JSON rows: scenario, method, seed, trial key and reason."""
+    from carexplore.app.cluster import trial_key
+
+    out = []
+    for spec in res.missing:
+        key = trial_key(spec.method, spec.seed, spec.scenario)
+        why = reasons.get(key) or (
+            f"not run: stopped by {res.interrupted}" if res.interrupted else "failed"
         )
-        tr = _read_trajectory(run / "trajectory.csv")
-        if tr is not None:
-            ax.plot(tr["x_m"], tr["y_m"], color="tab:red", lw=1)
-    fig.suptitle("Final map and trajectory, first trial of each method (Fig. 3a)")
-    fig.tight_layout()
-    written.append(folder / "final_maps.png")
-    fig.savefig(written[-1], dpi=110)
-    plt.close(fig)
-    return written
+        out.append(
+            {"scenario": spec.scenario, "method": spec.method, "seed": spec.seed, "trial": key,
+             "reason": why}
+        )
+    return out
 
 
-def _read_trajectory(path: Path) -> dict[str, np.ndarray] | None:
-    from carexplore.app.outputs import read_trajectory
+def write_comparison(
+    folder: Path,
+    summaries: Sequence[dict[str, Any]],
+    methods: Sequence[str],
+    scenario: Any,
+    seeds: list[int],
+    missing: list[dict[str, Any]],
+    interrupted: str | None,
+) -> dict[str, Any]:
+    """comparison.json, comparison.md and the figures of one world into `folder`."""
+    from carexplore.app.figures import comparison_figures
 
-    try:
-        return read_trajectory(path)
-    except (UserError, OSError):  # a run that died early: leave its curve out
-        return None
+    doc = aggregate(summaries, methods)
+    doc = {
+        "scenario": scenario.name,
+        "status": "partial" if missing or interrupted else "completed",
+        "interrupted": interrupted,
+        "missing": missing,
+        "seeds": seeds,
+        **doc,
+        "provenance": outputs.provenance(scenario),
+    }
+    outputs.write_json(folder / "comparison.json", doc)
+    (folder / "comparison.md").write_text(markdown(doc, scenario.name))
+    comparison_figures(doc, folder)
+    return doc
 
 
 def run_comparison(
@@ -231,50 +430,25 @@ def run_comparison(
     workers: int = 1,
     ray_address: str | None = None,
     progress: Callable[[dict[str, Any]], None] | None = None,
+    worker_recording_dir: str | None = None,
     **common: Any,
-) -> Path:
-    """Run every method x trial, then write the comparison folder; returns its path."""
+) -> Outcome:
+    """Run every method x trial, then write the comparison folder (also when some trials are
+    missing or a signal stopped the set: then with "status": "partial")."""
     from carexplore.sim.scenario import load_scenario
 
-    name = load_scenario(scenario).name
+    sc = load_scenario(scenario)
     specs = trial_specs(scenario, methods, trials, seed, out_dir, **common)
-    if ray_address is not None:
-        summaries = _run_on_ray(specs, ray_address, progress)
-    else:
-        summaries = run_local(specs, workers, progress).summaries
-    folder = Path(out_dir) / f"{name}_comparison"
-    folder.mkdir(parents=True, exist_ok=True)
-    doc = aggregate(summaries, methods)
-    doc["scenario"] = name
-    doc["seeds"] = [seed + i for i in range(trials)]
-    outputs.write_json(folder / "comparison.json", doc)
-    (folder / "comparison.md").write_text(markdown(doc, name))
-    _figures(doc, folder)
-    return folder
-
-
-def _run_on_ray(specs: list[TrialSpec], address: str, progress: Any) -> list[dict[str, Any]]:
-    try:
-        import ray
-    except ImportError as exc:
-        raise UserError(
-            "--ray needs Ray: install the extra with `uv sync --extra cluster`"
-        ) from exc
-    ray.init(
-        address=None if address == "local" else address,
-        ignore_reinit_error=True,
-        include_dashboard=False,
-        log_to_driver=False,
+    res, reasons = execute(
+        specs, workers=workers, ray_address=ray_address, progress=progress,
+        worker_recording_dir=worker_recording_dir,
     )
-    try:
-        remote = ray.remote(run_trial)
-        pending = [remote.remote(spec) for spec in specs]
-        results = []
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            results.append(ray.get(done[0]))
-            if progress:
-                progress(results[-1])
-        return results
-    finally:
-        ray.shutdown()
+    folder = output_folder(Path(out_dir), f"{sc.name}_comparison", force=common.get("force", False))
+    missing = missing_list(res, reasons)
+    write_comparison(
+        folder, res.summaries, methods, sc, [seed + i for i in range(trials)], missing,
+        res.interrupted,
+    )
+    return Outcome(
+        folder, "partial" if missing or res.interrupted else "completed", missing, res.interrupted
+    )
