@@ -10,8 +10,8 @@ folders' `-2` suffix rule) and the comparison.
 Failures: a task whose worker process dies is retried once by Ray (`max_retries=1`); a task that
 fails again, or raises, is reported in `TaskResults.missing` (with its reason in
 `RayResults.reasons`) and never costs the other trials. SIGTERM, SIGINT and SIGHUP on the driver
-cancel every pending task (`ray.cancel(force=True)`) and return what finished, with
-`interrupted` set.
+set a flag that the wait loop checks every `_POLL_S`; it then cancels every pending task
+(`ray.cancel(force=True)`) and returns what finished, with `interrupted` set to the signal.
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ from carexplore.errors import UserError
 # A recording up to this size travels back to the driver with the trial's other files.
 SHIP_RECORDING_MAX_BYTES = 32 * 1024 * 1024
 RECORDING = "recording.rrd"
+_POLL_S = 0.5  # how often the driver looks at the signal flag while waiting on Ray
 _SIGNALS = {signal.SIGTERM: "SIGTERM", signal.SIGINT: "SIGINT", signal.SIGHUP: "SIGHUP"}
 
 
@@ -95,12 +96,6 @@ def unpack(packed: dict[str, Any], out_dir: str, *, force: bool = False) -> dict
     return summary
 
 
-class _Stop(Exception):
-    def __init__(self, name: str) -> None:
-        super().__init__(name)
-        self.name = name
-
-
 def _import_ray() -> Any:
     try:
         import ray
@@ -141,9 +136,11 @@ def run_on_ray(
     remote = ray.remote(max_retries=1, retry_exceptions=False)(task)
     pending: dict[Any, TrialSpec] = {}
     previous: dict[int, Any] = {}
+    stop: list[str] = []
 
     def on_signal(signum: int, frame: Any) -> None:
-        raise _Stop(_SIGNALS.get(signum, str(signum)))
+        # Only a flag: an exception raised inside Ray's blocking wait becomes a SystemError.
+        stop.append(_SIGNALS.get(signum, str(signum)))
 
     try:
         for sig in _SIGNALS:
@@ -153,34 +150,36 @@ def run_on_ray(
                 break
         for spec in specs:
             pending[remote.remote(spec, worker_recording_dir)] = spec
-        while pending:
-            done, _ = ray.wait(list(pending), num_returns=1)
+        while pending and not stop:
+            done, _ = ray.wait(list(pending), num_returns=1, timeout=_POLL_S)
+            if not done:
+                continue
             spec = pending.pop(done[0])
             try:
                 packed = ray.get(done[0])
-            except (_Stop, KeyboardInterrupt):
-                pending[done[0]] = spec
-                raise
             except Exception as exc:  # noqa: BLE001 - a failed trial is reported, not fatal
                 res.missing.append(spec)
+                text = str(exc).strip()
                 res.reasons[trial_key(spec.method, spec.seed, spec.scenario)] = (
-                    f"{type(exc).__name__}: {str(exc).strip().splitlines()[-1][:300]}"
-                    if str(exc).strip()
+                    f"{type(exc).__name__}: {text.splitlines()[-1][:300]}"
+                    if text
                     else type(exc).__name__
                 )
                 continue
             res.summaries.append(unpack(packed, spec.out_dir, force=spec.force))
             if progress:
                 progress(res.summaries[-1])
-    except (_Stop, KeyboardInterrupt) as exc:
-        res.interrupted = exc.name if isinstance(exc, _Stop) else "SIGINT"
-        for ref, spec in pending.items():
-            ray.cancel(ref, force=True)
-            res.missing.append(spec)
-            res.reasons[trial_key(spec.method, spec.seed, spec.scenario)] = (
-                f"cancelled on {res.interrupted}"
-            )
+    except KeyboardInterrupt:  # Ctrl-C where no handler could be installed
+        stop.append("SIGINT")
     finally:
+        if stop:
+            res.interrupted = stop[0]
+            for ref, spec in pending.items():
+                ray.cancel(ref, force=True)
+                res.missing.append(spec)
+                res.reasons[trial_key(spec.method, spec.seed, spec.scenario)] = (
+                    f"cancelled on {res.interrupted}"
+                )
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         if owned:

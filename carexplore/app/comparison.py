@@ -119,7 +119,11 @@ def bootstrap_ratio(
     my = y[rng.integers(0, y.size, (BOOTSTRAP_RESAMPLES, y.size))].mean(axis=1)
     ok = my > 0
     lo, hi = np.percentile(mx[ok] / my[ok], [2.5, 97.5])
-    return {"ratio": float(x.mean() / y.mean()), "ci95": [float(lo), float(hi)], "n": [x.size, y.size]}
+    return {
+        "ratio": float(x.mean() / y.mean()),
+        "ci95": [float(lo), float(hi)],
+        "n": [x.size, y.size],
+    }
 
 
 def comparable_measure(methods: dict[str, Any]) -> tuple[str | None, str]:
@@ -279,7 +283,7 @@ def _relative_lines(rel: dict[str, Any], methods: dict[str, Any]) -> list[str]:
         n_sep = sum(r["separated"] for r in rs)
         lines += [
             "",
-            f"The paper's \"about 16% shorter\" holds for {n_hold} of {len(rs)} MI methods "
+            f'The paper\'s "about 16% shorter" holds for {n_hold} of {len(rs)} MI methods '
             f"(point estimate <= {PAPER_RATIO}×); the interval separates {n_sep} of {len(rs)} "
             "from frontier.",
         ]
@@ -386,8 +390,13 @@ def missing_list(res: TaskResults, reasons: dict[str, str]) -> list[dict[str, An
             f"not run: stopped by {res.interrupted}" if res.interrupted else "failed"
         )
         out.append(
-            {"scenario": spec.scenario, "method": spec.method, "seed": spec.seed, "trial": key,
-             "reason": why}
+            {
+                "scenario": spec.scenario,
+                "method": spec.method,
+                "seed": spec.seed,
+                "trial": key,
+                "reason": why,
+            }
         )
     return out
 
@@ -440,13 +449,21 @@ def run_comparison(
     sc = load_scenario(scenario)
     specs = trial_specs(scenario, methods, trials, seed, out_dir, **common)
     res, reasons = execute(
-        specs, workers=workers, ray_address=ray_address, progress=progress,
+        specs,
+        workers=workers,
+        ray_address=ray_address,
+        progress=progress,
         worker_recording_dir=worker_recording_dir,
     )
     folder = output_folder(Path(out_dir), f"{sc.name}_comparison", force=common.get("force", False))
     missing = missing_list(res, reasons)
     write_comparison(
-        folder, res.summaries, methods, sc, [seed + i for i in range(trials)], missing,
+        folder,
+        res.summaries,
+        methods,
+        sc,
+        [seed + i for i in range(trials)],
+        missing,
         res.interrupted,
     )
     return Outcome(

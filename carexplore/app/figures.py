@@ -142,22 +142,44 @@ def _timing(methods: dict[str, Any], timed: list[str], folder: Path) -> Path:
     def col(key: str, what: str) -> list[float]:
         return [(methods[m].get(key) or {}).get(what) or 0.0 for m in timed]
 
-    a1.bar(x - (w / 2 if has_only else 0), col("mi_us_per_beam", "mean"), w,
-           yerr=col("mi_us_per_beam", "std"), capsize=4, label="pipeline")
+    a1.bar(
+        x - (w / 2 if has_only else 0),
+        col("mi_us_per_beam", "mean"),
+        w,
+        yerr=col("mi_us_per_beam", "std"),
+        capsize=4,
+        label="pipeline",
+    )
     if has_only:
-        a1.bar(x + w / 2, col("mi_only_us_per_beam", "mean"), w,
-               yerr=col("mi_only_us_per_beam", "std"), capsize=4, label="MI only")
+        a1.bar(
+            x + w / 2,
+            col("mi_only_us_per_beam", "mean"),
+            w,
+            yerr=col("mi_only_us_per_beam", "std"),
+            capsize=4,
+            label="MI only",
+        )
         a1.legend(fontsize=8)
     a1.set_xticks(x, timed)
     a1.set_ylabel("µs per beam")
-    a2.bar(timed, col("mi_us_per_location", "mean"), yerr=col("mi_us_per_location", "std"),
-           capsize=4, color="tab:orange")
+    a2.bar(
+        timed,
+        col("mi_us_per_location", "mean"),
+        yerr=col("mi_us_per_location", "std"),
+        capsize=4,
+        color="tab:orange",
+    )
     a2.set_ylabel("µs per sensor location (pipeline)")
     fig.suptitle("MI evaluation cost (pipeline: traversal + independence walk + MI)")
     return _save(fig, folder / "timing.png")
 
 
 def _final_maps(methods: dict[str, Any], names: list[str], folder: Path) -> Path:
+    return _save(final_maps_figure(methods, names), folder / "final_maps.png", dpi=110)
+
+
+def final_maps_figure(methods: dict[str, Any], names: list[str]) -> Any:
+    """The Fig. 3a panel figure: first trial's map and trajectory per method, axes in metres."""
     fig, axes = _figure(4 * len(names), 4, len(names))
     for ax, m in zip(axes, names, strict=True):
         ax.set_title(m)
@@ -173,10 +195,16 @@ def _final_maps(methods: dict[str, Any], names: list[str], folder: Path) -> Path
             continue
         prob, (x0, y0), res = mp["prob"], mp["origin_xy_m"], float(mp["resolution_m"])
         ny, nx = prob.shape
-        ax.imshow(1 - prob, cmap="gray", origin="lower", vmin=0, vmax=1,
-                  extent=(x0, x0 + nx * res, y0, y0 + ny * res))
+        ax.imshow(
+            1 - prob,
+            cmap="gray",
+            origin="lower",
+            vmin=0,
+            vmax=1,
+            extent=(x0, x0 + nx * res, y0, y0 + ny * res),
+        )
         tr = _trajectory(first)
         if tr is not None:
             ax.plot(tr["x_m"], tr["y_m"], color="tab:red", lw=1)
     fig.suptitle("Final map and trajectory, first trial of each method (Fig. 3a)")
-    return _save(fig, folder / "final_maps.png", dpi=110)
+    return fig

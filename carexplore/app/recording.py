@@ -30,8 +30,17 @@ without carexplore does the same: `rr.chunk.RrdReader(path).stream().filter(cont
 `Image:buffer`, `Image:format` (width, height), `origin_xy_m`, `resolution_m` (float64; the
 Transform3D copies are float32).
 
-Rerun's 2D views draw +y downward (image convention), so the map view shows the world mirrored
-top to bottom; the logged data are plain world coordinates (x right, y up).
+- `display`       static Transform3D with explicit frames: child_frame `tf#/` (the root entity's
+                  own frame, which every entity above hangs off), parent_frame `display`, a
+                  rotation of 180° about +x: (x, y, z) -> (x, -y, -z).
+
++y up: rerun's 2D views draw +y downward (image convention; rerun-io/rerun#1387, view
+coordinates are ignored in 2D views), and a transform on a view's own origin entity is not
+applied. So the default blueprint's map view renders in the `display` frame
+(`SpatialInformation(target_frame="display")`), into which the root frame is rotated 180° about
+x: a world point (x, y) is drawn at (x, -y) in view coordinates, i.e. with +y up. The logged data
+stay plain world coordinates (x right, y up); a user's own view with the default frame shows the
+raw (mirrored) picture.
 """
 
 from __future__ import annotations
@@ -66,6 +75,9 @@ SCORES = "plan/scores"
 ENTROPY = "metrics/entropy"
 EXPLORED = "metrics/explored"
 TIMING = "timing"
+DISPLAY = "display"  # the flip's entity (see the module docstring)
+DISPLAY_FRAME = "display"  # the frame the default map view renders in
+ROOT_FRAME = "tf#/"  # rerun's implicit frame of the root entity
 
 _METHOD_RE = re.compile(r"^[A-Za-z0-9_.\-]+$")
 
@@ -81,9 +93,10 @@ def blueprint() -> rrb.Blueprint:
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial2DView(
-                name="map",
+                name="map (+y up)",
                 origin="/",
                 contents=["/world/**", "/map/**", "/car/**", "/lidar/**", "/plan/**"],
+                spatial_information=rrb.archetypes.SpatialInformation(target_frame=DISPLAY_FRAME),
             ),
             rrb.Vertical(
                 rrb.TimeSeriesView(name="entropy [nats]", origin=f"/{ENTROPY}"),
@@ -92,6 +105,15 @@ def blueprint() -> rrb.Blueprint:
             ),
             column_shares=[3, 2],
         ),
+    )
+
+
+def display_flip() -> rr.Transform3D:
+    """The static transform from the root frame to the `display` frame: 180° about +x."""
+    return rr.Transform3D(
+        rotation=rr.RotationAxisAngle(axis=[1.0, 0.0, 0.0], degrees=180.0),
+        child_frame=ROOT_FRAME,
+        parent_frame=DISPLAY_FRAME,
     )
 
 
@@ -169,6 +191,7 @@ class Recorder:
             sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{VIEWER_PORT}/proxy"))
         self._rec.set_sinks(*sinks, default_blueprint=blueprint())
         self._rec.send_recording_name(run_name)
+        self._rec.log(DISPLAY, display_flip(), static=True)
         self._finalizer = weakref.finalize(self, _finish, self._rec)
         self._body_robot: RobotConfig | None = None
         self._closed = False
@@ -372,3 +395,73 @@ def read_maps(
             out.append((float(t[i]), prob, np.asarray(origins[i]), float(resolutions[i][0])))
     out.sort(key=lambda m: m[0])
     return out
+
+
+def _rotation_matrix(axis: Sequence[float], angle_rad: float) -> NDArray[np.float64]:
+    """Rodrigues' formula: the rotation by `angle_rad` about `axis`."""
+    a = np.asarray(axis, dtype=np.float64)
+    a = a / np.linalg.norm(a)
+    k = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+    return np.eye(3) + np.sin(angle_rad) * k + (1.0 - np.cos(angle_rad)) * (k @ k)
+
+
+def read_display_transform(path: Path) -> tuple[NDArray[np.float64], str, str]:
+    """The logged display flip: (3x3 rotation, child_frame, parent_frame). A ValueError when the
+    recording has none (one made before the flip existed)."""
+    reader = rr.chunk.RrdReader(Path(path))
+    for c in reader.stream().filter(content=f"/{DISPLAY}").to_chunks():
+        row = c.to_record_batch().to_pylist()[0]
+        rot = row["Transform3D:rotation_axis_angle"][0]
+        return (
+            _rotation_matrix(rot["axis"], rot["angle"]),
+            row["Transform3D:child_frame"][0],
+            row["Transform3D:parent_frame"][0],
+        )
+    raise ValueError(f"{path}: no {DISPLAY} transform (a recording from before +y-up views)")
+
+
+def read_view_target_frames(path: Path) -> list[str]:
+    """The target frames of the spatial views in the recording's default blueprint."""
+    reader = rr.chunk.RrdReader(Path(path))
+    frames = []
+    for store in reader.blueprints():
+        for c in reader.stream(store=store).to_chunks():
+            b = c.to_record_batch()
+            if "SpatialInformation:target_frame" in b.schema.names:
+                frames += [v[0] for v in b.column("SpatialInformation:target_frame").to_pylist()]
+    return frames
+
+
+def read_series(path: Path, entity: str, column: str) -> list[tuple[float, list]]:
+    """(t [s], the row's values of `column`) of a temporal entity, sorted by time; e.g.
+    ("car", "Transform3D:translation") or ("lidar", "Points2D:positions")."""
+    rows = []
+    for b in _batches(path, entity):
+        if column not in b.schema.names:
+            continue
+        t = _seconds(b)
+        vals = b.column(column).to_pylist()
+        rows += [(float(ti), v) for ti, v in zip(t, vals, strict=True) if v is not None]
+    rows.sort(key=lambda r: r[0])
+    return rows
+
+
+def read_walls(path: Path) -> NDArray[np.float64]:
+    """The static ground-truth walls (S, 2, 2) [m] (empty when none were logged)."""
+    reader = rr.chunk.RrdReader(Path(path))
+    segs = []
+    for c in reader.stream().filter(content=f"/{WALLS}").to_chunks():
+        b = c.to_record_batch()
+        if "LineStrips2D:strips" in b.schema.names:
+            for strips in b.column("LineStrips2D:strips").to_pylist():
+                segs += [np.asarray(s, dtype=np.float64)[:2] for s in strips or []]
+    return np.asarray(segs, dtype=np.float64).reshape(-1, 2, 2)
+
+
+def read_static(path: Path, entity: str) -> dict | None:
+    """The first static row of `entity` as {column: values} (e.g. "car/body"), None if absent."""
+    reader = rr.chunk.RrdReader(Path(path))
+    for c in reader.stream().filter(content=f"/{entity}").to_chunks():
+        if c.is_static:
+            return c.to_record_batch().to_pylist()[0]
+    return None

@@ -82,6 +82,14 @@ def timing_text(timing: Mapping[str, Mapping[str, float]]) -> str:
 
 def render(run_dir: Path, map_doc: Mapping[str, Any], traj: Mapping[str, np.ndarray]) -> Path:
     """Draw `run_dir/review.png`: map + walls + trajectory | entropy | explored fraction."""
+    fig = figure(run_dir.name, map_doc, traj)
+    path = run_dir / FIGURE_NAME
+    fig.savefig(path, dpi=100)
+    return path
+
+
+def figure(title: str, map_doc: Mapping[str, Any], traj: Mapping[str, np.ndarray]) -> Any:
+    """The review figure (a matplotlib Figure): map + walls + trajectory | entropy | explored."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.collections import LineCollection
     from matplotlib.figure import Figure
@@ -107,11 +115,14 @@ def render(run_dir: Path, map_doc: Mapping[str, Any], traj: Mapping[str, np.ndar
     )
     walls = map_doc.get("walls")
     if walls is not None and len(walls):
-        ax_map.add_collection(LineCollection(walls, colors="tab:orange", linewidths=1.5))
+        ax_map.add_collection(
+            LineCollection(walls, colors="tab:orange", linewidths=1.5, label="walls (ground truth)")
+        )
     t = traj["sim_time_s"]
     if len(t):
         ax_map.plot(traj["x_m"], traj["y_m"], color="tab:red", lw=1.2, label="trajectory")
         ax_map.plot(traj["x_m"][:1], traj["y_m"][:1], "o", color="tab:green", ms=5, label="start")
+    if ax_map.get_legend_handles_labels()[0]:
         ax_map.legend(loc="upper right", fontsize=7)
     ax_map.set_aspect("equal")
     # A small margin so walls on the map's border stay visible.
@@ -134,11 +145,9 @@ def render(run_dir: Path, map_doc: Mapping[str, Any], traj: Mapping[str, np.ndar
     ax_x.set_title("explored")
     for ax in (ax_h, ax_x):
         ax.grid(alpha=0.3)
-    fig.suptitle(run_dir.name)
+    fig.suptitle(title)
     fig.tight_layout()
-    path = run_dir / FIGURE_NAME
-    fig.savefig(path, dpi=100)
-    return path
+    return fig
 
 
 def review(run_dir: Path) -> str:

@@ -92,9 +92,7 @@ def markdown(doc: dict[str, Any]) -> str:
         for label, key, best in ROWS:
             if key == "recoveries" and not any(key in e for e in w["methods"].values()):
                 continue
-            cells = [
-                _cell(w["methods"][m], key, len(w["methods"][m]["trials"])) for m in methods
-            ]
+            cells = [_cell(w["methods"][m], key, len(w["methods"][m]["trials"])) for m in methods]
             ranked = [v for _, v in cells if v is not None]
             top = None
             if best and len(ranked) > 1 and len(set(ranked)) > 1:
@@ -126,11 +124,12 @@ def run_sweep(
     names = [sc.name for sc in scenarios.values()]
     if len(set(names)) != len(names):
         raise UserError(f"SCENARIO names a world twice ({', '.join(worlds)}); list each once")
-    specs = [
-        s for w in worlds for s in trial_specs(w, methods, trials, seed, out_dir, **common)
-    ]
+    specs = [s for w in worlds for s in trial_specs(w, methods, trials, seed, out_dir, **common)]
     res, reasons = execute(
-        specs, workers=workers, ray_address=ray_address, progress=progress,
+        specs,
+        workers=workers,
+        ray_address=ray_address,
+        progress=progress,
         worker_recording_dir=worker_recording_dir,
     )
     force = bool(common.get("force", False))
@@ -152,7 +151,12 @@ def run_sweep(
         folders[sc.name] = folder
         mine = [s for s in res.summaries if s["scenario"] == sc.name]
         comp = write_comparison(
-            folder, mine, methods, sc, seeds, [m for m in missing if m["scenario"] == w],
+            folder,
+            mine,
+            methods,
+            sc,
+            seeds,
+            [m for m in missing if m["scenario"] == w],
             res.interrupted,
         )
         doc["worlds"][sc.name] = {
