@@ -111,7 +111,8 @@ def _coverage(traj: dict[str, list], names: list[str], folder: Path) -> Path:
         ax.set_ylabel("explored fraction")
         ax.set_ylim(0.0, 1.02)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="lower right")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8, loc="lower right")
     fig.suptitle("Coverage, mean ± std across trials")
     return _save(fig, folder / "coverage.png")
 
