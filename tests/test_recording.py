@@ -269,3 +269,26 @@ def test_bad_input_raises_one_line_value_errors(rrd: Path) -> None:
             with pytest.raises(ValueError, match=match) as err:
                 call()
             assert "\n" not in str(err.value)
+
+
+def test_default_view_shows_plus_y_up_with_world_coordinates_kept(rrd: Path) -> None:
+    from carexplore.app.recording import (
+        DISPLAY_FRAME,
+        ROOT_FRAME,
+        read_display_transform,
+        read_view_target_frames,
+    )
+
+    with Recorder(rrd) as rec:
+        rec.log_lidar(0.5, np.array([[1.25, 2.0], [-0.5, 3.5]]))
+    rot, child, parent = read_display_transform(rrd)
+    # The root entity's frame hangs below the display frame the default map view renders in.
+    assert (child, parent) == (ROOT_FRAME, DISPLAY_FRAME)
+    assert read_view_target_frames(rrd) == [DISPLAY_FRAME]
+    # A logged world point (x, y) is displayed at (x, -y): a 2D view draws +y down, so +y is up.
+    (lidar,) = _rows(rrd, "lidar")
+    pts = np.array(lidar["Points2D:positions"])
+    npt.assert_array_equal(pts, [[1.25, 2.0], [-0.5, 3.5]])  # the data: world coordinates
+    shown = (rot @ np.c_[pts, np.zeros(len(pts))].T).T
+    npt.assert_allclose(shown[:, :2], pts * [1.0, -1.0], atol=1e-6)
+    npt.assert_allclose(np.linalg.det(rot), 1.0, atol=1e-6)  # a rotation, not a mirror

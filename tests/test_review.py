@@ -93,3 +93,17 @@ def test_unreadable_summary_and_missing_folder(tmp_path: Path) -> None:
     (run / "summary.json").write_text("{")
     with pytest.raises(UserError, match="summary.json"):
         review(run)
+
+
+def test_review_legend_names_the_ground_truth_walls(tmp_path: Path) -> None:
+    from carexplore.app.review import figure
+
+    run = outputs.make_run_dir(tmp_path, "maze", "approx-fsmi", 3)
+    _write_run(run)
+    fig = figure(
+        run.name,
+        outputs.load_map(run / "final_map.npz"),
+        outputs.read_trajectory(run / "trajectory.csv"),
+    )
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert "walls (ground truth)" in labels and "trajectory" in labels

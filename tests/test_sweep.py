@@ -1,0 +1,120 @@
+"""Sweeps over worlds: one task set for every world x method x trial, one comparison per world,
+sweep.json / sweep.md, the suffix rule, one progress line set over all tasks."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from carexplore.app import comparison, sweep
+from carexplore.app.cli import main
+from carexplore.app.pool import TaskResults
+
+
+def _strict(text):
+    def bad(name):
+        raise ValueError(f"non-standard JSON constant {name}")
+
+    return json.loads(text, parse_constant=bad)
+
+
+def _summary(spec, explored):
+    return {
+        "scenario": spec.scenario,
+        "method": spec.method,
+        "seed": spec.seed,
+        "status": "completed",
+        "stop_reason": "time budget reached",
+        "path_length_m": 5.0,
+        "sim_time_s": 10.0,
+        "explored_fraction": explored,
+        "collisions": 0,
+        "wall_time_s": 1.0,
+        "mi_us_per_beam": {},
+        "mi_us_per_location": {},
+        "run_dir": "/nonexistent",
+        "t90_s": None,
+        "d90_m": None,
+        "t95_s": None,
+        "d95_m": None,
+    }
+
+
+def test_sweep_runs_one_task_set_and_writes_every_world(tmp_path, monkeypatch):
+    seen = []
+
+    def fake_execute(specs, **kw):
+        seen.append([(s.scenario, s.method, s.seed) for s in specs])
+        done = [_summary(s, 0.9 if s.method == "approx-fsmi" else 0.6) for s in specs]
+        return TaskResults(done), {}
+
+    monkeypatch.setattr(sweep, "execute", fake_execute)
+    worlds, methods = ["lab", "corridor"], ["approx-fsmi", "frontier"]
+    out = sweep.run_sweep(worlds, methods, 2, 7, str(tmp_path))
+    # One task set, the same seeds for every world and method.
+    assert len(seen) == 1 and len(seen[0]) == 8
+    assert {(w, m, s) for w, m, s in seen[0]} == {
+        (w, m, s) for w in worlds for m in methods for s in (7, 8)
+    }
+    doc = _strict((tmp_path / "sweep.json").read_text())
+    assert out.status == doc["status"] == "completed" and doc["seeds"] == [7, 8]
+    assert set(doc["worlds"]) == {"lab", "corridor"}
+    for w in worlds:
+        assert set(doc["worlds"][w]["methods"]) == set(methods)
+        assert doc["worlds"][w]["methods"]["frontier"]["explored_fraction"]["mean"] == 0.6
+        assert (tmp_path / f"{w}_comparison" / "comparison.json").is_file()
+    assert doc["provenance"]["scenarios"]["corridor"]["name"] == "corridor"
+    md = (tmp_path / "sweep.md").read_text()
+    row = next(ln for ln in md.splitlines() if ln.startswith("| lab | explored |"))
+    assert row.split(" | ")[2:] == ["**0.900 ± 0.000**", "0.600 ± 0.000 |"]
+    # A second sweep into the same folder replaces nothing.
+    sweep.run_sweep(worlds, methods, 2, 7, str(tmp_path))
+    assert (tmp_path / "sweep-2.json").is_file() and (tmp_path / "lab_comparison-2").is_dir()
+    assert _strict((tmp_path / "sweep.json").read_text()) == doc
+
+
+def test_partial_sweep_names_its_missing_trials(tmp_path, monkeypatch):
+    def fake_execute(specs, **kw):
+        return TaskResults([_summary(s, 0.5) for s in specs[1:]], [specs[0]], "SIGINT"), {}
+
+    monkeypatch.setattr(sweep, "execute", fake_execute)
+    out = sweep.run_sweep(["lab", "corridor"], ["frontier"], 1, 0, str(tmp_path))
+    doc = _strict((tmp_path / "sweep.json").read_text())
+    assert out.status == doc["status"] == "partial" and doc["interrupted"] == "SIGINT"
+    assert [(m["scenario"], m["method"], m["seed"]) for m in doc["missing"]] == [
+        ("lab", "frontier", 0)
+    ]
+    assert doc["worlds"]["lab"]["status"] == "partial"
+    assert doc["worlds"]["corridor"]["status"] == "partial"  # the same signal stopped the set
+    assert "**Partial**" in (tmp_path / "sweep.md").read_text()
+
+
+def test_cli_comma_list_runs_a_real_tiny_sweep(tmp_path, capsys):
+    rc = main(
+        [
+            "lab,corridor",
+            "--method",
+            "frontier",
+            "--trials",
+            "1",
+            "--duration",
+            "2",
+            "--no-record",
+            "--out",
+            str(tmp_path),
+        ]
+    )
+    assert rc == 0
+    err = capsys.readouterr().err
+    # One progress sequence over all tasks (stderr is not a terminal here: plain lines).
+    assert "[1/2]" in err and "[2/2]" in err and "[1/1]" not in err
+    doc = _strict((tmp_path / "sweep.json").read_text())
+    for w in ("lab", "corridor"):
+        trials = doc["worlds"][w]["methods"]["frontier"]["trials"]
+        assert [t["seed"] for t in trials] == [0]
+        comp = _strict((tmp_path / f"{w}_comparison" / "comparison.json").read_text())
+        assert (
+            comp["methods"]["frontier"]["trials"][0]["path_length_m"] == trials[0]["path_length_m"]
+        )
+        assert Path(trials[0]["run_dir"]).parent == tmp_path
+    assert comparison.COVERAGE_KEYS[0] in doc["worlds"]["lab"]["methods"]["frontier"]
