@@ -158,8 +158,13 @@ def _run(argv: list[str]) -> int:
     return 0
 
 
+class _ReviewParser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:
+        raise UserError(f"usage: python run.py review DIR [--video] [--speedup X] ({message})")
+
+
 def _review(argv: list[str]) -> int:
-    rp = _Parser(
+    rp = _ReviewParser(
         prog="run.py review",
         description="Summarise a finished run folder (text + review.png); --video also renders "
         "the exploration from its recording.",
