@@ -226,3 +226,19 @@ def test_packed_trial_is_written_by_the_driver_with_the_suffix_rule(tmp_path):
     )
     with pytest.raises(ValueError, match="bad file name"):
         cluster.unpack({**packed, "files": {"../x": b""}}, str(tmp_path))
+
+
+def test_coverage_band_mean_and_std_across_trials():
+    from carexplore.app.figures import band
+
+    a = (np.array([0.0, 10.0]), np.array([0.0, 1.0]))  # reaches 1.0 at x = 10
+    b = (np.array([0.0, 5.0]), np.array([0.0, 0.25]))  # stopped at x = 5 with 0.25
+    axis, mean, std, count = band([a, b], hold_last=True)
+    assert axis[0] == 0.0 and axis[-1] == 10.0
+    i = int(np.argmin(abs(axis - 5.0)))
+    ya, yb = axis[i] / 10.0, min(axis[i], 5.0) * 0.05
+    assert mean[i] == pytest.approx((ya + yb) / 2)
+    assert std[i] == pytest.approx(np.std([ya, yb], ddof=1))
+    assert mean[-1] == pytest.approx((1.0 + 0.25) / 2) and count[-1] == 2  # b keeps 0.25
+    _, m2, _, c2 = band([a, b], hold_last=False)
+    assert c2[-1] == 1 and m2[-1] == pytest.approx(1.0)

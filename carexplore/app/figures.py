@@ -99,21 +99,21 @@ def _coverage(traj: dict[str, list], names: list[str], folder: Path) -> Path:
     for i, m in enumerate(names):
         if not traj[m]:
             continue
-        for ax, xkey, hold in ((a1, "sim_time_s", True), (a2, "path_length_m", False)):
+        for ax, xkey, hold in ((a1, "sim_time_s", True), (a2, "path_length_m", True)):
             axis, mean, std, count = band(
                 [(t[xkey], t["explored_fraction"]) for t in traj[m]], hold_last=hold
             )
             ax.plot(axis, mean, color=f"C{i}", label=f"{m} (n={len(traj[m])})")
             ax.fill_between(axis, mean - std, mean + std, color=f"C{i}", alpha=0.2, lw=0)
     a1.set_xlabel("simulated time [s]")
-    a2.set_xlabel("distance driven [m] (mean over the trials still driving)")
+    a2.set_xlabel("distance driven [m]")
     for ax in (a1, a2):
         ax.set_ylabel("explored fraction")
         ax.set_ylim(0.0, 1.02)
         ax.grid(alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=8, loc="lower right")
-    fig.suptitle("Coverage, mean ± std across trials")
+    fig.suptitle("Coverage, mean ± std across trials (a finished run keeps its final value)")
     return _save(fig, folder / "coverage.png")
 
 
