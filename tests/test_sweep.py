@@ -107,7 +107,7 @@ def test_cli_comma_list_runs_a_real_tiny_sweep(tmp_path, capsys):
     assert rc == 0
     err = capsys.readouterr().err
     # One progress sequence over all tasks (stderr is not a terminal here: plain lines).
-    assert "[1/2]" in err and "[2/2]" in err and "[1/1]" not in err
+    assert "[1/2, ETA" in err and "[2/2, ETA 0 s]" in err and "[1/1" not in err
     doc = _strict((tmp_path / "sweep.json").read_text())
     for w in ("lab", "corridor"):
         trials = doc["worlds"][w]["methods"]["frontier"]["trials"]

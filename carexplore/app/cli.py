@@ -197,13 +197,16 @@ def _progress_bar(total: int, quiet: bool):  # noqa: ANN202 - (callback, close)
     if quiet:
         return None, lambda: None
     if not sys.stderr.isatty():  # a log: one plain line per finished trial, no bar redraws
-        done = [0]
+        import time
+
+        done, start = [0], time.monotonic()
 
         def line(summary: dict) -> None:
             done[0] += 1
+            eta = (time.monotonic() - start) / done[0] * (total - done[0])
             print(
-                f"[{done[0]}/{total}] {summary['scenario']} {summary['method']} seed "
-                f"{summary['seed']}: {summary['status']}, explored "
+                f"[{done[0]}/{total}, ETA {eta:.0f} s] {summary['scenario']} {summary['method']} "
+                f"seed {summary['seed']}: {summary['status']}, explored "
                 f"{100 * summary['explored_fraction']:.1f}%, {summary['wall_time_s']:.0f} s wall",
                 file=sys.stderr,
                 flush=True,
