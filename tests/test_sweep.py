@@ -118,3 +118,28 @@ def test_cli_comma_list_runs_a_real_tiny_sweep(tmp_path, capsys):
         )
         assert Path(trials[0]["run_dir"]).parent == tmp_path
     assert comparison.COVERAGE_KEYS[0] in doc["worlds"]["lab"]["methods"]["frontier"]
+
+
+def test_coverage_rows_rank_only_the_methods_that_reached_most_often():
+    def entry(t95, reached):
+        e = {
+            k: {"mean": 0.9, "std": 0.0}
+            for k in ("explored_fraction", "path_length_m", "collisions")
+        }
+        e.update(
+            {k: {"mean": None, "std": None, "reached": 0} for k in ("t90_s", "d90_m", "d95_m")}
+        )
+        e["t95_s"] = {"mean": t95, "std": 0.0, "reached": reached}
+        return {**e, "stop_reasons": {}, "trials": [{}] * 3}
+
+    doc = {
+        "status": "completed",
+        "missing": [],
+        "seeds": [0, 1, 2],
+        "methods": ["a", "b"],
+        "worlds": {"lab": {"methods": {"a": entry(50.0, 2), "b": entry(80.0, 3)}}},
+    }
+    row = next(ln for ln in sweep.markdown(doc).splitlines() if ln.startswith("| lab | t95"))
+    assert row == "| lab | t95 [s] | 50.0 ± 0.0 (2/3) | **80.0 ± 0.0 (3/3)** |"
+    row = next(ln for ln in sweep.markdown(doc).splitlines() if ln.startswith("| lab | explored"))
+    assert "**" not in row  # a tie is not a win

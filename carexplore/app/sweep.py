@@ -82,7 +82,8 @@ def markdown(doc: dict[str, Any]) -> str:
     lines += [
         f"Seeds {doc['seeds']} for every world and method; mean ± std over trials, coverage "
         "times and distances over the trials that reached the level (reached/trials). Best per "
-        "row in bold; path length is not ranked (comparable only at equal coverage: see each "
+        "row in bold (coverage rows: among the methods that reached the level in the most "
+        "trials); path length is not ranked (comparable only at equal coverage: see each "
         "world's comparison.md).",
         "",
         "| world | statistic | " + " | ".join(methods) + " |",
@@ -93,9 +94,21 @@ def markdown(doc: dict[str, Any]) -> str:
             if key == "recoveries" and not any(key in e for e in w["methods"].values()):
                 continue
             cells = [_cell(w["methods"][m], key, len(w["methods"][m]["trials"])) for m in methods]
+            # A coverage level: rank only the methods that reached it in the most trials (a mean
+            # over fewer, luckier trials is not better).
+            reached = [(w["methods"][m].get(key) or {}).get("reached") for m in methods]
+            dropped = False
+            if any(r is not None for r in reached):
+                most = max(r or 0 for r in reached)
+                dropped = any(
+                    v is not None and r != most for (_, v), r in zip(cells, reached, strict=True)
+                )
+                cells = [
+                    (t, v if r == most else None) for (t, v), r in zip(cells, reached, strict=True)
+                ]
             ranked = [v for _, v in cells if v is not None]
             top = None
-            if best and len(ranked) > 1 and len(set(ranked)) > 1:
+            if best and ranked and (len(set(ranked)) > 1 or (dropped and len(ranked) == 1)):
                 top = max(ranked) if best == "max" else min(ranked)
             texts = [f"**{t}**" if v is not None and v == top else t for t, v in cells]
             lines.append(f"| {world} | {label} | " + " | ".join(texts) + " |")
