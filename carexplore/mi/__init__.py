@@ -314,11 +314,12 @@ def julian_mi(
     delta_occ: float = 1.5,
     delta_emp: float | None = None,
 ) -> float:
-    """Julian et al.'s MI (§II-B, Eq. 2 summed over cells), O(n^2 / lambda_z), the baseline.
+    """Julian et al.'s MI (§II-B, Eq. 2 summed over cells), the baseline: O(n^2 lambda_z) for n
+    cells and lambda_z integration points per cell.
 
-    Each cell's I(M_i; Z) is its own midpoint-rule sum over z (step <= dz [m]) of
-    P(Z = z) f(delta_i(z), r_i) dz, P(Z = z) the mixture of the cells' Gaussians. Converges to
-    :func:`fsmi` as dz -> 0.
+    Each cell's I(M_i; Z) is a midpoint-rule sum over z (step <= dz [m]) of
+    P(Z = z) f(delta_i(z), r_i) dz, P(Z = z) the mixture of the cells' Gaussians, computed once
+    per z and shared by every cell. Converges to :func:`fsmi` as dz -> 0.
     """
     return _single("julian", p, edges, sigma=sigma, dz=dz, delta_occ=delta_occ, delta_emp=delta_emp)
 

@@ -9,7 +9,7 @@ both call it, so a method's kernel choice lives here alone:
 - uniform-fsmi (Theorem 4): its own kernel (beams sampled at a constant step);
 - approx-csqmi / csqmi (Eq. 3): the banded constant-width path where it applies, else the window
   (the full band for csqmi);
-- julian (§II-B): numerical integration over z.
+- julian (§II-B): numerical integration over z, O(n^2 lambda_z).
 
 `kernel_args` resolves a method's parameters into the scalars and tables `beam_mi` takes, and
 `beam_scratch` allocates the work arrays for beams of up to `width` cells.
@@ -122,7 +122,7 @@ def beam_mi(code, p, edges, nr, sigma, delta, hh, dz, delta_occ, delta_emp, phit
                 p, nr, uw * inv_sigma, d, gtab, g_inv_h, P, V, ppad, vpad, e, eh
             )
         return _csqmi_window_beam(p, edges, nr, inv_sigma, d, gtab, g_inv_h, P, V, mu)
-    return _julian_beam(p, edges, nr, sigma, dz, delta_occ, delta_emp, P)
+    return _julian_beam(p, edges, nr, sigma, dz, delta_occ, delta_emp, P, m, V, mu)
 
 
 @njit(cache=True)
