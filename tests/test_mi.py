@@ -496,3 +496,20 @@ def test_every_approx_path_is_eq_6(beam, delta):
     assert rel(mi.approx_fsmi(p, edges, SIGMA, delta=delta), want) < 1e-8
     want = naive.csqmi_eq3(p, edges, SIGMA, window=delta)
     assert mi.approx_csqmi(p, edges, SIGMA, delta=delta) == pytest.approx(want, rel=1e-8)
+
+
+def test_julian_is_its_naive_cubic_loop_bit_for_bit():
+    """The O(n^2 lambda_z) kernel shares P(z) across cells; the naive O(n^3) loop recomputes
+    it per cell. Same sums in the same order per cell: the same numbers to the last bit."""
+    from carexplore.bench.beam import julian_naive
+
+    rng = np.random.default_rng(3)
+    for n in (1, 7, 30):
+        p = rng.uniform(size=(4, n))
+        p[0, :2] = [0.0, 1.0][: min(n, 2)]
+        w = rng.uniform(0.01, 0.1, size=(4, n))
+        edges = np.concatenate([np.zeros((4, 1)), np.cumsum(w, axis=1)], axis=1)
+        nn = np.full(4, n)
+        got = mi.evaluate("julian", p, edges, nn, sigma=SIGMA, dz=0.007)
+        want = julian_naive(p, edges, nn, SIGMA, 0.007)
+        assert np.array_equal(got, want)

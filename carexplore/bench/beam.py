@@ -7,7 +7,7 @@ on whole batches (time per beam = batch time / batch size), after a JIT warm-up,
 
 Ground truth: the exact Theorem 1 double sum with Phi from math.erf and f evaluated exactly
 (the dz -> 0 limit of Julian et al.'s integral, tests/test_mi.py shows the convergence), because
-Julian et al. at dz = 10 um would take ~2 minutes per beam here. Uniform-FSMI and CSQMI are
+Julian et al. at dz = 10 um would take seconds per beam here. Uniform-FSMI and CSQMI are
 different quantities from Shannon MI under Gaussian noise, so each is compared with its own exact
 reference: Uniform-FSMI with the Theorem 4 double sum, CSQMI and Approx-CSQMI with the exact
 Eq. 3 double sum (corrected w_l, exp from math.exp).
@@ -233,6 +233,52 @@ def grid_ray_beams(rng: np.random.Generator, trials: int, length_m: float):
     return p, edges, n
 
 
+@njit(cache=True)
+def _julian_naive_kernel(p, edges, n, sigma, dz, delta_occ, delta_emp, P, out):
+    """Julian et al. in the naive O(n^3 lambda_z) form, for a labelled timing row only: P(Z = z)
+    recomputed inside the loop over cells (what `mi.julian_mi` was before it followed §II-B's
+    O(n^2 lambda_z)). Bit-identical values; tests/test_mi.py checks it."""
+    norm = 1.0 / (sigma * math.sqrt(2.0 * math.pi))
+    for r in range(p.shape[0]):
+        nr = n[r]
+        e = 1.0
+        for j in range(nr):
+            P[j + 1] = e * p[r, j]
+            e = e * (1.0 - p[r, j])
+        p0 = e
+        length = edges[r, nr] - edges[r, 0]
+        steps = max(1, int(math.ceil(length / dz - 1e-9))) if length > 0.0 else 0
+        h = length / steps if steps > 0 else 0.0
+        total = 0.0
+        for i in range(nr):
+            cell_mi = 0.0
+            k = 0
+            for m in range(steps):
+                z = edges[r, 0] + (m + 0.5) * h
+                while k < nr - 1 and z >= edges[r, k + 1]:
+                    k += 1
+                pz = 0.0
+                for j in range(nr):
+                    u = (z - 0.5 * (edges[r, j] + edges[r, j + 1])) / sigma
+                    pz += P[j + 1] * norm * math.exp(-0.5 * u * u)
+                dlt = delta_emp if i < k else (delta_occ if i == k else 1.0)
+                cell_mi += pz * mi._f_exact(dlt, p[r, i]) * h
+            cell_mi += p0 * mi._f_exact(delta_emp, p[r, i])
+            total += cell_mi
+        out[r] = max(total, 0.0)
+
+
+def julian_naive(p, edges, n, sigma, dz, delta_occ=DELTA_OCC, delta_emp=None):
+    """(B,) MI of the naive O(n^3 lambda_z) Julian et al. loop (`_julian_naive_kernel`)."""
+    p = np.ascontiguousarray(p, dtype=np.float64)
+    edges = np.ascontiguousarray(edges, dtype=np.float64)
+    n = np.ascontiguousarray(n, dtype=np.int64)
+    d_emp = 1.0 / delta_occ if delta_emp is None else delta_emp
+    out = np.empty(p.shape[0])
+    _julian_naive_kernel(p, edges, n, sigma, dz, delta_occ, d_emp, np.empty(p.shape[1] + 1), out)
+    return out
+
+
 # ---------------------------------------------------------------------------------------------
 # Timing
 # ---------------------------------------------------------------------------------------------
@@ -374,6 +420,31 @@ def _run_cells(
                 "us_per_beam_best": best,
             }
         )
+    # the naive O(n^3 lambda_z) form of julian, labelled: what the >1000x claims of older
+    # versions of this benchmark were measured against
+    pj, ej, nj = p[:jt], edges[:jt], n[:jt]
+    julian_naive(pj[:1], ej[:1], nj[:1], SIGMA, JULIAN_DZ)  # compile / load the cache
+    times = []
+    for _ in range(max(1, min(args.repeats, 3))):
+        t0 = time.perf_counter()
+        values = julian_naive(pj, ej, nj, SIGMA, JULIAN_DZ)
+        times.append(time.perf_counter() - t0)
+    mean_err, max_err = _rel_err(values, truth[:jt])
+    rows.append(
+        {
+            "cells": cells,
+            "beam_m": length,
+            "method": "julian",
+            "variant": f"naive O(n^3) dz={JULIAN_DZ:g} m",
+            "mean_cells": float(nj.mean()),
+            "beams": int(pj.shape[0]),
+            "reference": ref_mi,
+            "mean_rel_err": mean_err,
+            "max_rel_err": max_err,
+            "us_per_beam_median": float(np.median(times)) * 1e6 / pj.shape[0],
+            "us_per_beam_best": float(np.min(times)) * 1e6 / pj.shape[0],
+        }
+    )
     extra = {"ref_seconds": ref_s}
     small = min(50, trials)
     for method, params in (
@@ -393,13 +464,14 @@ def _ratios(rows: list[dict]) -> list[dict]:
         best = {
             r["method"]: r["us_per_beam_best"]
             for r in rows
-            if r["cells"] == cells and "uneven" not in r["variant"]
+            if r["cells"] == cells and "uneven" not in r["variant"] and "naive" not in r["variant"]
         }
         med = {
             r["method"]: r["us_per_beam_median"]
             for r in rows
-            if r["cells"] == cells and "uneven" not in r["variant"]
+            if r["cells"] == cells and "uneven" not in r["variant"] and "naive" not in r["variant"]
         }
+        naive = [r for r in rows if r["cells"] == cells and "naive" in r["variant"]]
         uneven = {
             r["method"]: r["us_per_beam_best"]
             for r in rows
@@ -419,6 +491,18 @@ def _ratios(rows: list[dict]) -> list[dict]:
             if slow in uneven and fast in uneven:
                 entry["ours_uneven"] = uneven[slow] / uneven[fast]
             out.append(entry)
+            if name == "fsmi / julian" and naive:
+                ratio = naive[0]["us_per_beam_best"] / best["fsmi"]
+                out.append(
+                    {
+                        "cells": cells,
+                        "ratio": "fsmi faster than julian (naive O(n^3))",
+                        "ours_best": ratio,
+                        "ours_median": naive[0]["us_per_beam_median"] / med["fsmi"],
+                        "paper": paper_text,
+                        "met": ratio >= paper_val,
+                    }
+                )
     return out
 
 
@@ -443,7 +527,7 @@ def _print_table(rows: list[dict], ratios: list[dict], extras: dict[int, dict], 
     for r in rows:
         variant = r["variant"] + (f" ({r['mean_cells']:.0f})" if "uneven" in r["variant"] else "")
         lines.append(
-            f"{r['cells']:>5} {r['method']:<13} {variant:<17} {r['beams']:>6} {r['reference']:<24} "
+            f"{r['cells']:>5} {r['method']:<13} {variant:<24} {r['beams']:>6} {r['reference']:<24} "
             f"{r['mean_rel_err']:>12.2e} {r['max_rel_err']:>11.2e} "
             f"{r['us_per_beam_best']:>12.3f} {r['us_per_beam_median']:>9.3f}"
         )
@@ -460,6 +544,19 @@ def _print_table(rows: list[dict], ratios: list[dict], extras: dict[int, dict], 
             f"{unev:>7} {q['paper']:>6}  {'yes' if q['met'] else 'NO'}"
         )
     lines.append("")
+    cts = sorted({r["cells"] for r in rows})
+    for variant, order in (("dz=", "O(n^2 lambda_z)"), ("naive", "O(n^3 lambda_z)")):
+        jt = {
+            r["cells"]: r["us_per_beam_best"]
+            for r in rows
+            if r["method"] == "julian" and r["variant"].startswith(variant)
+        }
+        if len(cts) >= 2 and cts[0] in jt and cts[-1] in jt:
+            k = cts[-1] / cts[0]
+            lines.append(
+                f"julian {order}: {cts[-1]} cells take {jt[cts[-1]] / jt[cts[0]]:.2f}x the time of "
+                f"{cts[0]} (the order predicts {k ** (2 if 'n^2' in order else 3):.0f}x)"
+            )
     for cells, extra in extras.items():
         bits = ", ".join(f"{k}: {v:.1f} us" for k, v in extra.items() if k != "ref_seconds")
         lines.append(f"{cells} cells, app-sized mi.evaluate calls ({bits})")
