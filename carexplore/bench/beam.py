@@ -520,7 +520,7 @@ def _print_table(rows: list[dict], ratios: list[dict], extras: dict[int, dict], 
         "",
     ]
     head = (
-        f"{'cells':>5} {'method':<13} {'variant':<17} {'beams':>6} {'reference':<24} "
+        f"{'cells':>5} {'method':<13} {'variant':<24} {'beams':>6} {'reference':<24} "
         f"{'mean rel err':>12} {'max rel err':>11} {'us/beam best':>12} {'median':>9}"
     )
     lines += [head, "-" * len(head)]
