@@ -114,7 +114,7 @@ def test_read_csv_errors_name_the_file(tmp_path: Path) -> None:
     (tmp_path / "timing.csv").write_text("a,b\n1,2\n")
     with pytest.raises(UserError, match="timing.csv: expected the header"):
         outputs.read_timing(tmp_path / "timing.csv")
-    (tmp_path / "t2.csv").write_text(",".join(outputs.TIMING_COLUMNS) + "\n1,fsmi,x,1,1,1,1\n")
+    (tmp_path / "t2.csv").write_text(",".join(outputs.TIMING_COLUMNS) + "\n1,fsmi,x,1,1,1,1,0,0\n")
     with pytest.raises(UserError, match="t2.csv: bad value in column locations"):
         outputs.read_timing(tmp_path / "t2.csv")
 

@@ -102,34 +102,52 @@ def _scenario(**mi_fields) -> Scenario:
 
 
 def staged(tree, prob, origin, res, scenario, method, sampling=None):
-    """`explore.score_tree` before the fusion: four passes over padded (B, N) arrays."""
+    """The staged reference, `scoring.score_tree_staged`: traverse -> mi.evaluate -> walk."""
+    st = scoring.score_tree_staged(tree, prob, origin, res, scenario, method, sampling=sampling)
+    return st.score.path_mi, st.score.counted, st.beam_mi
+
+
+def test_the_staged_reference_is_the_plain_pipeline():
+    """`scoring.score_tree_staged` is exactly location_batch -> traverse -> mi.evaluate ->
+    score_tree, written out here on public functions."""
+    rng = np.random.default_rng(21)
+    prob = _random_map(rng)
+    scenario = _scenario(stop_tolerance=1e-4)
+    tree = _random_tree(rng, 12, 3, centre=(1.6, 0.9), spread=0.9)
     c, s = scenario.mi, scenario.sensor
-    x, y, ang = scoring.location_batch(
-        tree.samples, (s.mount_x_m, s.mount_y_m, s.mount_yaw_rad), s.fov_rad, c.beams_per_location
-    )
-    if sampling is None:
-        sampling = "uniform" if method == "uniform-fsmi" else "grid"
-    if sampling == "uniform":
-        batch = raycast.traverse_uniform(
-            prob, origin, res, x, y, ang, s.range_m, res, stop_tolerance=c.stop_tolerance
+    for method, sampling in (("approx-fsmi", "grid"), ("uniform-fsmi", "uniform")):
+        x, y, ang = scoring.location_batch(
+            tree.samples, (s.mount_x_m, s.mount_y_m, s.mount_yaw_rad), s.fov_rad, 9
         )
-    else:
-        batch = raycast.traverse(
-            prob, origin, res, x, y, ang, s.range_m, stop_tolerance=c.stop_tolerance
+        if sampling == "uniform":
+            batch = raycast.traverse_uniform(
+                prob, ORIGIN, RES, x, y, ang, s.range_m, RES, stop_tolerance=c.stop_tolerance
+            )
+        else:
+            batch = raycast.traverse(
+                prob, ORIGIN, RES, x, y, ang, s.range_m, stop_tolerance=c.stop_tolerance
+            )
+        beam_mi = mi.evaluate(method, batch.p, batch.edges, batch.n, **mi_params(scenario, method))
+        path_mi, counted = scoring.score_tree(
+            tree, batch, beam_mi, 9, c.independence_threshold, prob.size
         )
-    beam_mi = mi.evaluate(method, batch.p, batch.edges, batch.n, **mi_params(scenario, method))
-    path_mi, counted = scoring.score_tree(
-        tree, batch, beam_mi, c.beams_per_location, c.independence_threshold, prob.size
-    )
-    return path_mi, counted, beam_mi
+        st = scoring.score_tree_staged(tree, prob, ORIGIN, RES, scenario, method)
+        npt.assert_array_equal(st.beam_mi, beam_mi)
+        npt.assert_array_equal(st.score.path_mi, path_mi)
+        npt.assert_array_equal(st.score.counted, counted)
+        assert st.score.mi_beams == len(x) and st.score.mi_seconds > 0.0
+        assert set(st.stage_seconds) == {"traverse", "mi", "walk"}
 
 
 def _check_equal(tree, prob, scenario, method, sampling=None):
     ref_mi, ref_counted, beam_mi = staged(tree, prob, ORIGIN, RES, scenario, method, sampling)
     got = pathscore.score_paths(tree, prob, ORIGIN, RES, scenario, method, sampling=sampling)
     npt.assert_array_equal(got.counted, ref_counted)
-    npt.assert_allclose(got.path_mi, ref_mi, rtol=1e-12, atol=1e-14)
+    npt.assert_allclose(got.path_mi, ref_mi, rtol=1e-9, atol=0.0)
     assert got.locations == len(tree.samples)
+    # the MI stage: exactly the counted beams, timed on its own
+    assert got.mi_beams == int(ref_counted.sum())
+    assert 0.0 <= got.mi_seconds <= got.seconds
     assert got.beams == len(tree.samples) * scenario.mi.beams_per_location
     assert got.seconds > 0.0
     # MI >= 0, so a path's MI never falls along it
@@ -222,17 +240,14 @@ def test_a_real_tree_on_an_open_map():
         assert got.path_mi.max() > 0.0
 
 
-def test_workspace_reuse_and_stack_growth(monkeypatch):
+def test_workspace_reuse():
     rng = np.random.default_rng(9)
     prob = _random_map(rng)
     scenario = _scenario(independence_threshold=0.05)
     tree = _random_tree(rng, 30, 4, centre=(1.6, 0.9), spread=0.9)
     ref = pathscore.score_paths(tree, prob, ORIGIN, RES, scenario, "approx-fsmi")
-    # a tiny undo stack: the kernel reports the overflow, the wrapper doubles it and reruns
-    monkeypatch.setattr(pathscore, "_STACK_MIN", 2)
     ws = pathscore.Workspace()
     got = pathscore.score_paths(tree, prob, ORIGIN, RES, scenario, "approx-fsmi", workspace=ws)
-    assert ws.stack_cell.shape[0] > 2
     npt.assert_array_equal(got.path_mi, ref.path_mi)
     npt.assert_array_equal(got.counted, ref.counted)
     # the scratch arrays come back all zero, so the next call (another map) starts clean
@@ -241,6 +256,30 @@ def test_workspace_reuse_and_stack_growth(monkeypatch):
     again = pathscore.score_paths(tree, prob2, ORIGIN, RES, scenario, "approx-fsmi", workspace=ws)
     fresh = pathscore.score_paths(tree, prob2, ORIGIN, RES, scenario, "approx-fsmi")
     npt.assert_array_equal(again.path_mi, fresh.path_mi)
+
+
+def test_mi_is_evaluated_in_chunks_that_return_to_python(monkeypatch):
+    """The MI stage runs as several kernel calls (signal handlers run between them) and gives
+    the same numbers as one call."""
+    rng = np.random.default_rng(13)
+    prob = _random_map(rng)
+    tree = _random_tree(rng, 20, 4, centre=(1.6, 0.9), spread=0.9)
+    whole = pathscore.score_paths(tree, prob, ORIGIN, RES, _scenario(), "approx-csqmi")
+    calls = []
+    real = pathscore._mi_kernel
+
+    def spy(b0, b1, *args):
+        calls.append((b0, b1))
+        real(b0, b1, *args)
+
+    monkeypatch.setattr(pathscore, "_FIRST_CHUNK", 3)
+    monkeypatch.setattr(pathscore, "_CHUNK_S", 1e-12)  # every chunk "too slow": stays small
+    monkeypatch.setattr(pathscore, "_mi_kernel", spy)
+    got = pathscore.score_paths(tree, prob, ORIGIN, RES, _scenario(), "approx-csqmi")
+    assert len(calls) > 3 and calls[0] == (0, 3)
+    assert [b for _, b in calls[:-1]] == [a for a, _ in calls[1:]]  # contiguous, none skipped
+    assert calls[-1][1] == got.mi_beams
+    npt.assert_array_equal(got.path_mi, whole.path_mi)
 
 
 def test_root_only_tree_and_empty_beams():

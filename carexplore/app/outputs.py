@@ -44,7 +44,10 @@ TIMING_COLUMNS = (
     "seconds",
     "us_per_location",
     "us_per_beam",
+    "mi_seconds",  # [s] the MI stage alone (us_per_* above: the whole pipeline)
+    "mi_beams",  # beams whose MI was evaluated (the counted ones)
 )
+_TIMING_COLUMNS_V1 = TIMING_COLUMNS[:7]  # before mi_seconds / mi_beams: still readable
 TRAJECTORY_COLUMNS = (
     "sim_time_s",
     "x_m",
@@ -148,7 +151,11 @@ def _per_unit_us(seconds: float, count: float) -> float:
 
 
 class TimingLog(_CsvLog):
-    """`timing.csv`: one row per timed MI evaluation of `locations` poses and `beams` beams."""
+    """`timing.csv`: one row per timed MI evaluation of `locations` poses and `beams` beams.
+
+    `seconds` and the us_per_* columns are the whole scoring pipeline (traversal of every beam,
+    independence walk, MI of the counted beams); `mi_seconds` is the MI stage alone, over the
+    `mi_beams` beams whose MI was evaluated."""
 
     columns = TIMING_COLUMNS
 
@@ -157,14 +164,23 @@ class TimingLog(_CsvLog):
         self._totals: dict[str, list[float]] = {}  # method -> [seconds, locations, beams]
 
     def write(
-        self, sim_time_s: float, method: str, locations: int, beams: int, seconds: float
+        self,
+        sim_time_s: float,
+        method: str,
+        locations: int,
+        beams: int,
+        seconds: float,
+        mi_seconds: float = math.nan,
+        mi_beams: int = 0,
     ) -> None:
         """Append one row; us_per_location and us_per_beam are computed here (NaN for 0)."""
-        if locations < 0 or beams < 0 or not seconds >= 0.0:
+        if locations < 0 or beams < 0 or mi_beams < 0 or not seconds >= 0.0:
             raise ValueError(
-                f"timing row: locations, beams and seconds must be >= 0, got "
-                f"{locations!r}, {beams!r}, {seconds!r}"
+                f"timing row: locations, beams, mi_beams and seconds must be >= 0, got "
+                f"{locations!r}, {beams!r}, {mi_beams!r}, {seconds!r}"
             )
+        if mi_seconds < 0.0:
+            raise ValueError(f"timing row: mi_seconds must be >= 0, got {mi_seconds!r}")
         seconds = float(seconds)
         self._row(
             [
@@ -175,6 +191,8 @@ class TimingLog(_CsvLog):
                 seconds,
                 _per_unit_us(seconds, locations),
                 _per_unit_us(seconds, beams),
+                float(mi_seconds),
+                int(mi_beams),
             ]
         )
         tot = self._totals.setdefault(method, [0.0, 0, 0])
@@ -250,23 +268,43 @@ def _column(rows: list[dict[str, str]], name: str, path: Path, conv: Callable[[s
 
 def read_timing(path: Path) -> dict[str, dict[str, float]]:
     """Totals of `timing.csv` per method: rows, locations, beams, seconds, us_per_location,
-    us_per_beam (the two means as total seconds / total count)."""
-    rows = _read_csv(path, TIMING_COLUMNS)
+    us_per_beam (the two means as total seconds / total count), and mi_seconds, mi_beams,
+    mi_only_us_per_beam (NaN in files written before those columns)."""
+    try:
+        rows = _read_csv(path, TIMING_COLUMNS)
+    except UserError as exc:
+        try:
+            rows = _read_csv(path, _TIMING_COLUMNS_V1)
+        except UserError:
+            raise exc from None
+        for r in rows:
+            r.update(mi_seconds="nan", mi_beams="0")
     methods = _column(rows, "method", path, str)
     locations = _column(rows, "locations", path, int)
     beams = _column(rows, "beams", path, int)
     seconds = _column(rows, "seconds", path, float)
+    mi_seconds = _column(rows, "mi_seconds", path, float)
+    mi_beams = _column(rows, "mi_beams", path, int)
     out: dict[str, dict[str, float]] = {}
-    for m, n_loc, n_beam, s in zip(methods, locations, beams, seconds, strict=True):
-        t = out.setdefault(m, {"rows": 0, "locations": 0, "beams": 0, "seconds": 0.0})
+    for m, n_loc, n_beam, s, ms, mb in zip(
+        methods, locations, beams, seconds, mi_seconds, mi_beams, strict=True
+    ):
+        t = out.setdefault(
+            m,
+            {"rows": 0, "locations": 0, "beams": 0, "seconds": 0.0, "mi_seconds": 0.0,
+             "mi_beams": 0},
+        )  # fmt: skip
         t["rows"] += 1
         t["locations"] += n_loc
         t["beams"] += n_beam
         t["seconds"] += s
+        t["mi_seconds"] += ms
+        t["mi_beams"] += mb
     for t in out.values():
         t["us_per_location"], t["us_per_beam"] = timing_means(
             t["seconds"], t["locations"], t["beams"]
         )
+        t["mi_only_us_per_beam"] = _per_unit_us(t["mi_seconds"], t["mi_beams"])
     return out
 
 

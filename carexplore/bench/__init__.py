@@ -27,18 +27,28 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
         "cost per sensor location of every MI method on identical tree poses (§VI.C)",
     ),
     "replan": (
-        "carexplore.bench.location",
+        "carexplore.bench.replan",
         "tree growth and scoring time against the RRT* node limit (and --quality runs)",
     ),
 }
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error (usage errors exit 2 with `prog: error: message`; --help
+    still prints the full usage). An option the chosen subcommand does not take is such an
+    error, naming the subcommand."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
 def build_parser(selected: str | None = None) -> argparse.ArgumentParser:
-    """The parser; only the `selected` subcommand's module is imported to add its options."""
-    parser = argparse.ArgumentParser(
-        prog="python -m carexplore.bench", description=__doc__.splitlines()[0]
+    """The parser; only the `selected` subcommand's module is imported to add its options, so
+    each subcommand's --help lists its own options only."""
+    parser = _Parser(prog="python -m carexplore.bench", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(
+        dest="command", required=True, metavar="SUBCOMMAND", parser_class=_Parser
     )
-    sub = parser.add_subparsers(dest="command", required=True, metavar="SUBCOMMAND")
     for name, (module, help_text) in SUBCOMMANDS.items():
         sp = sub.add_parser(name, help=help_text, description=help_text)
         if name == selected:
@@ -49,6 +59,14 @@ def build_parser(selected: str | None = None) -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     selected = argv[0] if argv and argv[0] in SUBCOMMANDS else None
-    args = build_parser(selected).parse_args(argv)
+    parser = build_parser(selected)
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        prog = f"{parser.prog} {args.command}"
+        parser.exit(
+            2,
+            f"{prog}: error: {' '.join(extra)}: not an option of {args.command} "
+            f"(its options: {prog} --help)\n",
+        )
     module = importlib.import_module(SUBCOMMANDS[args.command][0])
     return int(module.run(args))

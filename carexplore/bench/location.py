@@ -1,47 +1,60 @@
-"""``python -m carexplore.bench location`` and ``... replan``: path scoring per sensor location.
+"""``python -m carexplore.bench location``: path scoring per sensor location.
 
 §VI.C of Zhang et al. (ICRA 2019) times the MI computation per sensor location on the car's
 Jetson TX2, independence checks included: Approx-CSQMI 422.7 µs, Approx-FSMI 148.7 µs,
-Uniform-FSMI 111.4 µs. `location` builds a realistic mid-exploration map (an approx-fsmi lab run
-for --sim-s simulated seconds), grows one RRT* tree at the scenario's node limit, and scores it
-with every method on identical inputs, in one process, side by side, several repeats:
+Uniform-FSMI 111.4 µs. This builds a realistic mid-exploration map (an approx-fsmi lab run for
+--sim-s simulated seconds), grows one RRT* tree at the scenario's node limit, and scores it with
+every method on identical inputs, in one process, side by side, several repeats:
 
-- staged: `explore.score_tree`'s pipeline before the fusion (`scoring.location_batch`,
-  `raycast.traverse` / `traverse_uniform`, `mi.evaluate`, `scoring.score_tree`), each stage timed;
+- staged: the reference `plan.scoring.score_tree_staged` (`location_batch`, `raycast.traverse` /
+  `traverse_uniform`, `mi.evaluate` of every beam, `scoring.score_tree`), each stage timed;
 - fused: `pathscore.score_paths`, its stages timed by difference (traversal and hit probabilities;
-  + the independence walk; + MI of the counted beams), plus the variant that evaluates MI for
-  every beam as the staged pipeline does.
+  + the independence walk; + caching the counted beams and their MI) and the MI stage alone
+  (timed directly, per evaluated beam), plus the variant that evaluates MI for every beam as the
+  staged pipeline does.
 
-It checks that both give the same path MI, prints µs per location and per beam, the method
-ratios next to the paper's, and the MI error that `mi.stop_tolerance` causes (scores with it vs
-without it on several trees). `replan` times tree growth and scoring against the planner's node
-limit and, with --quality, runs whole lab explorations per node limit. Both write CSV and JSON
-under --out and never assert a time: the machine may be shared, so compare numbers side by side.
+Two quantities, each named for what it measures: the per-location pipeline (50 beams, traversal
+and independence included: the paper's §VI.C quantity) and the MI alone per evaluated beam.
+It checks that both forms give the same path MI, prints the method ratios next to the paper's,
+and the MI error that `mi.stop_tolerance` causes (scores with it vs without it on several trees).
+CSV and JSON go under --out; nothing asserts a time: the machine may be shared, so compare
+numbers side by side.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import json
 import math
-import platform
-import time
 from pathlib import Path
 
 import numpy as np
 
 from carexplore import mi
+from carexplore.bench.common import (
+    cpu_name,
+    fail,
+    grow,
+    mid_exploration,
+    parse_list,
+    write_csv,
+    wrote_line,
+)
 from carexplore.config import Scenario
 from carexplore.mapping import raycast
 from carexplore.plan import pathscore, scoring
 from carexplore.sim.scenario import load_scenario
 
+PROG = "python -m carexplore.bench location"
 PAPER_TX2_US = {"approx-csqmi": 422.7, "approx-fsmi": 148.7, "uniform-fsmi": 111.4}
 LOCATION_METHODS = ("approx-fsmi", "fsmi", "uniform-fsmi", "approx-csqmi", "csqmi")
 ERROR_METHODS = ("approx-fsmi", "uniform-fsmi", "approx-csqmi")
 STAGES = ("traverse", "mi", "walk")
+UNIFORM_NOTE = (
+    "uniform-fsmi samples its beams at a constant step of one cell width, so a grid cell can be "
+    "counted twice on one beam (its row is not the same cells as the grid rows)"
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -55,104 +68,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--repeats", type=int, default=5, help="timed repeats (default 5)")
     parser.add_argument("--out", default="bench_out", help="output folder (default bench_out/)")
-    g = parser.add_argument_group("location")
-    g.add_argument(
+    parser.add_argument(
         "--methods",
         default=",".join(LOCATION_METHODS),
         help=f"comma list (default {','.join(LOCATION_METHODS)}; julian: see --julian-locations)",
     )
-    g.add_argument(
+    parser.add_argument(
         "--stop-tolerance",
         type=float,
         default=1e-4,
         help="the beam early-stop tolerance whose MI error is measured against 0 (default 1e-4; "
         "the app's default, mi.stop_tolerance, is 0)",
     )
-    g.add_argument(
+    parser.add_argument(
         "--julian-locations",
         type=int,
         default=10,
         help="locations to time Julian et al. on, each its own path (default 10; 0 skips it)",
     )
-    g.add_argument(
+    parser.add_argument(
         "--trees",
         type=int,
         default=3,
         help="trees (planner seeds) for the stop-tolerance error (default 3)",
     )
-    g = parser.add_argument_group("replan")
-    g.add_argument(
-        "--node-limits",
-        default="100,200,300,1000",
-        help="comma list (default 100,200,300,1000; 200 is the default PlannerConfig.node_limit)",
-    )
-    g.add_argument(
-        "--quality",
-        action="store_true",
-        help="also run an approx-fsmi exploration per node limit and seed (slow)",
-    )
-    g.add_argument(
-        "--duration", type=float, default=180.0, help="simulated seconds per --quality run"
-    )
-    g.add_argument("--seeds", default="0", help="comma list of --quality run seeds (default 0)")
 
 
 # ---------------------------------------------------------------------------------------------
 # Inputs
 # ---------------------------------------------------------------------------------------------
-
-
-def mid_exploration(scenario: Scenario, seed: int, sim_s: float):
-    """An approx-fsmi `Explorer` stepped for `sim_s` simulated seconds: a map part explored."""
-    from carexplore.explore.loop import Explorer
-
-    ex = Explorer(scenario, "approx-fsmi", seed)
-    while ex.t_s < sim_s and not ex.done:
-        ex.step()
-    return ex
-
-
-def grow(explorer, planner, seed: int):
-    """A tree from the explorer's pose on its current map."""
-    g = explorer.grid
-    return planner.grow(
-        g.free_mask(),
-        g.origin_xy_m,
-        g.resolution_m,
-        explorer.world.pose,
-        seed=seed,
-        spacing_m=explorer.scenario.mi.pose_spacing_m,
-    )
-
-
-def staged(tree, prob, origin, res, scenario, method, sampling=None):
-    """`explore.score_tree` before the fusion, each stage timed.
-
-    Returns (path_mi (V,), counted (S*A,), beam_mi (B,), seconds per stage)."""
-    from carexplore.methods import mi_params
-
-    c, s = scenario.mi, scenario.sensor
-    if sampling is None:
-        sampling = "uniform" if method == "uniform-fsmi" else "grid"
-    t0 = time.perf_counter()
-    x, y, ang = scoring.location_batch(
-        tree.samples, (s.mount_x_m, s.mount_y_m, s.mount_yaw_rad), s.fov_rad, c.beams_per_location
-    )
-    tol = c.stop_tolerance
-    if sampling == "uniform":
-        batch = raycast.traverse_uniform(
-            prob, origin, res, x, y, ang, s.range_m, res, stop_tolerance=tol
-        )
-    else:
-        batch = raycast.traverse(prob, origin, res, x, y, ang, s.range_m, stop_tolerance=tol)
-    t1 = time.perf_counter()
-    beam_mi = mi.evaluate(method, batch.p, batch.edges, batch.n, **mi_params(scenario, method))
-    t2 = time.perf_counter()
-    path_mi, counted = scoring.score_tree(
-        tree, batch, beam_mi, c.beams_per_location, c.independence_threshold, prob.size
-    )
-    t3 = time.perf_counter()
-    return path_mi, counted, beam_mi, {"traverse": t1 - t0, "mi": t2 - t1, "walk": t3 - t2}
 
 
 def fused_stages(tree, prob, origin, res, scenario, method, sampling=None):
@@ -171,40 +115,12 @@ def fused_stages(tree, prob, origin, res, scenario, method, sampling=None):
         out[name] = r.seconds
         if mode == pathscore._FULL:
             result = r
+            out["mi_only"] = r.mi_seconds
     return result, out
 
 
 def _with_tolerance(scenario: Scenario, tol: float) -> Scenario:
     return dataclasses.replace(scenario, mi=dataclasses.replace(scenario.mi, stop_tolerance=tol))
-
-
-def _cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
-
-
-def _csv(path: Path, rows: list[dict]) -> None:
-    if not rows:
-        return
-    with open(path, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-
-
-def _list(text: str, kind, what: str) -> list:
-    try:
-        values = [kind(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise SystemExit(f"bench: {what} must be a comma list, got {text!r}") from None
-    if not values:
-        raise SystemExit(f"bench: {what} is empty")
-    return values
 
 
 # ---------------------------------------------------------------------------------------------
@@ -218,9 +134,13 @@ def _time_methods(tree, prob, origin, res, scenario, specs, repeats):
     check: dict[str, float] = {}
     for rep in range(repeats + 1):  # repeat 0 compiles / loads the caches and checks
         for label, method, sampling in specs:
-            ref_mi, ref_counted, _, st = staged(tree, prob, origin, res, scenario, method, sampling)
+            ref = scoring.score_tree_staged(
+                tree, prob, origin, res, scenario, method, sampling=sampling
+            )
+            ref_mi, ref_counted, st = ref.score.path_mi, ref.score.counted, ref.stage_seconds
             got, fu = fused_stages(tree, prob, origin, res, scenario, method, sampling)
             if rep == 0:
+                check[label + " mi_beams"] = got.mi_beams
                 scale = max(float(np.abs(ref_mi).max()), 1e-300)
                 check[label] = float(np.abs(got.path_mi - ref_mi).max()) / scale
                 if not np.array_equal(got.counted, ref_counted):
@@ -239,6 +159,8 @@ def _location_rows(times, check, specs, n_loc, n_beams):
         t = {k: (min(v), float(np.median(v))) for k, v in times[label].items()}
         staged_total = [sum(t["staged_" + s][i] for s in STAGES) for i in (0, 1)]
         tr, wk, fu, al = (t["fused_" + k] for k in ("traverse", "walk", "full", "all_mi"))
+        mi_only = t["fused_mi_only"]
+        mi_beams = check[label + " mi_beams"]
         us = 1e6 / n_loc
         rows.append(
             {
@@ -254,6 +176,10 @@ def _location_rows(times, check, specs, n_loc, n_beams):
                 "fused_traverse_us": us * tr[0],
                 "fused_walk_us": us * max(wk[0] - tr[0], 0.0),
                 "fused_mi_us": us * max(fu[0] - wk[0], 0.0),
+                "fused_mi_only_us": us * mi_only[0],
+                "mi_beams": mi_beams,
+                "mi_only_us_per_beam": 1e6 * mi_only[0] / max(mi_beams, 1),
+                "staged_mi_us_per_beam": 1e6 * t["staged_mi"][0] / n_beams,
                 "fused_us": us * fu[0],
                 "fused_us_median": us * fu[1],
                 "fused_all_mi_us": us * al[0],
@@ -273,9 +199,10 @@ def _julian_row(explorer, tree, prob, origin, res, scenario, k):
     cand = tree.samples[1 : k + 1]
     star = StarTree.build(tree.samples[0], cand, np.ones(len(cand)))
     warm = StarTree.build(tree.samples[0], cand[:1], np.ones(1))
-    staged(warm, prob, origin, res, scenario, "julian")  # compile / load the caches
+    scoring.score_tree_staged(warm, prob, origin, res, scenario, "julian")  # compile / load
     pathscore.score_paths(warm, prob, origin, res, scenario, "julian")
-    ref_mi, _, _, st = staged(star, prob, origin, res, scenario, "julian")
+    ref = scoring.score_tree_staged(star, prob, origin, res, scenario, "julian")
+    ref_mi, st = ref.score.path_mi, ref.stage_seconds
     got = pathscore.score_paths(star, prob, origin, res, scenario, "julian")
     diff = float(np.abs(got.path_mi - ref_mi).max()) / max(float(np.abs(ref_mi).max()), 1e-300)
     us = 1e6 / len(cand)
@@ -284,6 +211,8 @@ def _julian_row(explorer, tree, prob, origin, res, scenario, k):
         "locations": len(cand),
         "staged_us": us * sum(st.values()),
         "fused_us": us * got.seconds,
+        "mi_beams": got.mi_beams,
+        "mi_only_us_per_beam": 1e6 * got.mi_seconds / max(got.mi_beams, 1),
         "max_rel_diff": diff,
     }
 
@@ -302,8 +231,8 @@ def _tolerance_errors(explorer, planner, prob, origin, res, scenario, methods, n
         for method in methods:
             a = pathscore.score_paths(tree, prob, origin, res, scenario, method)
             b = pathscore.score_paths(tree, prob, origin, res, exact, method)
-            _, _, beam_a, _ = staged(tree, prob, origin, res, scenario, method)
-            _, _, beam_b, _ = staged(tree, prob, origin, res, exact, method)
+            beam_a = scoring.score_tree_staged(tree, prob, origin, res, scenario, method).beam_mi
+            beam_b = scoring.score_tree_staged(tree, prob, origin, res, exact, method).beam_mi
             big = b.path_mi > 1e-9 * max(float(b.path_mi.max()), 1e-300)
             rel = np.abs(a.path_mi - b.path_mi)[big] / b.path_mi[big]
             beam_big = beam_b > 1e-12
@@ -389,14 +318,18 @@ def _print_location(rows, ratios, jrow, err_rows, info, margin_rows=()) -> str:
         f"{info['beams']} beams ({info['beams_per_location']} per location); "
         f"{info['cpu']}, single thread; best of {info['repeats']} interleaved repeats.",
         "",
-        "µs per location | staged: traverse + MI + walk = total | fused: traverse + walk + MI "
-        "(counted beams) = total | fused, MI of all beams | µs/beam | speed-up | paper TX2",
+        "Pipeline, µs per sensor location (50 beams, traversal and independence included: the "
+        "§VI.C quantity):",
+        "  staged: traverse + MI (all beams) + walk = total | fused: traverse + walk + MI stage "
+        "(counted beams, cached) = total | fused, MI of all beams | speed-up | paper TX2",
+        "MI alone, µs per evaluated beam: fused (counted beams; MI stage timed directly) / "
+        "staged (every beam)",
     ]
     fmt = (
-        "{method:>24} {sampling:>7} | {staged_traverse_us:7.1f} {staged_mi_us:7.1f} "
-        "{staged_walk_us:6.1f} = {staged_us:7.1f} | {fused_traverse_us:6.1f} {fused_walk_us:5.1f} "
-        "{fused_mi_us:7.1f} = {fused_us:7.1f} | {fused_all_mi_us:7.1f} | {fused_us_per_beam:5.2f}"
-        " | {speedup:5.1f}x | {paper}"
+        "{method:>29} {sampling:>7} | {staged_traverse_us:6.1f} {staged_mi_us:6.1f} "
+        "{staged_walk_us:5.1f} = {staged_us:6.1f} | {fused_traverse_us:5.1f} {fused_walk_us:4.1f} "
+        "{fused_mi_us:6.1f} = {fused_us:6.1f} | {fused_all_mi_us:6.1f} | {speedup:4.1f}x | "
+        "{paper:>5} | MI alone {mi_only_us_per_beam:5.2f} / {staged_mi_us_per_beam:5.2f}"
     )
     for r in rows:
         paper = f"{r['paper_tx2_us']}" if r["paper_tx2_us"] != "" else "-"
@@ -406,11 +339,13 @@ def _print_location(rows, ratios, jrow, err_rows, info, margin_rows=()) -> str:
         + ", ".join(f"{r['method']} {r['max_rel_diff']:.1e}" for r in rows)
         + " (counted beams identical wherever finite)"
     )
+    lines.append(f"note: {UNIFORM_NOTE}")
     if jrow:
         lines.append(
             f"julian on {jrow['locations']} locations (each its own path): staged "
             f"{jrow['staged_us']:.0f} µs/location, fused {jrow['fused_us']:.0f} µs/location, "
-            f"max rel diff {jrow['max_rel_diff']:.1e}"
+            f"MI alone {jrow['mi_only_us_per_beam']:.0f} µs per evaluated beam "
+            f"({jrow['mi_beams']} beams), max rel diff {jrow['max_rel_diff']:.1e}"
         )
     lines += ["", "ratios of fused totals (staged in brackets) | paper"]
     for r in ratios:
@@ -477,12 +412,12 @@ def _ratios(rows) -> list[dict]:
 
 
 def run_location(args: argparse.Namespace) -> int:
-    methods = _list(args.methods, str, "--methods")
+    methods = parse_list(PROG, args.methods, str, "--methods")
     bad = [m for m in methods if m not in mi.METHODS]
     if bad:
-        raise SystemExit(f"bench location: unknown method {bad[0]!r}: choose from {mi.METHODS}")
+        fail(PROG, f"--methods: unknown method {bad[0]!r}: choose from {', '.join(mi.METHODS)}")
     if args.repeats < 1 or args.trees < 0 or args.julian_locations < 0:
-        raise SystemExit("bench location: --repeats >= 1, --trees and --julian-locations >= 0")
+        fail(PROG, "--repeats must be >= 1, --trees and --julian-locations >= 0")
     methods = [m for m in methods if m != "julian"]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -517,9 +452,7 @@ def run_location(args: argparse.Namespace) -> int:
     if err_methods:
         delta = scenario.mi.delta
         margins = sorted({0, 1, delta, delta + 1})
-        margin_rows = _margin_errors(
-            tree, prob, origin, res, tol_scenario, err_methods, margins
-        )
+        margin_rows = _margin_errors(tree, prob, origin, res, tol_scenario, err_methods, margins)
     ratios = _ratios(rows)
     info = {
         "scenario": args.scenario,
@@ -531,136 +464,29 @@ def run_location(args: argparse.Namespace) -> int:
         "beams": n_beams,
         "beams_per_location": scenario.mi.beams_per_location,
         "repeats": args.repeats,
-        "cpu": _cpu_name(),
+        "cpu": cpu_name(),
         "paper_tx2_us": PAPER_TX2_US,
     }
     text = _print_location(rows, ratios, jrow, err_rows, info, margin_rows)
     print(text)
-    _csv(out / "location.csv", rows)
-    _csv(out / "location_stop_tolerance.csv", err_rows)
-    _csv(out / "location_stop_margin.csv", margin_rows)
+    written: list[Path] = []
+    write_csv(out / "location.csv", rows, written)
+    write_csv(out / "location_stop_tolerance.csv", err_rows, written)
+    write_csv(out / "location_stop_margin.csv", margin_rows, written)
     (out / "location.txt").write_text(text + "\n")
+    written.append(out / "location.txt")
     payload = {
         "info": info,
         "rows": rows,
         "ratios": ratios,
         "julian": jrow,
         "stop_tolerance": err_rows,
+        "stop_margin": margin_rows,
+        "note": UNIFORM_NOTE,
     }
     (out / "location.json").write_text(json.dumps(payload, indent=2, default=float) + "\n")
-    print(f"\nwrote {out / 'location.csv'}, {out / 'location_stop_tolerance.csv'}, "
-          f"{out / 'location.txt'}, {out / 'location.json'}")  # fmt: skip
-    return 0
-
-
-# ---------------------------------------------------------------------------------------------
-# replan
-# ---------------------------------------------------------------------------------------------
-
-
-def _with_node_limit(scenario: Scenario, n: int) -> Scenario:
-    return dataclasses.replace(
-        scenario, planner=dataclasses.replace(scenario.planner, node_limit=n)
-    )
-
-
-def run_replan(args: argparse.Namespace) -> int:
-    from carexplore.explore.loop import Explorer
-    from carexplore.plan.rrt import Planner
-
-    limits = _list(args.node_limits, int, "--node-limits")
-    seeds = _list(args.seeds, int, "--seeds")
-    if args.repeats < 1 or min(limits) < 1 or args.duration <= 0:
-        raise SystemExit("bench replan: --repeats and node limits >= 1, --duration > 0")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    scenario = load_scenario(args.scenario)
-    print(f"mapping: {args.scenario}, approx-fsmi, {args.sim_s:g} s simulated ...", flush=True)
-    explorer = mid_exploration(scenario, args.seed, args.sim_s)
-    g = explorer.grid
-    prob, origin, res = g.probabilities(), g.origin_xy_m, g.resolution_m
-    rows = []
-    for n in limits:
-        planner = Planner(_with_node_limit(scenario, n))
-        grow_s, fused_s, staged_s, verts, samples = [], [], [], [], []
-        for rep in range(args.repeats):
-            t0 = time.perf_counter()
-            tree = grow(explorer, planner, seed=1 + rep)
-            grow_s.append(time.perf_counter() - t0)
-            r = pathscore.score_paths(tree, prob, origin, res, scenario, "approx-fsmi")
-            fused_s.append(r.seconds)
-            _, _, _, st = staged(tree, prob, origin, res, scenario, "approx-fsmi")
-            staged_s.append(sum(st.values()))
-            verts.append(len(tree.poses))
-            samples.append(len(tree.samples))
-        rows.append(
-            {
-                "node_limit": n,
-                "vertices": float(np.mean(verts)),
-                "samples": float(np.mean(samples)),
-                "grow_s": float(np.median(grow_s)),
-                "score_s_fused": float(np.median(fused_s)),
-                "score_s_staged": float(np.median(staged_s)),
-                "us_per_location_fused": 1e6 * float(np.median(fused_s)) / float(np.mean(samples)),
-            }
-        )
-    lines = [
-        f"Replan cost vs node limit: {args.scenario} map after {explorer.t_s:.0f} s, approx-fsmi, "
-        f"median of {args.repeats} trees; {_cpu_name()}",
-        " node limit | vertices | samples | grow s | score s fused | score s staged | "
-        "µs/location fused",
-    ]
-    for r in rows:
-        lines.append(
-            f" {r['node_limit']:>10} | {r['vertices']:8.0f} | {r['samples']:7.0f} | "
-            f"{r['grow_s']:6.2f} | {r['score_s_fused']:13.3f} | {r['score_s_staged']:14.3f} | "
-            f"{r['us_per_location_fused']:8.1f}"
-        )
-    quality = []
-    if args.quality:
-        for n in limits:
-            for seed in seeds:
-                print(
-                    f"quality run: node limit {n}, seed {seed}, {args.duration:g} s ...", flush=True
-                )
-                ex = Explorer(_with_node_limit(scenario, n), "approx-fsmi", seed,
-                              duration_s=args.duration)  # fmt: skip
-                while not ex.done:
-                    ex.step()
-                s = ex.summary()
-                quality.append(
-                    {
-                        "node_limit": n,
-                        "seed": seed,
-                        "explored_fraction": s["explored_fraction"],
-                        "path_length_m": s["path_length_m"],
-                        "wall_time_s": s["wall_time_s"],
-                        "sim_time_s": s["sim_time_s"],
-                        "replans": s["replans"],
-                        "collisions": s["collisions"],
-                        "stop_reason": s["stop_reason"],
-                        "us_per_location": s["mi_us_per_location"].get("approx-fsmi", math.nan),
-                    }
-                )
-        lines += [
-            "",
-            f"Exploration quality (approx-fsmi, {args.duration:g} s simulated):",
-            " node limit | seed | explored | path m | wall s | replans | collisions | stop",
-        ]
-        for q in quality:
-            lines.append(
-                f" {q['node_limit']:>10} | {q['seed']:>4} | {q['explored_fraction']:8.1%} | "
-                f"{q['path_length_m']:6.1f} | {q['wall_time_s']:6.0f} | {q['replans']:7d} | "
-                f"{q['collisions']:10d} | {q['stop_reason']}"
-            )
-    text = "\n".join(lines)
-    print(text)
-    _csv(out / "replan.csv", rows)
-    _csv(out / "replan_quality.csv", quality)
-    (out / "replan.txt").write_text(text + "\n")
-    payload = {"rows": rows, "quality": quality, "cpu": _cpu_name()}
-    (out / "replan.json").write_text(json.dumps(payload, indent=2, default=float) + "\n")
-    print(f"\nwrote {out / 'replan.csv'}, {out / 'replan.txt'}, {out / 'replan.json'}")
+    written.append(out / "location.json")
+    print("\n" + wrote_line(written))
     return 0
 
 
@@ -668,15 +494,4 @@ def run(args: argparse.Namespace) -> int:
     import numba
 
     numba.set_num_threads(1)  # the kernels have no prange; this keeps it that way if one is added
-    if args.command == "replan":
-        return run_replan(args)
     return run_location(args)
-
-
-if __name__ == "__main__":  # python -m carexplore.bench.location {location,replan} [options]
-    import sys
-
-    p = argparse.ArgumentParser(prog="python -m carexplore.bench.location")
-    p.add_argument("command", choices=("location", "replan"))
-    add_arguments(p)
-    sys.exit(run(p.parse_args()))

@@ -21,12 +21,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from carexplore import mi
 from carexplore.config import Scenario
 from carexplore.errors import UserError
-from carexplore.mapping import raycast
 from carexplore.mapping.grid import OccupancyGrid
-from carexplore.methods import mi_params, validate_methods
+from carexplore.methods import validate_methods
 from carexplore.plan import pathscore, scoring
 from carexplore.plan.frontier import choose_frontier_vertex
 from carexplore.plan.pathscore import PathScore
@@ -84,46 +82,11 @@ def score_tree(tree: Tree, grid: OccupancyGrid, scenario: Scenario, method: str)
 def score_tree_staged(
     tree: Tree, grid: OccupancyGrid, scenario: Scenario, method: str
 ) -> PathScore:
-    """`score_tree` in separate stages over padded (B, N) arrays: `raycast.traverse` (or
-    `traverse_uniform` for uniform-fsmi), `mi.evaluate`, `scoring.score_tree`."""
-    c, s = scenario.mi, scenario.sensor
-    t0 = time.perf_counter()
-    prob = grid.probabilities()
-    x, y, ang = scoring.location_batch(
-        tree.samples,
-        (s.mount_x_m, s.mount_y_m, s.mount_yaw_rad),
-        s.fov_rad,
-        c.beams_per_location,
-    )
-    if method == "uniform-fsmi":
-        batch = raycast.traverse_uniform(
-            prob,
-            grid.origin_xy_m,
-            grid.resolution_m,
-            x,
-            y,
-            ang,
-            s.range_m,
-            grid.resolution_m,
-            stop_tolerance=c.stop_tolerance,
-        )
-    else:
-        batch = raycast.traverse(
-            prob,
-            grid.origin_xy_m,
-            grid.resolution_m,
-            x,
-            y,
-            ang,
-            s.range_m,
-            stop_tolerance=c.stop_tolerance,
-        )
-    beam_mi = mi.evaluate(method, batch.p, batch.edges, batch.n, **mi_params(scenario, method))
-    path_mi, counted = scoring.score_tree(
-        tree, batch, beam_mi, c.beams_per_location, c.independence_threshold, grid.size
-    )
-    seconds = time.perf_counter() - t0
-    return PathScore(method, path_mi, counted, len(tree.samples), len(x), seconds)
+    """`score_tree` in separate stages over padded (B, N) arrays: `scoring.score_tree_staged`
+    (`raycast.traverse` or `traverse_uniform`, `mi.evaluate`, `scoring.score_tree`)."""
+    return scoring.score_tree_staged(
+        tree, grid.probabilities(), grid.origin_xy_m, grid.resolution_m, scenario, method
+    ).score
 
 
 def choose_vertex(tree: Tree, path_mi: np.ndarray, min_path_m: float) -> tuple[int, float]:
@@ -200,6 +163,8 @@ class Explorer:
         self._mi_seconds: dict[str, float] = {}
         self._mi_locations: dict[str, int] = {}
         self._mi_beams: dict[str, int] = {}
+        self._mi_only_seconds: dict[str, float] = {}  # [s] the MI stage alone
+        self._mi_evaluated: dict[str, int] = {}  # beams whose MI was evaluated
         self._started = False
         self._given_up = np.zeros(self.grid.shape, dtype=bool)  # unknown cells given up on
         self._blocked = False
@@ -270,8 +235,13 @@ class Explorer:
         self._mi_seconds[m] = self._mi_seconds.get(m, 0.0) + score.seconds
         self._mi_locations[m] = self._mi_locations.get(m, 0) + score.locations
         self._mi_beams[m] = self._mi_beams.get(m, 0) + score.beams
+        self._mi_only_seconds[m] = self._mi_only_seconds.get(m, 0.0) + score.mi_seconds
+        self._mi_evaluated[m] = self._mi_evaluated.get(m, 0) + score.mi_beams
         if self.timing_log is not None:
-            self.timing_log.write(self.t_s, m, score.locations, score.beams, score.seconds)
+            self.timing_log.write(
+                self.t_s, m, score.locations, score.beams, score.seconds,
+                score.mi_seconds, score.mi_beams,
+            )  # fmt: skip
         if score.locations:
             self.sink.log_timing(self.t_s, m, 1e6 * score.seconds / score.locations)
 
@@ -410,7 +380,9 @@ class Explorer:
             self._log_state()
 
     def mi_means(self) -> tuple[dict[str, float], dict[str, float]]:
-        """Mean µs per sensor location and per beam of every timed method so far."""
+        """Mean µs per sensor location and per beam of every timed method so far: the whole
+        scoring pipeline (traversal of all beams, independence walk, MI of the counted beams)
+        over all locations / all beams. `mi_only_means` has the MI stage alone."""
         per_loc = {
             m: 1e6 * s / self._mi_locations[m]
             for m, s in self._mi_seconds.items()
@@ -420,6 +392,14 @@ class Explorer:
             m: 1e6 * s / self._mi_beams[m] for m, s in self._mi_seconds.items() if self._mi_beams[m]
         }
         return per_loc, per_beam
+
+    def mi_only_means(self) -> dict[str, float]:
+        """Mean µs of the MI stage alone per beam whose MI was evaluated, per timed method."""
+        return {
+            m: 1e6 * s / self._mi_evaluated[m]
+            for m, s in self._mi_only_seconds.items()
+            if self._mi_evaluated.get(m)
+        }
 
     def summary(self, status: str = "completed", reason: str | None = None) -> dict[str, Any]:
         per_loc, per_beam = self.mi_means()
@@ -440,5 +420,6 @@ class Explorer:
             "explored_fraction": self.explored,
             "mi_us_per_location": per_loc,
             "mi_us_per_beam": per_beam,
+            "mi_only_us_per_beam": self.mi_only_means(),
             "final_pose": [float(v) for v in self.world.pose],
         }

@@ -12,7 +12,7 @@ y, the ray reaches first, so each crossed cell costs a comparison and a multiply
 samples the beam at a constant step instead, giving the equal-width cells that Uniform-FSMI
 (Theorem 4) assumes. The same kernel `_dda` drives the occupancy update in `mapping.grid`.
 
-Conventions (INTERFACES.md): the grid is (ny, nx), cell (iy, ix) covers
+Conventions: the grid is (ny, nx), cell (iy, ix) covers
 x in [x0 + ix*res, x0 + (ix+1)*res), y likewise; the flat index is iy*nx + ix.
 
 Degenerate geometry: a ray through a cell corner (or starting on a cell boundary and heading away
@@ -315,6 +315,25 @@ def _uniform_kernel(
         n[b] = nb
         if not count_only:
             _pad_row(nb, p[b], edges[b], cells[b])
+
+
+def beam_angles(fov_rad: float, n_beams: int) -> NDArray[np.float64]:
+    """(n_beams,) beam directions [rad] relative to the sensor's heading, centred on 0: the one
+    beam-angle rule of the lidar (`sim.lidar`) and of the scored beams (`plan.scoring`).
+
+    A field of view under 2 pi spans [-fov/2, fov/2] with both ends included (as a Hokuyo's first
+    and last step); a full circle spaces the beams 2 pi / n apart from -pi, without repeating
+    the end point. A single beam looks straight ahead (0), whatever the field of view: centred on
+    the heading, not at -pi behind it."""
+    n = int(n_beams)
+    if n < 1:
+        raise ValueError(f"n_beams: must be >= 1, got {n_beams}")
+    fov = float(fov_rad)
+    if n == 1:
+        return np.zeros(1)
+    if fov >= 2.0 * math.pi - 1e-9:
+        return -math.pi + 2.0 * math.pi * np.arange(n) / n
+    return np.linspace(-0.5 * fov, 0.5 * fov, n)
 
 
 def max_cells(range_m: float, resolution_m: float) -> int:

@@ -1,17 +1,26 @@
-"""Fused path scoring: beam traversal, MI and the Charrow et al. independence walk in one kernel.
+"""Fused path scoring: beam traversal and the Charrow et al. independence walk in one pass, then
+the MI of exactly the beams that count.
 
-`explore.score_tree`'s pipeline, done in stages (§VI.C: every tree sample every 0.2 m, 50 beams
-over the field of view), makes three passes over ~80k beams per replan: `raycast.traverse` fills
-(B, N) arrays, `mi.evaluate` reads them, `scoring.score_tree` walks the tree over them. The arrays
-are fresh ~50 MB allocations every call (page faults), and MI is evaluated for every beam although
-only the beams that the independence rule counts ever reach a path's score.
+`scoring.score_tree_staged`, the reference (§VI.C: every tree sample every 0.2 m, 50 beams over
+the field of view), makes three passes over ~55k beams per replan: `raycast.traverse` fills
+(B, N) arrays, `mi.evaluate` reads them all, `scoring.score_tree` walks the tree over them. The
+arrays are fresh ~50 MB allocations every call (page faults), and MI is evaluated for every beam
+although only the beams that the independence rule counts ever reach a path's score.
 
-`score_paths` gives the same `path_mi` (bit for bit on the lab maps measured; at worst round-off,
-~1e-15 relative) in one depth-first walk of the tree, the walk of `carexplore.scoring` in the same
-order with the same bookkeeping: entering a vertex, each beam of each sample on its incoming edge
-is traversed into a small local buffer, its hit probabilities P(e_j) are tested against the cells
-already accounted for on the path, and only if it counts is its MI evaluated, right away, on the
-buffer. Exactness rests on three facts:
+`score_paths` gives the same `path_mi` (bit for bit: the same numbers summed in the same order)
+in three steps:
+
+1. One depth-first walk of the tree, the walk of `carexplore.plan.scoring` in the same order with
+   the same bookkeeping: entering a vertex, each beam of each sample on its incoming edge is
+   traversed into a small local buffer, its hit probabilities P(e_j) are tested against the cells
+   already accounted for on the path, and if it counts, its cells (p, edges) are appended to a
+   cache of counted beams, tagged with the vertex.
+2. The MI stage alone: `mi.beam.beam_mi` (the same per-beam dispatch `mi.evaluate` uses) over the
+   cached beams, in chunks that return to Python every ~0.2 s, so that signal handlers run even
+   during a long (julian) evaluation. This is what `PathScore.mi_seconds` times.
+3. path_mi[v] = path_mi[parent] + the MI of v's counted beams, summed in walk order.
+
+Exactness rests on three facts:
 
 - A beam that does not count adds nothing to any path, so its MI is never needed (on the lab map
   mid-exploration ~60% of the beams do not count).
@@ -22,11 +31,10 @@ buffer. Exactness rests on three facts:
   `_candidate_cutoff` (walls and unknown space: ~11% of a lab beam's cells); the walk adds to and
   undoes only those, in the reference's order, so every value it compares is the reference's.
 - The traversal is `raycast.dda_beam` (bit-identical to `raycast._dda`, tests/test_raycast.py) or
-  `raycast.sample_beam`, and the MI is `mi`'s own per-beam kernels chosen as `mi`'s batch
-  kernels choose them, on the same numbers.
+  `raycast.sample_beam`, and the MI is `mi`'s own per-beam kernels on the same numbers.
 
 Scratch arrays live in a `Workspace` reused across calls, so a call allocates only a few small
-arrays. `_bench_location` measures all of it (python -m carexplore.bench location).
+arrays. `python -m carexplore.bench location` measures all of it.
 """
 
 from __future__ import annotations
@@ -52,35 +60,27 @@ from carexplore.mi.beam import (
     kernel_args,
 )
 from carexplore.plan import scoring
+from carexplore.plan.scoring import SAMPLINGS, PathScore, default_sampling
 
-SAMPLINGS = ("grid", "uniform")  # Amanatides–Woo cells / constant steps of one cell width
+__all__ = ["SAMPLINGS", "PathScore", "Workspace", "score_paths"]
 
-# What the kernel does (benchmarks time the stages by difference; the app uses _FULL).
+# What the walk does (benchmarks time the stages by difference; the app uses _FULL).
 _TRAVERSE = 0  # traversal and hit probabilities only
-_WALK = 1  # + the independence walk, no MI
-_FULL = 2  # + MI of the counted beams: the real thing
-_ALL_MI = 3  # + MI of every beam, counted or not (what the staged pipeline computes)
+_WALK = 1  # + the independence walk, nothing cached, no MI
+_FULL = 2  # + cache the counted beams and evaluate their MI: the real thing
+_ALL_MI = 3  # + cache and evaluate every beam, counted or not (what the staged pipeline computes)
 
-_STACK_MIN = 1 << 16  # undo-stack entries to start with; doubled whenever a call needs more
-
-
-@dataclass(frozen=True)
-class PathScore:
-    """MI of every root-to-vertex path of a tree for one method (what `explore.score_tree` and
-    `explore.score_tree_staged` return)."""
-
-    method: str
-    path_mi: NDArray[np.float64]  # (V,) [nats] MI of the root-to-vertex path, independence applied
-    counted: NDArray[np.bool_]  # (S*A,) beam a of sample s (row s*A + a) counts on its path
-    locations: int  # scored sensor locations S (tree samples)
-    beams: int  # beams traversed S*A (MI was evaluated for the counted ones)
-    seconds: float  # [s] wall time: validation, traversal, MI, independence
+_CHUNK_S = 0.2  # [s] target wall time of one MI chunk: how soon a Python signal handler runs
+_FIRST_CHUNK = 64  # beams in the first MI chunk (julian: ~0.5 s); later ones sized from it
 
 
 class Workspace:
     """Scratch arrays that `score_paths` reuses across calls, grown to the largest call so far.
 
-    Reusing them is what keeps a replan free of page faults. Not thread-safe: one per thread."""
+    Reusing them is what keeps a replan free of page faults. The beam cache and the undo stack
+    are sized for the worst case (every beam counts, on one path): np.empty leaves the pages that
+    are never written unallocated, so the bound costs address space, not memory, and no call ever
+    runs twice. Not thread-safe: one per thread."""
 
     def __init__(self) -> None:
         # All zero between calls: the kernel undoes every change it makes to them.
@@ -88,14 +88,31 @@ class Workspace:
         self.own = np.zeros(0)
         self.stack_cell = np.empty(0, dtype=np.int64)
         self.stack_old = np.empty(0)
+        self.cache_p = np.empty(0)  # counted beams' p, back to back
+        self.cache_e = np.empty(0)  # their edges (n + 1 each)
+        self.cache_start = np.empty(0, dtype=np.int64)  # beam b's p at cache_start[b]
+        self.cache_vertex = np.empty(0, dtype=np.int64)  # the vertex whose edge holds beam b
+        self.cache_counted = np.empty(0, dtype=np.bool_)  # beam b counts (all, but in _ALL_MI)
+        self.visit = np.empty(0, dtype=np.int64)  # vertices in walk order
 
-    def ensure(self, n_cells: int, stack_size: int) -> None:
+    def ensure(self, n_cells: int, n_rows: int, cap: int, n_vertices: int) -> None:
+        """Room for a grid of n_cells, n_rows beams of up to cap cells, n_vertices vertices."""
         if self.accounted.shape[0] < n_cells:
             self.accounted = np.zeros(n_cells)
             self.own = np.zeros(n_cells)
-        if self.stack_cell.shape[0] < stack_size:
-            self.stack_cell = np.empty(stack_size, dtype=np.int64)
-            self.stack_old = np.empty(stack_size)
+        cells = max(n_rows * cap, 1)
+        if self.stack_cell.shape[0] < cells:
+            self.stack_cell = np.empty(cells, dtype=np.int64)
+            self.stack_old = np.empty(cells)
+            self.cache_p = np.empty(cells)
+        if self.cache_e.shape[0] < cells + n_rows + 1:
+            self.cache_e = np.empty(cells + n_rows + 1)
+        if self.cache_start.shape[0] < n_rows + 1:
+            self.cache_start = np.empty(n_rows + 1, dtype=np.int64)
+            self.cache_vertex = np.empty(n_rows, dtype=np.int64)
+            self.cache_counted = np.empty(n_rows, dtype=np.bool_)
+        if self.visit.shape[0] < n_vertices:
+            self.visit = np.empty(n_vertices, dtype=np.int64)
 
 
 _DEFAULT_WORKSPACE = Workspace()  # for callers that do not bring one (single-threaded app)
@@ -114,20 +131,20 @@ def _candidate_cutoff(threshold: float, repeats: int) -> float:
 
 
 @njit(cache=True)
-def _score_paths_kernel(
-    mode, code, uniform, prob, x0, y0, res, sx, sy, syaw, rel, range_m, step_m, stop_tolerance,
+def _walk_kernel(
+    mode, uniform, prob, x0, y0, res, sx, sy, syaw, rel, range_m, step_m, stop_tolerance,
     cap, cutoff, threshold, child_start, child_index, vertex_samples_start, vertex_samples_count,
-    sigma, delta, hh, dz, delta_occ, delta_emp, phitab, ftab, gtab,
-    accounted, own, stack_cell, stack_old, path_mi, counted,
+    accounted, own, stack_cell, stack_old, counted,
+    cache_p, cache_e, cache_start, cache_vertex, cache_counted, visit,
 ):  # fmt: skip
     """Depth-first walk of `scoring._score_tree_kernel` that traces each beam when the edge
-    holding its sample is entered (module docstring). Fills path_mi (V,) and counted (S*A,).
+    holding its sample is entered (module docstring, step 1). Fills counted (S*A,), visit (the
+    vertices in walk order) and, in _FULL / _ALL_MI mode, the beam cache.
 
     Sample s has the sensor pose (sx[s], sy[s], syaw[s]); its beam a points along syaw[s] + rel[a]
     (`scoring.location_batch`'s angles, the same float operation). `accounted` and `own` (ny*nx)
-    must be all zero and are all zero again on return. Returns the number of vertices reached,
-    or -1 if the undo stack is too small (nothing usable is left in the outputs then; `own` and
-    `accounted` are zero again).
+    must be all zero and are all zero again on return; the stack and cache hold the worst case
+    (`Workspace`). Returns (vertices reached, beams cached, a checksum of _TRAVERSE's work).
     """
     ny, nx = prob.shape
     flat = prob.ravel()
@@ -138,8 +155,7 @@ def _score_paths_kernel(
     p = np.empty(cap)
     cand_cell = np.empty(cap + 1, dtype=np.int64)
     cand_hit = np.empty(cap + 1)
-    w = beam_scratch(cap, delta, hh)  # mi's per-beam work arrays, for beams of up to cap cells
-    stack_size = stack_cell.shape[0]
+    caching = mode == _FULL or mode == _ALL_MI
 
     n_vertices = child_start.shape[0] - 1
     # DFS frames: vertex, next child slot, undo-stack top on entry (what leaving it restores)
@@ -150,12 +166,13 @@ def _score_paths_kernel(
     depth = 0
     reached = 0
     u = 0
-    parent_mi = 0.0
     entry_top = 0
-    overflow = False
+    nb = 0  # beams cached
+    used = 0  # cache cells used
+    cache_start[0] = 0
+    work = 0.0
     while True:
-        # -- enter u: score the samples of its incoming edge on top of the path's bookkeeping --
-        gain = 0.0
+        # -- enter u: test the beams of its incoming edge on top of the path's bookkeeping --
         start = vertex_samples_start[u]
         for smp in range(start, start + vertex_samples_count[u]):
             for a in range(a_count):
@@ -181,7 +198,7 @@ def _score_paths_kernel(
                     passes *= 1.0 - pj
                     nc += pj > cutoff
                 if mode == _TRAVERSE:
-                    gain += passes + nc  # keeps the work from being optimised away
+                    work += passes + nc  # keeps the work from being optimised away
                     continue
                 for i in range(nc):
                     own[cand_cell[i]] += cand_hit[i]
@@ -193,37 +210,30 @@ def _score_paths_kernel(
                         break
                 for i in range(nc):
                     own[cand_cell[i]] = 0.0
-                bm = 0.0
-                if mode == _ALL_MI or (mode == _FULL and not shared):
-                    bm = beam_mi(
-                        code, p, edges, nr, sigma, delta, hh, dz, delta_occ, delta_emp,
-                        phitab, ftab, gtab, w,
-                    )  # fmt: skip
+                if caching and (mode == _ALL_MI or not shared):
+                    for j in range(nr):
+                        cache_p[used + j] = p[j]
+                    for j in range(nr + 1):
+                        cache_e[used + nb + j] = edges[j]
+                    used += nr
+                    cache_vertex[nb] = u
+                    cache_counted[nb] = not shared
+                    nb += 1
+                    cache_start[nb] = used
                 if shared:
                     continue
-                if top + nc > stack_size:
-                    overflow = True
-                    break
                 counted[smp * a_count + a] = True
-                gain += bm
                 for i in range(nc):
                     c = cand_cell[i]
                     stack_cell[top] = c
                     stack_old[top] = accounted[c]
                     top += 1
                     accounted[c] += cand_hit[i]
-            if overflow:
-                break
-        path_mi[u] = parent_mi + gain
+        visit[reached] = u
         reached += 1
         frame_vertex[depth] = u
         frame_child[depth] = child_start[u]
         frame_top[depth] = entry_top
-        if overflow:  # unwind everything so that accounted is zero again
-            while top > 0:
-                top -= 1
-                accounted[stack_cell[top]] = stack_old[top]
-            return -1
         # -- next: the next unvisited child of the deepest unfinished vertex; leaving a vertex
         # undoes its edge's additions, newest first, back to the exact old values --
         while depth >= 0:
@@ -232,7 +242,6 @@ def _score_paths_kernel(
             if slot < child_start[v + 1]:
                 frame_child[depth] = slot + 1
                 u = child_index[slot]
-                parent_mi = path_mi[v]
                 entry_top = top
                 depth += 1
                 break
@@ -242,7 +251,128 @@ def _score_paths_kernel(
                 accounted[stack_cell[top]] = stack_old[top]
             depth -= 1
         if depth < 0:
-            return reached
+            return reached, nb, work
+
+
+@njit(cache=True)
+def _mi_kernel(
+    b0, b1, width, code, cache_p, cache_e, cache_start,
+    sigma, delta, hh, dz, delta_occ, delta_emp, phitab, ftab, gtab, out,
+):  # fmt: skip
+    """`beam_mi` of cached beams b0..b1-1 into out[b0:b1] (module docstring, step 2); width >= the
+    longest beam's cells."""
+    w = beam_scratch(width, delta, hh)
+    for b in range(b0, b1):
+        o = cache_start[b]
+        nr = cache_start[b + 1] - o
+        out[b] = beam_mi(
+            code, cache_p[o : o + nr], cache_e[o + b : o + b + nr + 1], nr, sigma, delta, hh, dz,
+            delta_occ, delta_emp, phitab, ftab, gtab, w,
+        )  # fmt: skip
+
+
+@njit(cache=True)
+def _sum_paths(visit, n_visit, parent, cache_vertex, cache_counted, n_cached, beam_mi, path_mi):
+    """path_mi[v] = path_mi[parent] + the MI of v's counted beams (step 3), each vertex's beams
+    summed in walk order from 0, as the walk of `scoring` sums them."""
+    gain = np.zeros(path_mi.shape[0])
+    for b in range(n_cached):
+        if cache_counted[b]:
+            gain[cache_vertex[b]] += beam_mi[b]
+    for k in range(n_visit):
+        u = visit[k]
+        path_mi[u] = (0.0 if k == 0 else path_mi[parent[u]]) + gain[u]
+
+
+def evaluate_chunked(kernel, n_beams: int, args: tuple, out: np.ndarray) -> None:
+    """`kernel(b0, b1, *args, out)` over beams 0..n_beams-1 in chunks of about `_CHUNK_S` each,
+    so that control returns to Python (and its signal handlers) that often; the chunk size adapts
+    to the measured time per beam."""
+    b = 0
+    chunk = _FIRST_CHUNK
+    while b < n_beams:
+        e = min(n_beams, b + chunk)
+        t0 = time.perf_counter()
+        kernel(b, e, *args, out)
+        dt = time.perf_counter() - t0
+        b = e
+        grow = _CHUNK_S / dt if dt > 0.0 else 8.0
+        chunk = max(1, int(chunk * min(8.0, grow)))
+
+
+@dataclass(frozen=True)
+class _Inputs:
+    """`score_paths`' arguments, checked and converted for the kernels."""
+
+    prob: NDArray[np.float64]
+    x0: float
+    y0: float
+    res: float
+    tree: tuple  # scoring.check_tree's (child_start, child_index, start, count, S)
+    parent: NDArray[np.int64]
+    poses: tuple  # scoring.sensor_poses' (x, y, yaw, rel)
+    range_m: float
+    step_m: float
+    cap: int  # most cells of one beam
+    tol: float
+    threshold: float
+    cutoff: float
+    uniform: bool
+
+
+def _check_inputs(tree, prob, origin_xy_m, resolution_m, scenario, method, sampling) -> _Inputs:
+    """Validate `score_paths`' arguments; ValueError names the bad one."""
+    if method not in METHOD_CODES:
+        raise ValueError(f"method: must be one of {', '.join(mi.METHODS)}; got {method!r}")
+    if sampling is None:
+        sampling = default_sampling(method)
+    if sampling not in SAMPLINGS:
+        raise ValueError(f"sampling: must be one of {', '.join(SAMPLINGS)}; got {sampling!r}")
+    c, sen = scenario.mi, scenario.sensor
+    prob = np.ascontiguousarray(prob, dtype=np.float64)
+    if prob.ndim != 2 or prob.size == 0:
+        raise ValueError(f"prob: expected a non-empty (ny, nx) array, got shape {prob.shape}")
+    if not (prob.min() >= 0.0 and prob.max() <= 1.0):
+        raise ValueError("prob: occupancy probabilities must lie in [0, 1] (and not be NaN)")
+    x0, y0 = (float(v) for v in np.asarray(origin_xy_m, dtype=np.float64).reshape(2))
+    res = float(resolution_m)
+    if not (res > 0.0 and math.isfinite(res)):
+        raise ValueError(f"resolution_m: must be a positive finite cell size, got {resolution_m}")
+    checked = scoring.check_tree(tree)
+    poses = scoring.sensor_poses(
+        tree.samples,
+        (sen.mount_x_m, sen.mount_y_m, sen.mount_yaw_rad),
+        sen.fov_rad,
+        c.beams_per_location,
+    )
+    if not all(np.isfinite(a).all() for a in poses[:3]):
+        raise ValueError("tree.samples: sample poses must be finite")
+    range_m = float(sen.range_m)
+    if not (range_m > 0.0 and math.isfinite(range_m)):
+        raise ValueError(f"scenario.sensor.range_m: must be positive and finite, got {range_m}")
+    tol = float(c.stop_tolerance)
+    if not (tol >= 0.0):
+        raise ValueError(f"scenario.mi.stop_tolerance: must be >= 0 (0 disables it), got {tol}")
+    threshold = float(c.independence_threshold)
+    if not (threshold >= 0.0 and math.isfinite(threshold)):
+        raise ValueError(
+            f"scenario.mi.independence_threshold: must be finite and >= 0, got {threshold}"
+        )
+    uniform = sampling == "uniform"
+    if uniform:  # traverse_uniform(..., step_m=resolution_m) as the staged reference calls it
+        step = res
+        if step > range_m:
+            raise ValueError(f"resolution_m: must not exceed the sensor range {range_m} m")
+        cap = max(int(math.floor(range_m / step + 1e-9)), 1)
+        repeats = int(math.floor(math.sqrt(2.0) * res / step)) + 1
+    else:
+        step = 1.0
+        cap = raycast.max_cells(range_m, res)
+        repeats = 1
+    return _Inputs(
+        prob, x0, y0, res, checked, np.ascontiguousarray(tree.parent, dtype=np.int64), poses,
+        range_m, step, cap, tol, threshold, _candidate_cutoff(threshold, repeats), uniform,
+    )  # fmt: skip
 
 
 def score_paths(
@@ -257,93 +387,61 @@ def score_paths(
     workspace: Workspace | None = None,
     _mode: int = _FULL,
 ) -> PathScore:
-    """MI of every root-to-vertex path of `tree` with `method` (§VI.C), as `explore.score_tree`
-    computes it (traversal, `mi.evaluate`, `scoring.score_tree`), in one fused pass.
+    """MI of every root-to-vertex path of `tree` with `method` (§VI.C), as
+    `scoring.score_tree_staged` computes it (traversal, `mi.evaluate`, `scoring.score_tree`),
+    with one walk and the MI of the counted beams only.
 
     tree: a `carexplore.plan.tree.Tree` (or anything with its attributes); prob (ny, nx) the
     occupancy probabilities; origin_xy_m = (x0, y0) [m] the grid's lower-left corner,
     resolution_m [m] its cell size; scenario: its sensor, map and mi sections give the beams, the
     MI parameters, the independence threshold and the stop tolerance; method: one of `mi.METHODS`.
     sampling: how beams are cut into cells, "grid" (Amanatides–Woo, `raycast.traverse`) or
-    "uniform" (constant steps of resolution_m, `raycast.traverse_uniform`); None = as
-    `explore.score_tree` does it: "uniform" for uniform-fsmi, "grid" for the rest.
+    "uniform" (constant steps of resolution_m, `raycast.traverse_uniform`); None =
+    `scoring.default_sampling(method)`.
     workspace: scratch arrays to reuse (default: one module-level workspace; not thread-safe).
-    Timed end to end (`seconds`), validation included.
+    Timed end to end (`seconds`, validation included) and the MI stage alone (`mi_seconds`,
+    over `mi_beams` beams).
     """
     t0 = time.perf_counter()
-    if method not in METHOD_CODES:
-        raise ValueError(f"method: must be one of {', '.join(mi.METHODS)}; got {method!r}")
-    if sampling is None:
-        sampling = "uniform" if method == "uniform-fsmi" else "grid"
-    if sampling not in SAMPLINGS:
-        raise ValueError(f"sampling: must be one of {', '.join(SAMPLINGS)}; got {sampling!r}")
-    c, sen = scenario.mi, scenario.sensor
-    prob = np.ascontiguousarray(prob, dtype=np.float64)
-    if prob.ndim != 2 or prob.size == 0:
-        raise ValueError(f"prob: expected a non-empty (ny, nx) array, got shape {prob.shape}")
-    if not (prob.min() >= 0.0 and prob.max() <= 1.0):
-        raise ValueError("prob: occupancy probabilities must lie in [0, 1] (and not be NaN)")
-    x0, y0 = (float(v) for v in np.asarray(origin_xy_m, dtype=np.float64).reshape(2))
-    res = float(resolution_m)
-    if not (res > 0.0 and math.isfinite(res)):
-        raise ValueError(f"resolution_m: must be a positive finite cell size, got {resolution_m}")
-    child_start, child_index, vs_start, vs_count, n_samples = scoring.check_tree(tree)
-    sx, sy, syaw, rel = scoring.sensor_poses(
-        tree.samples,
-        (sen.mount_x_m, sen.mount_y_m, sen.mount_yaw_rad),
-        sen.fov_rad,
-        c.beams_per_location,
-    )
-    if not (np.isfinite(sx).all() and np.isfinite(sy).all() and np.isfinite(syaw).all()):
-        raise ValueError("tree.samples: sample poses must be finite")
-    range_m = float(sen.range_m)
-    if not (range_m > 0.0 and math.isfinite(range_m)):
-        raise ValueError(f"scenario.sensor.range_m: must be positive and finite, got {range_m}")
-    tol = float(c.stop_tolerance)
-    if not (tol >= 0.0):
-        raise ValueError(f"scenario.mi.stop_tolerance: must be >= 0 (0 disables it), got {tol}")
-    threshold = float(c.independence_threshold)
-    if not (threshold >= 0.0 and math.isfinite(threshold)):
-        raise ValueError(
-            f"scenario.mi.independence_threshold: must be finite and >= 0, got {threshold}"
-        )
-    uniform = sampling == "uniform"
-    if uniform:  # traverse_uniform(..., step_m=resolution_m) as explore.score_tree calls it
-        step = res
-        if step > range_m:
-            raise ValueError(f"resolution_m: must not exceed the sensor range {range_m} m")
-        cap = max(int(math.floor(range_m / step + 1e-9)), 1)
-        repeats = int(math.floor(math.sqrt(2.0) * res / step)) + 1
-    else:
-        step = 1.0
-        cap = raycast.max_cells(range_m, res)
-        repeats = 1
-    cutoff = _candidate_cutoff(threshold, repeats)
+    x = _check_inputs(tree, prob, origin_xy_m, resolution_m, scenario, method, sampling)
+    child_start, child_index, vs_start, vs_count, n_samples = x.tree
+    sx, sy, syaw, rel = x.poses
     q = mi.resolve_params(method, mi_params(scenario, method))
     code, sigma, delta, hh, dz, d_occ, d_emp, ftab = kernel_args(method, q)
 
     ws = _DEFAULT_WORKSPACE if workspace is None else workspace
     n_vertices = child_start.shape[0] - 1
     n_rows = n_samples * rel.shape[0]
-    stack_size = max(ws.stack_cell.shape[0], _STACK_MIN)
-    while True:
-        ws.ensure(prob.size, stack_size)
-        path_mi = np.zeros(n_vertices)
-        counted = np.zeros(n_rows, dtype=np.bool_)
-        reached = _score_paths_kernel(
-            _mode, code, uniform, prob, x0, y0, res, sx, sy, syaw, rel, range_m, step,
-            tol, cap, cutoff, threshold, child_start, child_index, vs_start, vs_count,
-            sigma, delta, hh, dz, d_occ, d_emp, PHI_TABLE, ftab, GAUSS_TABLE,
-            ws.accounted, ws.own, ws.stack_cell, ws.stack_old, path_mi, counted,
-        )  # fmt: skip
-        if reached >= 0:
-            break
-        stack_size = 2 * ws.stack_cell.shape[0]
+    ws.ensure(x.prob.size, n_rows, x.cap, n_vertices)
+    counted = np.zeros(n_rows, dtype=np.bool_)
+    reached, n_cached, _ = _walk_kernel(
+        _mode, x.uniform, x.prob, x.x0, x.y0, x.res, sx, sy, syaw, rel, x.range_m, x.step_m,
+        x.tol, x.cap, x.cutoff, x.threshold, child_start, child_index, vs_start, vs_count,
+        ws.accounted, ws.own, ws.stack_cell, ws.stack_old, counted,
+        ws.cache_p, ws.cache_e, ws.cache_start, ws.cache_vertex, ws.cache_counted, ws.visit,
+    )  # fmt: skip
     if reached != n_vertices:
         raise ValueError(
             f"tree: only {reached} of {n_vertices} vertices are reachable from the root through "
             "child_start / child_index"
         )
-    return PathScore(method, path_mi, counted, n_samples, n_rows, time.perf_counter() - t0)
-
-
+    t1 = time.perf_counter()
+    beam_values = np.empty(n_cached)
+    evaluate_chunked(
+        _mi_kernel,
+        n_cached,
+        (
+            x.cap, code, ws.cache_p, ws.cache_e, ws.cache_start, sigma, delta, hh, dz, d_occ,
+            d_emp, PHI_TABLE, ftab, GAUSS_TABLE,
+        ),
+        beam_values,
+    )  # fmt: skip
+    t2 = time.perf_counter()
+    path_mi = np.zeros(n_vertices)
+    _sum_paths(
+        ws.visit, reached, x.parent, ws.cache_vertex, ws.cache_counted, n_cached, beam_values,
+        path_mi,
+    )  # fmt: skip
+    return PathScore(
+        method, path_mi, counted, n_samples, n_rows, time.perf_counter() - t0, t2 - t1, n_cached
+    )

@@ -29,12 +29,98 @@ sample belongs to exactly one edge, it has one path prefix and `counted` is well
 from __future__ import annotations
 
 import math
+import time
+from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from carexplore import mi
+from carexplore.mapping import raycast
 from carexplore.mapping.raycast import BeamBatch
+from carexplore.methods import mi_params
+
+SAMPLINGS = ("grid", "uniform")  # Amanatides–Woo cells / constant steps of one cell width
+
+
+@dataclass(frozen=True)
+class PathScore:
+    """MI of every root-to-vertex path of a tree for one method (what `explore.score_tree`,
+    `pathscore.score_paths` and `score_tree_staged` return).
+
+    Two timings, each named for what it measures: `seconds` is the whole pipeline (traversal of
+    every beam, independence walk, MI of the counted beams); `mi_seconds` is the MI stage alone,
+    over the `mi_beams` beams whose MI was evaluated."""
+
+    method: str
+    path_mi: NDArray[np.float64]  # (V,) [nats] MI of the root-to-vertex path, independence applied
+    counted: NDArray[np.bool_]  # (S*A,) beam a of sample s (row s*A + a) counts on its path
+    locations: int  # scored sensor locations S (tree samples)
+    beams: int  # beams traversed S*A
+    seconds: float  # [s] wall time: validation, traversal, MI, independence
+    mi_seconds: float = 0.0  # [s] wall time of the MI stage alone
+    mi_beams: int = 0  # beams whose MI was evaluated (the counted ones, or all in the staged form)
+
+
+@dataclass(frozen=True)
+class StagedScore:
+    """`score_tree_staged`'s result: the score, every beam's MI and each stage's wall time."""
+
+    score: PathScore
+    beam_mi: NDArray[np.float64]  # (S*A,) [nats] MI of every beam
+    stage_seconds: dict[str, float] = field(default_factory=dict)  # traverse / mi / walk [s]
+
+
+def default_sampling(method: str) -> str:
+    """How the app cuts `method`'s beams into cells: constant steps for uniform-fsmi (Theorem 4
+    assumes equal cells), Amanatides–Woo grid cells for the rest."""
+    return "uniform" if method == "uniform-fsmi" else "grid"
+
+
+def score_tree_staged(
+    tree,
+    prob: NDArray[np.float64],
+    origin_xy_m,
+    resolution_m: float,
+    scenario,
+    method: str,
+    *,
+    sampling: str | None = None,
+) -> StagedScore:
+    """The staged reference of path scoring (§VI.C), the plain pipeline over padded (B, N)
+    arrays: `location_batch` -> `raycast.traverse` (or `traverse_uniform` for sampling
+    "uniform", steps of resolution_m) -> `mi.evaluate` of every beam -> `score_tree`.
+
+    The one reference that tests, benchmarks and `explore.score_tree_staged` use for the fused
+    `pathscore.score_paths`; arguments as there. Each stage is timed."""
+    if sampling is None:
+        sampling = default_sampling(method)
+    if sampling not in SAMPLINGS:
+        raise ValueError(f"sampling: must be one of {', '.join(SAMPLINGS)}; got {sampling!r}")
+    c, s = scenario.mi, scenario.sensor
+    t0 = time.perf_counter()
+    x, y, ang = location_batch(
+        tree.samples, (s.mount_x_m, s.mount_y_m, s.mount_yaw_rad), s.fov_rad, c.beams_per_location
+    )
+    tol = c.stop_tolerance
+    if sampling == "uniform":
+        batch = raycast.traverse_uniform(
+            prob, origin_xy_m, resolution_m, x, y, ang, s.range_m, resolution_m, stop_tolerance=tol
+        )
+    else:
+        batch = raycast.traverse(
+            prob, origin_xy_m, resolution_m, x, y, ang, s.range_m, stop_tolerance=tol
+        )
+    t1 = time.perf_counter()
+    beam_mi = mi.evaluate(method, batch.p, batch.edges, batch.n, **mi_params(scenario, method))
+    t2 = time.perf_counter()
+    path_mi, counted = score_tree(
+        tree, batch, beam_mi, c.beams_per_location, c.independence_threshold, np.size(prob)
+    )
+    t3 = time.perf_counter()
+    score = PathScore(method, path_mi, counted, len(tree.samples), len(x), t3 - t0, t2 - t1, len(x))
+    return StagedScore(score, beam_mi, {"traverse": t1 - t0, "mi": t2 - t1, "walk": t3 - t2})
 
 
 @njit(cache=True)
@@ -321,12 +407,7 @@ def sensor_poses(
     fov = float(fov_rad)
     if not (0.0 < fov <= 2.0 * math.pi + 1e-9):
         raise ValueError(f"fov_rad: must be in (0, 2 pi], got {fov_rad}")
-    if a_count == 1:
-        rel = np.zeros(1)
-    elif fov >= 2.0 * math.pi - 1e-9:
-        rel = -math.pi + 2.0 * math.pi * np.arange(a_count) / a_count
-    else:
-        rel = np.linspace(-0.5 * fov, 0.5 * fov, a_count)
+    rel = raycast.beam_angles(fov, a_count)
     c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
     xs = poses[:, 0] + c * mx - s * my
     ys = poses[:, 1] + s * mx + c * my
@@ -344,9 +425,8 @@ def location_batch(
 
     samples (S, 3) robot poses x [m], y [m], yaw [rad]; mount_xy_yaw = (x [m] forward, y [m] left,
     yaw [rad]) of the sensor in the robot frame (sensor pose = robot pose o mount); A =
-    beams_per_location beams spread uniformly over fov_rad [rad]: from -fov/2 to +fov/2 inclusive
-    for fov < 2 pi, A beams without repeating the endpoint for a full circle (A = 1: straight
-    ahead). Returns x_m, y_m, angle_rad, each (S*A,), row s*A + a = beam a of sample s.
+    beams_per_location beams over fov_rad [rad] at `raycast.beam_angles`. Returns x_m, y_m,
+    angle_rad, each (S*A,), row s*A + a = beam a of sample s.
     """
     xs, ys, yaw, rel = sensor_poses(samples, mount_xy_yaw, fov_rad, beams_per_location)
     a_count = rel.shape[0]

@@ -21,6 +21,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from carexplore.config import Pose2, SensorConfig
+from carexplore.mapping import raycast
 
 
 @dataclass(frozen=True)
@@ -35,17 +36,9 @@ class Scan:
 
 
 def beam_angles(sensor_cfg: SensorConfig) -> NDArray[np.float64]:
-    """(n_beams,) beam directions [rad] in the sensor frame, centred on 0.
-
-    A field of view under 360 deg spans [-fov/2, fov/2] with both ends included (as a Hokuyo's
-    first and last step); a full circle spaces n beams 2 pi / n apart, starting at -pi."""
-    n = sensor_cfg.n_beams
-    fov = sensor_cfg.fov_rad
-    if fov >= 2 * math.pi - 1e-9:
-        return -math.pi + 2 * math.pi * np.arange(n) / n
-    if n == 1:
-        return np.zeros(1)
-    return np.linspace(-fov / 2, fov / 2, n)
+    """(n_beams,) beam directions [rad] in the sensor frame: `raycast.beam_angles` of the
+    sensor's field of view (the rule the scored beams follow too)."""
+    return raycast.beam_angles(sensor_cfg.fov_rad, sensor_cfg.n_beams)
 
 
 @njit(cache=True)

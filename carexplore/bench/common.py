@@ -1,0 +1,75 @@
+"""What the `location` and `replan` benchmarks share: a mid-exploration map, a tree on it, the
+CPU's name, CSV writing, comma lists and the one-line usage error."""
+
+from __future__ import annotations
+
+import csv
+import platform
+import sys
+from pathlib import Path
+
+from carexplore.config import Scenario
+
+
+def fail(prog: str, message: str) -> None:
+    """A bad option: one line on stderr, exit status 2 (nothing written)."""
+    print(f"{prog}: error: {message}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def mid_exploration(scenario: Scenario, seed: int, sim_s: float):
+    """An approx-fsmi `Explorer` stepped for `sim_s` simulated seconds: a map part explored."""
+    from carexplore.explore.loop import Explorer
+
+    ex = Explorer(scenario, "approx-fsmi", seed)
+    while ex.t_s < sim_s and not ex.done:
+        ex.step()
+    return ex
+
+
+def grow(explorer, planner, seed: int):
+    """A tree from the explorer's pose on its current map."""
+    g = explorer.grid
+    return planner.grow(
+        g.free_mask(),
+        g.origin_xy_m,
+        g.resolution_m,
+        explorer.world.pose,
+        seed=seed,
+        spacing_m=explorer.scenario.mi.pose_spacing_m,
+    )
+
+
+def cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
+def write_csv(path: Path, rows: list[dict], written: list[Path]) -> None:
+    """rows as CSV at path (a header line only when there are none); path joins `written`."""
+    with open(path, "w", newline="") as fh:
+        if rows:
+            w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+    written.append(path)
+
+
+def wrote_line(written: list[Path]) -> str:
+    """The closing line that names every file a benchmark wrote."""
+    return "wrote " + ", ".join(str(p) for p in written)
+
+
+def parse_list(prog: str, text: str, kind, what: str) -> list:
+    try:
+        values = [kind(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        fail(prog, f"{what} must be a comma list, got {text!r}")
+    if not values:
+        fail(prog, f"{what} is empty")
+    return values
