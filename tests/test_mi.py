@@ -513,3 +513,29 @@ def test_julian_is_its_naive_cubic_loop_bit_for_bit():
         got = mi.evaluate("julian", p, edges, nn, sigma=SIGMA, dz=0.007)
         want = julian_naive(p, edges, nn, SIGMA, 0.007)
         assert np.array_equal(got, want)
+
+
+def test_evaluate_runs_in_chunks_with_the_same_values(monkeypatch):
+    """mi.evaluate returns to Python between chunks of rows (signal handlers run there, even in
+    a long julian batch); chunking changes no value."""
+    from carexplore.mi import beam
+
+    rng = np.random.default_rng(5)
+    p = rng.uniform(size=(40, 12))
+    edges = np.concatenate([np.zeros((40, 1)), np.cumsum(rng.uniform(0.02, 0.1, (40, 12)), 1)], 1)
+    n = rng.integers(0, 13, 40)
+    whole = mi.evaluate("approx-fsmi", p, edges, n, sigma=SIGMA)
+    calls = []
+    real = beam._batch
+
+    def spy(r0, r1, *args):
+        calls.append((r0, r1))
+        real(r0, r1, *args)
+
+    monkeypatch.setattr(beam, "FIRST_CHUNK", 3)
+    monkeypatch.setattr(beam, "CHUNK_S", 1e-12)
+    monkeypatch.setattr(beam, "_batch", spy)
+    got = mi.evaluate("approx-fsmi", p, edges, n, sigma=SIGMA)
+    assert len(calls) > 3 and calls[0] == (0, 3) and calls[-1][1] == 40
+    assert [b for _, b in calls[:-1]] == [a for a, _ in calls[1:]]
+    assert np.array_equal(got, whole)

@@ -272,8 +272,10 @@ def test_mi_is_evaluated_in_chunks_that_return_to_python(monkeypatch):
         calls.append((b0, b1))
         real(b0, b1, *args)
 
-    monkeypatch.setattr(pathscore, "_FIRST_CHUNK", 3)
-    monkeypatch.setattr(pathscore, "_CHUNK_S", 1e-12)  # every chunk "too slow": stays small
+    from carexplore.mi import beam
+
+    monkeypatch.setattr(beam, "FIRST_CHUNK", 3)
+    monkeypatch.setattr(beam, "CHUNK_S", 1e-12)  # every chunk "too slow": stays small
     monkeypatch.setattr(pathscore, "_mi_kernel", spy)
     got = pathscore.score_paths(tree, prob, ORIGIN, RES, _scenario(), "approx-csqmi")
     assert len(calls) > 3 and calls[0] == (0, 3)

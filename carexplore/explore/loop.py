@@ -73,9 +73,12 @@ def score_tree(tree: Tree, grid: OccupancyGrid, scenario: Scenario, method: str)
     the Charrow et al. independence walk. Timed end to end, traversal included.
 
     One fused pass (`pathscore.score_paths`); `score_tree_staged` is the same computation in
-    separate stages (traverse, `mi.evaluate`, `scoring.score_tree`), kept as its reference."""
+    separate stages (traverse, `mi.evaluate`, `scoring.score_tree`), kept as its reference.
+    A slow method (julian) warns with a cost estimate measured on the first tree it scores."""
+    prob = grid.probabilities()
+    pathscore.warn_slow(grid, tree, prob, grid.origin_xy_m, grid.resolution_m, scenario, method)
     return pathscore.score_paths(
-        tree, grid.probabilities(), grid.origin_xy_m, grid.resolution_m, scenario, method
+        tree, prob, grid.origin_xy_m, grid.resolution_m, scenario, method
     )
 
 
@@ -183,11 +186,16 @@ class Explorer:
 
     def _warm_up(self) -> None:
         """Compile (or load from numba's cache) every kernel the timed methods use, so that the
-        per-method timings measure evaluation, not JIT compilation."""
+        per-method timings measure evaluation, not JIT compilation. A one-vertex tree has the
+        real trees' type signatures (the scorer passes every tree array read-only); it goes
+        straight to the scorer, so that the slow-method warning waits for the first real tree."""
         pose = self.world.pose.copy()
         tree = StarTree.build(pose, pose[None, :], np.ones(1))
+        g = self.grid
         for m in {self.method, *self.time_methods} - {"frontier"}:
-            score_tree(tree, self.grid, self.scenario, m)  # type: ignore[arg-type]
+            pathscore.score_paths(
+                tree, g.probabilities(), g.origin_xy_m, g.resolution_m, self.scenario, m
+            )
 
     def _make_planner(self) -> Any:
         return Planner(self.scenario)

@@ -17,6 +17,8 @@ both call it, so a method's kernel choice lives here alone:
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from numba import njit
 
@@ -125,11 +127,34 @@ def beam_mi(code, p, edges, nr, sigma, delta, hh, dz, delta_occ, delta_emp, phit
     return _julian_beam(p, edges, nr, sigma, dz, delta_occ, delta_emp, P, m, V, mu)
 
 
+CHUNK_S = 0.2  # [s] target wall time of one kernel call: how soon a Python signal handler runs
+FIRST_CHUNK = 64  # rows in the first call (julian: well under CHUNK_S); later ones sized from it
+
+
+def run_chunked(kernel, n_rows: int, args: tuple, out: np.ndarray) -> None:
+    """`kernel(r0, r1, *args, out)` over rows 0..n_rows-1 in chunks of about `CHUNK_S` wall time
+    each, sized from the time the previous chunk took, so that control returns to Python (and
+    its signal handlers: SIGTERM, SIGINT) that often even in a long julian evaluation. A fast
+    method takes a few calls per batch (the chunk grows up to 8x per call)."""
+    r = 0
+    chunk = FIRST_CHUNK
+    while r < n_rows:
+        e = min(n_rows, r + chunk)
+        t0 = time.perf_counter()
+        kernel(r, e, *args, out)
+        dt = time.perf_counter() - t0
+        r = e
+        grow = CHUNK_S / dt if dt > 0.0 else 8.0
+        chunk = max(1, int(chunk * min(8.0, grow)))
+
+
 @njit(cache=True)
-def _batch(code, p, edges, n, sigma, delta, hh, dz, delta_occ, delta_emp, phitab, ftab, gtab, out):
-    """`beam_mi` of every row of a padded (B, N) batch into out (B,)."""
+def _batch(
+    r0, r1, code, p, edges, n, sigma, delta, hh, dz, delta_occ, delta_emp, phitab, ftab, gtab, out
+):
+    """`beam_mi` of rows r0..r1-1 of a padded (B, N) batch into out[r0:r1]."""
     w = beam_scratch(p.shape[1], delta, hh)
-    for r in range(p.shape[0]):
+    for r in range(r0, r1):
         out[r] = beam_mi(
             code, p[r], edges[r], n[r], sigma, delta, hh, dz, delta_occ, delta_emp,
             phitab, ftab, gtab, w,
@@ -144,5 +169,6 @@ def evaluate_batch(
     if p.shape[0] == 0:
         return out
     code, sigma, delta, hh, dz, d_occ, d_emp, ftab = kernel_args(method, q)
-    _batch(code, p, edges, n, sigma, delta, hh, dz, d_occ, d_emp, _PHI_TAB, ftab, _GAUSS_TAB, out)
+    args = (code, p, edges, n, sigma, delta, hh, dz, d_occ, d_emp, _PHI_TAB, ftab, _GAUSS_TAB)
+    run_chunked(_batch, p.shape[0], args, out)
     return out

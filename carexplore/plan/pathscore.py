@@ -16,8 +16,8 @@ in three steps:
    already accounted for on the path, and if it counts, its cells (p, edges) are appended to a
    cache of counted beams, tagged with the vertex.
 2. The MI stage alone: `mi.beam.beam_mi` (the same per-beam dispatch `mi.evaluate` uses) over the
-   cached beams, in chunks that return to Python every ~0.2 s, so that signal handlers run even
-   during a long (julian) evaluation. This is what `PathScore.mi_seconds` times.
+   cached beams, in chunks that return to Python every ~0.2 s (`mi.beam.run_chunked`), so that
+   signal handlers run even during a long (julian) evaluation. `PathScore.mi_seconds` times it.
 3. path_mi[v] = path_mi[parent] + the MI of v's counted beams, summed in walk order.
 
 Exactness rests on three facts:
@@ -41,6 +41,8 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,7 +52,7 @@ from numpy.typing import NDArray
 from carexplore import mi
 from carexplore.mapping import raycast
 from carexplore.mapping.raycast import dda_beam, sample_beam
-from carexplore.methods import mi_params
+from carexplore.methods import SLOW_METHODS, mi_params
 from carexplore.mi.beam import (
     GAUSS_TABLE,
     METHOD_CODES,
@@ -58,11 +60,20 @@ from carexplore.mi.beam import (
     beam_mi,
     beam_scratch,
     kernel_args,
+    run_chunked,
 )
 from carexplore.plan import scoring
 from carexplore.plan.scoring import SAMPLINGS, PathScore, default_sampling
 
-__all__ = ["SAMPLINGS", "PathScore", "Workspace", "score_paths"]
+__all__ = [
+    "SAMPLINGS",
+    "Estimate",
+    "PathScore",
+    "Workspace",
+    "estimate",
+    "score_paths",
+    "warn_slow",
+]
 
 # What the walk does (benchmarks time the stages by difference; the app uses _FULL).
 _TRAVERSE = 0  # traversal and hit probabilities only
@@ -70,8 +81,6 @@ _WALK = 1  # + the independence walk, nothing cached, no MI
 _FULL = 2  # + cache the counted beams and evaluate their MI: the real thing
 _ALL_MI = 3  # + cache and evaluate every beam, counted or not (what the staged pipeline computes)
 
-_CHUNK_S = 0.2  # [s] target wall time of one MI chunk: how soon a Python signal handler runs
-_FIRST_CHUNK = 64  # beams in the first MI chunk (julian: ~0.5 s); later ones sized from it
 
 
 class Workspace:
@@ -284,22 +293,6 @@ def _sum_paths(visit, n_visit, parent, cache_vertex, cache_counted, n_cached, be
         path_mi[u] = (0.0 if k == 0 else path_mi[parent[u]]) + gain[u]
 
 
-def evaluate_chunked(kernel, n_beams: int, args: tuple, out: np.ndarray) -> None:
-    """`kernel(b0, b1, *args, out)` over beams 0..n_beams-1 in chunks of about `_CHUNK_S` each,
-    so that control returns to Python (and its signal handlers) that often; the chunk size adapts
-    to the measured time per beam."""
-    b = 0
-    chunk = _FIRST_CHUNK
-    while b < n_beams:
-        e = min(n_beams, b + chunk)
-        t0 = time.perf_counter()
-        kernel(b, e, *args, out)
-        dt = time.perf_counter() - t0
-        b = e
-        grow = _CHUNK_S / dt if dt > 0.0 else 8.0
-        chunk = max(1, int(chunk * min(8.0, grow)))
-
-
 @dataclass(frozen=True)
 class _Inputs:
     """`score_paths`' arguments, checked and converted for the kernels."""
@@ -329,7 +322,7 @@ def _check_inputs(tree, prob, origin_xy_m, resolution_m, scenario, method, sampl
     if sampling not in SAMPLINGS:
         raise ValueError(f"sampling: must be one of {', '.join(SAMPLINGS)}; got {sampling!r}")
     c, sen = scenario.mi, scenario.sensor
-    prob = np.ascontiguousarray(prob, dtype=np.float64)
+    prob = scoring.read_only(np.ascontiguousarray(prob, dtype=np.float64))  # one signature
     if prob.ndim != 2 or prob.size == 0:
         raise ValueError(f"prob: expected a non-empty (ny, nx) array, got shape {prob.shape}")
     if not (prob.min() >= 0.0 and prob.max() <= 1.0):
@@ -370,7 +363,8 @@ def _check_inputs(tree, prob, origin_xy_m, resolution_m, scenario, method, sampl
         cap = raycast.max_cells(range_m, res)
         repeats = 1
     return _Inputs(
-        prob, x0, y0, res, checked, np.ascontiguousarray(tree.parent, dtype=np.int64), poses,
+        prob, x0, y0, res, checked, scoring.read_only(np.ascontiguousarray(tree.parent, np.int64)),
+        poses,
         range_m, step, cap, tol, threshold, _candidate_cutoff(threshold, repeats), uniform,
     )  # fmt: skip
 
@@ -427,7 +421,7 @@ def score_paths(
         )
     t1 = time.perf_counter()
     beam_values = np.empty(n_cached)
-    evaluate_chunked(
+    run_chunked(
         _mi_kernel,
         n_cached,
         (
@@ -445,3 +439,70 @@ def score_paths(
     return PathScore(
         method, path_mi, counted, n_samples, n_rows, time.perf_counter() - t0, t2 - t1, n_cached
     )
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """What scoring one tree with a method will cost, from a quick measurement on that tree."""
+
+    method: str
+    locations: int  # sensor locations of the tree
+    counted: int  # beams whose MI the fused scorer evaluates (the independence walk's count)
+    sampled: int  # beams whose MI was timed
+    seconds: float  # [s] estimated wall time of the MI stage of one replan
+
+    def message(self) -> str:
+        per_loc = self.seconds / max(self.locations, 1)
+        return (
+            f"{self.method}: about {_duration_text(self.seconds)} per replan "
+            f"({self.locations:,} locations x {per_loc:.2g} s; MI timed on {self.sampled} of the "
+            f"{self.counted:,} beams that count on this tree)"
+        )
+
+
+def _duration_text(seconds: float) -> str:
+    if seconds >= 90.0:
+        return f"{seconds / 60.0:.0f} min"
+    return f"{seconds:.2g} s"
+
+
+def estimate(
+    tree, prob, origin_xy_m, resolution_m: float, scenario, method: str, *, sample_beams: int = 8
+) -> Estimate:
+    """Estimate the MI stage of `score_paths` on `tree`: the independence walk (no MI, fast)
+    counts the beams whose MI will be evaluated; the MI of `sample_beams` of them, spread over
+    the tree, is timed through `mi.evaluate` and scaled to all of them."""
+    walk = score_paths(tree, prob, origin_xy_m, resolution_m, scenario, method, _mode=_WALK)
+    rows = np.flatnonzero(walk.counted)
+    if rows.size == 0:
+        return Estimate(method, walk.locations, 0, 0, 0.0)
+    pick = rows[np.linspace(0, rows.size - 1, min(sample_beams, rows.size)).astype(np.int64)]
+    c, s = scenario.mi, scenario.sensor
+    x, y, ang = scoring.location_batch(
+        tree.samples, (s.mount_x_m, s.mount_y_m, s.mount_yaw_rad), s.fov_rad, c.beams_per_location
+    )
+    args = (prob, origin_xy_m, resolution_m, x[pick], y[pick], ang[pick], s.range_m)
+    if default_sampling(method) == "uniform":
+        batch = raycast.traverse_uniform(*args, resolution_m, stop_tolerance=c.stop_tolerance)
+    else:
+        batch = raycast.traverse(*args, stop_tolerance=c.stop_tolerance)
+    params = mi_params(scenario, method)
+    mi.evaluate(method, batch.p[:1], batch.edges[:1], batch.n[:1], **params)  # compile / load
+    t0 = time.perf_counter()
+    mi.evaluate(method, batch.p, batch.edges, batch.n, **params)
+    per_beam = (time.perf_counter() - t0) / pick.size
+    return Estimate(method, walk.locations, int(rows.size), int(pick.size), per_beam * rows.size)
+
+
+_SLOW_WARNED: weakref.WeakSet = weakref.WeakSet()  # the owners already warned about
+
+
+def warn_slow(owner, tree, prob, origin_xy_m, resolution_m: float, scenario, method: str) -> None:
+    """For a slow method (`methods.SLOW_METHODS`: julian), the first time `owner` (e.g. the run's
+    grid) scores a tree: a warning with the cost `estimate` measures on that tree, e.g.
+    "julian: about 9 min per replan (1,100 locations x 0.54 s; ...)"."""
+    if method not in SLOW_METHODS or owner in _SLOW_WARNED:
+        return
+    _SLOW_WARNED.add(owner)
+    est = estimate(tree, prob, origin_xy_m, resolution_m, scenario, method)
+    warnings.warn(est.message(), stacklevel=3)

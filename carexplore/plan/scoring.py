@@ -347,7 +347,8 @@ def check_tree(
 
     Returns (child_start (V+1,), child_index (V-1,), vertex_samples_start (V,),
     vertex_samples_count (V,), S) as contiguous int64 arrays and the sample count; raises
-    ValueError naming the attribute that is inconsistent.
+    ValueError naming the attribute that is inconsistent. The arrays are read-only views
+    (`read_only`), whatever the tree's own flags, so the kernels see one type signature.
     """
     parent = np.asarray(tree.parent, dtype=np.int64)
     n_vertices = parent.shape[0]
@@ -382,7 +383,25 @@ def check_tree(
         raise ValueError(
             "tree.child_index: must list every vertex 1..V-1 once, under its parent's slot"
         )
-    return child_start, child_index, start, count, n_samples
+    return (
+        read_only(child_start),
+        read_only(child_index),
+        read_only(start),
+        read_only(count),
+        n_samples,
+    )
+
+
+def read_only(a: np.ndarray) -> np.ndarray:
+    """A read-only view of `a` (no copy).
+
+    numba compiles one specialisation per array flag set, and the planner's trees hold read-only
+    arrays while a tree built in code (the loop's warm-up) holds writable ones: a writable
+    argument where the cache holds the read-only signature is a fresh JIT compilation in the
+    middle of a timed call. Passing every tree array read-only keeps to one signature."""
+    v = a.view()
+    v.flags.writeable = False
+    return v
 
 
 def sensor_poses(
