@@ -259,8 +259,8 @@ def test_workspace_reuse():
 
 
 def test_mi_is_evaluated_in_chunks_that_return_to_python(monkeypatch):
-    """The MI stage runs as several kernel calls (signal handlers run between them) and gives
-    the same numbers as one call."""
+    """In the cached form (the one julian takes) the MI stage runs as several kernel calls
+    (signal handlers run between them) and gives the inline form's numbers."""
     rng = np.random.default_rng(13)
     prob = _random_map(rng)
     tree = _random_tree(rng, 20, 4, centre=(1.6, 0.9), spread=0.9)
@@ -277,7 +277,9 @@ def test_mi_is_evaluated_in_chunks_that_return_to_python(monkeypatch):
     monkeypatch.setattr(beam, "FIRST_CHUNK", 3)
     monkeypatch.setattr(beam, "CHUNK_S", 1e-12)  # every chunk "too slow": stays small
     monkeypatch.setattr(pathscore, "_mi_kernel", spy)
-    got = pathscore.score_paths(tree, prob, ORIGIN, RES, _scenario(), "approx-csqmi")
+    got = pathscore.score_paths(
+        tree, prob, ORIGIN, RES, _scenario(), "approx-csqmi", _mode=pathscore._CACHED
+    )
     assert len(calls) > 3 and calls[0] == (0, 3)
     assert [b for _, b in calls[:-1]] == [a for a, _ in calls[1:]]  # contiguous, none skipped
     assert calls[-1][1] == got.mi_beams
@@ -318,3 +320,20 @@ def test_bad_input_raises():
     nan = dataclasses.replace(tree, samples=np.full_like(tree.samples, np.nan))
     with pytest.raises(ValueError, match="finite"):
         pathscore.score_paths(nan, prob, ORIGIN, RES, sc, "fsmi")
+
+
+@pytest.mark.parametrize("method", mi.METHODS)
+def test_the_cached_form_equals_the_inline_form(method):
+    """MI right after each counted beam's traversal, or of the cached counted beams afterwards
+    (the form a slow method takes): the same numbers, the same counted beams."""
+    rng = np.random.default_rng(zlib.crc32(method.encode()))
+    prob = _random_map(rng)
+    n = 6 if method == "julian" else 20
+    tree = _random_tree(rng, n, 3, centre=(1.6, 0.9), spread=0.9)
+    a = pathscore.score_paths(tree, prob, ORIGIN, RES, _scenario(), method, _mode=pathscore._FULL)
+    b = pathscore.score_paths(
+        tree, prob, ORIGIN, RES, _scenario(), method, _mode=pathscore._CACHED
+    )
+    npt.assert_array_equal(a.path_mi, b.path_mi)
+    npt.assert_array_equal(a.counted, b.counted)
+    assert a.mi_beams == b.mi_beams == int(a.counted.sum())

@@ -20,7 +20,10 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from carexplore.methods import MI_METHODS
 from carexplore.mi.csqmi import _approx_csqmi_uniform_beam, _csqmi_window_beam
@@ -125,6 +128,20 @@ def beam_mi(code, p, edges, nr, sigma, delta, hh, dz, delta_occ, delta_emp, phit
             )
         return _csqmi_window_beam(p, edges, nr, inv_sigma, d, gtab, g_inv_h, P, V, mu)
     return _julian_beam(p, edges, nr, sigma, dz, delta_occ, delta_emp, P, m, V, mu)
+
+
+@intrinsic
+def cycle_counter(typingctx):
+    """The CPU's cycle counter (LLVM's readcyclecounter: rdtsc on x86, a constant-rate clock where
+    the CPU has constant_tsc), for timing one stage inside a kernel that does several: a stage's
+    share of the ticks times the call's wall time. 0 where the target has no counter."""
+
+    def codegen(context, builder, signature, args):
+        fnty = ir.FunctionType(ir.IntType(64), [])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.readcyclecounter")
+        return builder.call(fn, [])
+
+    return types.int64(), codegen
 
 
 CHUNK_S = 0.2  # [s] target wall time of one kernel call: how soon a Python signal handler runs

@@ -59,6 +59,7 @@ from carexplore.mi.beam import (
     PHI_TABLE,
     beam_mi,
     beam_scratch,
+    cycle_counter,
     kernel_args,
     run_chunked,
 )
@@ -75,13 +76,13 @@ __all__ = [
     "warn_slow",
 ]
 
-# What the walk does (benchmarks time the stages by difference; the app uses _FULL).
+# What the walk does (benchmarks time the stages by difference; the app uses _FULL, or _CACHED
+# for a slow method).
 _TRAVERSE = 0  # traversal and hit probabilities only
-_WALK = 1  # + the independence walk, nothing cached, no MI
-_FULL = 2  # + cache the counted beams and evaluate their MI: the real thing
-_ALL_MI = 3  # + cache and evaluate every beam, counted or not (what the staged pipeline computes)
-
-
+_WALK = 1  # + the independence walk, no MI
+_FULL = 2  # + MI of each counted beam right away, on the traversal buffer (still in L1)
+_ALL_MI = 3  # + MI of every beam, counted or not (what the staged pipeline computes)
+_CACHED = 4  # the walk caches the counted beams; their MI is a separate, chunked pass
 
 class Workspace:
     """Scratch arrays that `score_paths` reuses across calls, grown to the largest call so far.
@@ -141,30 +142,36 @@ def _candidate_cutoff(threshold: float, repeats: int) -> float:
 
 @njit(cache=True)
 def _walk_kernel(
-    mode, uniform, prob, x0, y0, res, sx, sy, syaw, rel, range_m, step_m, stop_tolerance,
+    mode, code, uniform, prob, x0, y0, res, sx, sy, syaw, rel, range_m, step_m, stop_tolerance,
     cap, cutoff, threshold, child_start, child_index, vertex_samples_start, vertex_samples_count,
-    accounted, own, stack_cell, stack_old, counted,
+    sigma, delta, hh, dz, delta_occ, delta_emp, phitab, ftab, gtab,
+    accounted, own, stack_cell, stack_old, counted, gain,
     cache_p, cache_e, cache_start, cache_vertex, cache_counted, visit,
 ):  # fmt: skip
     """Depth-first walk of `scoring._score_tree_kernel` that traces each beam when the edge
-    holding its sample is entered (module docstring, step 1). Fills counted (S*A,), visit (the
-    vertices in walk order) and, in _FULL / _ALL_MI mode, the beam cache.
+    holding its sample is entered (module docstring). Fills counted (S*A,), visit (the vertices
+    in walk order) and gain (V,): the MI of each vertex's counted beams, summed in walk order
+    (_FULL, _ALL_MI; zero otherwise). _CACHED fills the beam cache instead of gain.
 
     Sample s has the sensor pose (sx[s], sy[s], syaw[s]); its beam a points along syaw[s] + rel[a]
     (`scoring.location_batch`'s angles, the same float operation). `accounted` and `own` (ny*nx)
     must be all zero and are all zero again on return; the stack and cache hold the worst case
-    (`Workspace`). Returns (vertices reached, beams cached, a checksum of _TRAVERSE's work).
+    (`Workspace`). Returns (vertices reached, beams cached, cycle-counter ticks in the MI kernel,
+    ticks of the whole call, a checksum of _TRAVERSE's work).
     """
+    t_start = cycle_counter()
     ny, nx = prob.shape
     flat = prob.ravel()
     a_count = rel.shape[0]
     n_steps = int(math.floor(range_m / step_m + 1e-9)) if uniform else 0
-    cells = np.empty(cap, dtype=np.int64)
-    edges = np.empty(cap + 1)
-    p = np.empty(cap)
+    cells = np.empty(cap, dtype=np.int64)  # the length of cells caps every traversal
+    buf_e = np.empty(cap + 1)
+    buf_p = np.empty(cap)
     cand_cell = np.empty(cap + 1, dtype=np.int64)
     cand_hit = np.empty(cap + 1)
-    caching = mode == _FULL or mode == _ALL_MI
+    w = beam_scratch(cap, delta, hh)  # mi's per-beam work arrays, for beams of up to cap cells
+    caching = mode == _CACHED
+    inline = mode == _FULL or mode == _ALL_MI
 
     n_vertices = child_start.shape[0] - 1
     # DFS frames: vertex, next child slot, undo-stack top on entry (what leaving it restores)
@@ -179,13 +186,20 @@ def _walk_kernel(
     nb = 0  # beams cached
     used = 0  # cache cells used
     cache_start[0] = 0
+    mi_ticks = 0
     work = 0.0
+    p = buf_p
+    edges = buf_e
     while True:
         # -- enter u: test the beams of its incoming edge on top of the path's bookkeeping --
+        g = 0.0
         start = vertex_samples_start[u]
         for smp in range(start, start + vertex_samples_count[u]):
             for a in range(a_count):
                 ang = syaw[smp] + rel[a]
+                if caching:  # traverse straight into the cache; kept there only if it counts
+                    p = cache_p[used:]
+                    edges = cache_e[used + nb :]
                 if uniform:
                     nr = sample_beam(
                         ny, nx, x0, y0, res, sx[smp], sy[smp], ang, n_steps, step_m, flat,
@@ -219,18 +233,23 @@ def _walk_kernel(
                         break
                 for i in range(nc):
                     own[cand_cell[i]] = 0.0
-                if caching and (mode == _ALL_MI or not shared):
-                    for j in range(nr):
-                        cache_p[used + j] = p[j]
-                    for j in range(nr + 1):
-                        cache_e[used + nb + j] = edges[j]
-                    used += nr
-                    cache_vertex[nb] = u
-                    cache_counted[nb] = not shared
-                    nb += 1
-                    cache_start[nb] = used
+                if inline and (mode == _ALL_MI or not shared):
+                    t0 = cycle_counter()
+                    bm = beam_mi(
+                        code, p, edges, nr, sigma, delta, hh, dz, delta_occ, delta_emp,
+                        phitab, ftab, gtab, w,
+                    )  # fmt: skip
+                    mi_ticks += cycle_counter() - t0
+                    if not shared:
+                        g += bm
                 if shared:
                     continue
+                if caching:
+                    used += nr
+                    cache_vertex[nb] = u
+                    cache_counted[nb] = True
+                    nb += 1
+                    cache_start[nb] = used
                 counted[smp * a_count + a] = True
                 for i in range(nc):
                     c = cand_cell[i]
@@ -238,6 +257,7 @@ def _walk_kernel(
                     stack_old[top] = accounted[c]
                     top += 1
                     accounted[c] += cand_hit[i]
+        gain[u] = g
         visit[reached] = u
         reached += 1
         frame_vertex[depth] = u
@@ -260,7 +280,7 @@ def _walk_kernel(
                 accounted[stack_cell[top]] = stack_old[top]
             depth -= 1
         if depth < 0:
-            return reached, nb, work
+            return reached, nb, mi_ticks, cycle_counter() - t_start, work
 
 
 @njit(cache=True)
@@ -281,13 +301,16 @@ def _mi_kernel(
 
 
 @njit(cache=True)
-def _sum_paths(visit, n_visit, parent, cache_vertex, cache_counted, n_cached, beam_mi, path_mi):
-    """path_mi[v] = path_mi[parent] + the MI of v's counted beams (step 3), each vertex's beams
-    summed in walk order from 0, as the walk of `scoring` sums them."""
-    gain = np.zeros(path_mi.shape[0])
+def _cached_gains(cache_vertex, cache_counted, n_cached, beam_mi, gain):
+    """gain[v] += the MI of v's cached counted beams, in walk order (_CACHED)."""
     for b in range(n_cached):
         if cache_counted[b]:
             gain[cache_vertex[b]] += beam_mi[b]
+
+
+@njit(cache=True)
+def _sum_paths(visit, n_visit, parent, gain, path_mi):
+    """path_mi[v] = path_mi[parent] + gain[v] in walk order (parents first)."""
     for k in range(n_visit):
         u = visit[k]
         path_mi[u] = (0.0 if k == 0 else path_mi[parent[u]]) + gain[u]
@@ -407,38 +430,48 @@ def score_paths(
     n_vertices = child_start.shape[0] - 1
     n_rows = n_samples * rel.shape[0]
     ws.ensure(x.prob.size, n_rows, x.cap, n_vertices)
+    if _mode == _FULL and method in SLOW_METHODS:
+        _mode = _CACHED  # a slow MI stage runs in chunks that let signal handlers run
     counted = np.zeros(n_rows, dtype=np.bool_)
-    reached, n_cached, _ = _walk_kernel(
-        _mode, x.uniform, x.prob, x.x0, x.y0, x.res, sx, sy, syaw, rel, x.range_m, x.step_m,
-        x.tol, x.cap, x.cutoff, x.threshold, child_start, child_index, vs_start, vs_count,
-        ws.accounted, ws.own, ws.stack_cell, ws.stack_old, counted,
+    gain = np.zeros(n_vertices)
+    t1 = time.perf_counter()
+    reached, n_cached, mi_ticks, ticks, _ = _walk_kernel(
+        _mode, code, x.uniform, x.prob, x.x0, x.y0, x.res, sx, sy, syaw, rel, x.range_m,
+        x.step_m, x.tol, x.cap, x.cutoff, x.threshold, child_start, child_index, vs_start,
+        vs_count, sigma, delta, hh, dz, d_occ, d_emp, PHI_TABLE, ftab, GAUSS_TABLE,
+        ws.accounted, ws.own, ws.stack_cell, ws.stack_old, counted, gain,
         ws.cache_p, ws.cache_e, ws.cache_start, ws.cache_vertex, ws.cache_counted, ws.visit,
     )  # fmt: skip
+    t2 = time.perf_counter()
     if reached != n_vertices:
         raise ValueError(
             f"tree: only {reached} of {n_vertices} vertices are reachable from the root through "
             "child_start / child_index"
         )
-    t1 = time.perf_counter()
-    beam_values = np.empty(n_cached)
-    run_chunked(
-        _mi_kernel,
-        n_cached,
-        (
-            x.cap, code, ws.cache_p, ws.cache_e, ws.cache_start, sigma, delta, hh, dz, d_occ,
-            d_emp, PHI_TABLE, ftab, GAUSS_TABLE,
-        ),
-        beam_values,
-    )  # fmt: skip
-    t2 = time.perf_counter()
+    if _mode == _CACHED:
+        beam_values = np.empty(n_cached)
+        run_chunked(
+            _mi_kernel,
+            n_cached,
+            (
+                x.cap, code, ws.cache_p, ws.cache_e, ws.cache_start, sigma, delta, hh, dz, d_occ,
+                d_emp, PHI_TABLE, ftab, GAUSS_TABLE,
+            ),
+            beam_values,
+        )  # fmt: skip
+        mi_seconds = time.perf_counter() - t2
+        _cached_gains(ws.cache_vertex, ws.cache_counted, n_cached, beam_values, gain)
+        mi_beams = n_cached
+    else:
+        # MI inline: its share of the walk's cycle-counter ticks, times the walk's wall time
+        mi_seconds = (t2 - t1) * mi_ticks / ticks if ticks > 0 else math.nan
+        mi_beams = int(counted.sum()) if _mode == _FULL else n_rows if _mode == _ALL_MI else 0
     path_mi = np.zeros(n_vertices)
-    _sum_paths(
-        ws.visit, reached, x.parent, ws.cache_vertex, ws.cache_counted, n_cached, beam_values,
-        path_mi,
-    )  # fmt: skip
+    _sum_paths(ws.visit, reached, x.parent, gain, path_mi)
     return PathScore(
-        method, path_mi, counted, n_samples, n_rows, time.perf_counter() - t0, t2 - t1, n_cached
-    )
+        method, path_mi, counted, n_samples, n_rows, time.perf_counter() - t0, mi_seconds,
+        mi_beams,
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)
