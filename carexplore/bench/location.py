@@ -9,9 +9,9 @@ every method on identical inputs, in one process, side by side, several repeats:
 - staged: the reference `plan.scoring.score_tree_staged` (`location_batch`, `raycast.traverse` /
   `traverse_uniform`, `mi.evaluate` of every beam, `scoring.score_tree`), each stage timed;
 - fused: `pathscore.score_paths`, its stages timed by difference (traversal and hit probabilities;
-  + the independence walk; + caching the counted beams and their MI) and the MI stage alone
-  (timed directly, per evaluated beam), plus the variant that evaluates MI for every beam as the
-  staged pipeline does.
+  + the independence walk; + the MI of the counted beams) and the MI stage alone (timed inside
+  the kernel by the cycle counter, per evaluated beam), plus the variant that evaluates MI for
+  every beam as the staged pipeline does.
 
 Two quantities, each named for what it measures: the per-location pipeline (50 beams, traversal
 and independence included: the paper's §VI.C quantity) and the MI alone per evaluated beam.
@@ -321,7 +321,7 @@ def _print_location(rows, ratios, jrow, err_rows, info, margin_rows=()) -> str:
         "Pipeline, µs per sensor location (50 beams, traversal and independence included: the "
         "§VI.C quantity):",
         "  staged: traverse + MI (all beams) + walk = total | fused: traverse + walk + MI stage "
-        "(counted beams, cached) = total | fused, MI of all beams | speed-up | paper TX2",
+        "(counted beams) = total | fused, MI of all beams | speed-up | paper TX2",
         "MI alone, µs per evaluated beam: fused (counted beams; MI stage timed directly) / "
         "staged (every beam)",
     ]

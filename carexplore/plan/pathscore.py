@@ -1,5 +1,5 @@
-"""Fused path scoring: beam traversal and the Charrow et al. independence walk in one pass, then
-the MI of exactly the beams that count.
+"""Fused path scoring: beam traversal, the Charrow et al. independence walk and the MI of exactly
+the beams that count, in one depth-first pass over the tree.
 
 `scoring.score_tree_staged`, the reference (§VI.C: every tree sample every 0.2 m, 50 beams over
 the field of view), makes three passes over ~55k beams per replan: `raycast.traverse` fills
@@ -8,17 +8,19 @@ arrays are fresh ~50 MB allocations every call (page faults), and MI is evaluate
 although only the beams that the independence rule counts ever reach a path's score.
 
 `score_paths` gives the same `path_mi` (bit for bit: the same numbers summed in the same order)
-in three steps:
+in one depth-first walk of the tree, the walk of `carexplore.plan.scoring` in the same order with
+the same bookkeeping: entering a vertex, each beam of each sample on its incoming edge is
+traversed into a small local buffer, its hit probabilities P(e_j) are tested against the cells
+already accounted for on the path, and if it counts, its MI is evaluated right away on the
+buffer (still in L1) by `mi.beam.beam_mi`, the per-beam dispatch `mi.evaluate` uses; then
+path_mi[v] = path_mi[parent] + the MI of v's counted beams, summed in walk order.
 
-1. One depth-first walk of the tree, the walk of `carexplore.plan.scoring` in the same order with
-   the same bookkeeping: entering a vertex, each beam of each sample on its incoming edge is
-   traversed into a small local buffer, its hit probabilities P(e_j) are tested against the cells
-   already accounted for on the path, and if it counts, its cells (p, edges) are appended to a
-   cache of counted beams, tagged with the vertex.
-2. The MI stage alone: `mi.beam.beam_mi` (the same per-beam dispatch `mi.evaluate` uses) over the
-   cached beams, in chunks that return to Python every ~0.2 s (`mi.beam.run_chunked`), so that
-   signal handlers run even during a long (julian) evaluation. `PathScore.mi_seconds` times it.
-3. path_mi[v] = path_mi[parent] + the MI of v's counted beams, summed in walk order.
+Timing the MI stage alone (`PathScore.mi_seconds`) without slowing the walk: the kernel reads the
+CPU's cycle counter around each MI call (`mi.beam.cycle_counter`, two reads per counted beam,
+~0.5 µs per location); the MI stage's seconds are its share of the walk's ticks times the walk's
+wall time. A slow method (julian) takes the cached form instead: the walk appends the counted
+beams' cells to a cache and their MI is a separate pass, timed by the wall clock, in chunks that
+return to Python every ~0.2 s (`mi.beam.run_chunked`) so that signal handlers run.
 
 Exactness rests on three facts:
 
@@ -87,10 +89,10 @@ _CACHED = 4  # the walk caches the counted beams; their MI is a separate, chunke
 class Workspace:
     """Scratch arrays that `score_paths` reuses across calls, grown to the largest call so far.
 
-    Reusing them is what keeps a replan free of page faults. The beam cache and the undo stack
-    are sized for the worst case (every beam counts, on one path): np.empty leaves the pages that
-    are never written unallocated, so the bound costs address space, not memory, and no call ever
-    runs twice. Not thread-safe: one per thread."""
+    Reusing them is what keeps a replan free of page faults. The beam cache (the cached form
+    only) and the undo stack are sized for the worst case (every beam counts, on one path):
+    np.empty leaves the pages that are never written unallocated, so the bound costs address
+    space, not memory, and no call ever runs twice. Not thread-safe: one per thread."""
 
     def __init__(self) -> None:
         # All zero between calls: the kernel undoes every change it makes to them.

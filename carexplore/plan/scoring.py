@@ -51,7 +51,8 @@ class PathScore:
 
     Two timings, each named for what it measures: `seconds` is the whole pipeline (traversal of
     every beam, independence walk, MI of the counted beams); `mi_seconds` is the MI stage alone,
-    over the `mi_beams` beams whose MI was evaluated."""
+    over the `mi_beams` beams whose MI was evaluated (all of them in the staged form; the
+    counted ones in the fused form, `pathscore.score_paths`)."""
 
     method: str
     path_mi: NDArray[np.float64]  # (V,) [nats] MI of the root-to-vertex path, independence applied
