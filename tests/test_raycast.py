@@ -315,3 +315,54 @@ def test_dda_fast_is_bit_identical_to_dda(seed):
             f"tol={tol} cap={cap} geometry_only={geometry_only} n={out_n[bad]}"
         )
     assert out_n[:, 0].max() >= min(cap, 2)  # the rays did go somewhere
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_mark_stops_the_beam_at_the_first_shared_cell(seed):
+    """dda_beam / sample_beam with a mark stop at the first cell whose hit probability (summed
+    over a cell's visits for constant steps) and mark both exceed the threshold, return -n, and
+    leave the cells before it as the unmarked traversal does."""
+    from carexplore.mapping.raycast import max_cells, sample_beam
+
+    rng = np.random.default_rng(seed)
+    ny, nx, res = 30, 40, 0.1
+    flat = rng.uniform(0.0, 1.0, ny * nx)
+    mark = np.where(rng.random(ny * nx) < 0.3, 0.5, 0.0)
+    thr = 0.1
+    cap = max_cells(2.5, res)
+    stopped = 0
+    for _ in range(300):
+        x, y = rng.uniform(0.2, 3.8), rng.uniform(0.2, 2.8)
+        ang = rng.uniform(-math.pi, math.pi)
+        for kind in ("dda", "uniform"):
+            bufs = [np.empty(cap, np.int64), np.empty(cap + 1), np.empty(cap)]
+            ref = [np.empty(cap, np.int64), np.empty(cap + 1), np.empty(cap)]
+            if kind == "dda":
+                n_ref = dda_beam(ny, nx, 0.0, 0.0, res, x, y, ang, 2.5, flat, 0.0, *ref)
+                n = dda_beam(ny, nx, 0.0, 0.0, res, x, y, ang, 2.5, flat, 0.0, *bufs, mark, thr)
+            else:
+                own = np.zeros(ny * nx)
+                n_ref = sample_beam(ny, nx, 0.0, 0.0, res, x, y, ang, 25, res, flat, 0.0, *ref)
+                n = sample_beam(
+                    ny, nx, 0.0, 0.0, res, x, y, ang, 25, res, flat, 0.0, *bufs, own, mark, thr
+                )
+            # the first shared cell of the whole beam, by brute force
+            acc = {}
+            passes = 1.0
+            first = None
+            for j in range(n_ref):
+                c = int(ref[0][j])
+                acc[c] = acc.get(c, 0.0) + ref[2][j] * passes
+                passes *= 1.0 - ref[2][j]
+                if acc[c] > thr and mark[c] > thr:
+                    first = j
+                    break
+            if first is None:
+                assert n == n_ref
+            else:
+                stopped += 1
+                assert n == -(first + 1)
+            k = abs(n)
+            assert np.array_equal(bufs[0][:k], ref[0][:k])
+            assert np.array_equal(bufs[1][: k + 1], ref[1][: k + 1])
+    assert stopped > 50

@@ -406,7 +406,7 @@ class Explorer:
         return {
             m: 1e6 * s / self._mi_evaluated[m]
             for m, s in self._mi_only_seconds.items()
-            if self._mi_evaluated.get(m)
+            if self._mi_evaluated.get(m) and math.isfinite(s)  # NaN: no cycle counter
         }
 
     def summary(self, status: str = "completed", reason: str | None = None) -> dict[str, Any]:

@@ -130,8 +130,18 @@ def _dda(ny, nx, x0, y0, res, x, y, angle, length, prob_flat, stop_tolerance, ce
 
 
 @njit(cache=True)
-def dda_beam(ny, nx, x0, y0, res, x, y, angle, length, prob_flat, stop_tolerance, cells, edges, p):
+def dda_beam(
+    ny, nx, x0, y0, res, x, y, angle, length, prob_flat, stop_tolerance, cells, edges, p,
+    mark=None, threshold=0.0,
+):  # fmt: skip
     """`_dda` with fewer operations per cell, bit-identical results (tests/test_raycast.py checks).
+
+    With `mark` (a flat per-cell array, the path scorer's accounted hit probabilities) the beam
+    also stops at the first cell c whose hit probability p_c prod_{i<c} (1 - p_i) exceeds
+    `threshold` where mark[c] > threshold too, and returns -n (n cells written, c the last):
+    the beam-independence rule's shared cell (`plan.scoring`), found while traversing. The hit
+    probability is the walk's float expression, so the test is the walk's bit for bit. Rays along
+    an axis (left to `_dda`) never stop this way.
 
     Same arguments, same outputs, same float operations on every value it returns; ~1.4x faster
     on lab beams (benchmarked in carexplore.bench.location). What it leaves out is provably dead:
@@ -189,6 +199,9 @@ def dda_beam(ny, nx, x0, y0, res, x, y, angle, length, prob_flat, stop_tolerance
             edges[n + 1] = length
             if prob_flat is not None:
                 p[n] = prob_flat[c]
+                if mark is not None:
+                    if prob_flat[c] * passes > threshold and mark[c] > threshold:
+                        return -(n + 1)
             return n + 1
         cells[n] = c
         edges[n + 1] = t_out
@@ -196,6 +209,9 @@ def dda_beam(ny, nx, x0, y0, res, x, y, angle, length, prob_flat, stop_tolerance
         if prob_flat is not None:
             pc = prob_flat[c]
             p[n - 1] = pc
+            if mark is not None:
+                if pc * passes > threshold and mark[c] > threshold:
+                    return -n
             passes *= 1.0 - pc
             if passes < stop_tolerance:
                 return n
@@ -217,11 +233,20 @@ def dda_beam(ny, nx, x0, y0, res, x, y, angle, length, prob_flat, stop_tolerance
 
 @njit(cache=True)
 def sample_beam(
-    ny, nx, x0, y0, res, x, y, angle, n_steps, step_m, prob_flat, stop_tolerance, cells, edges, p
-):
+    ny, nx, x0, y0, res, x, y, angle, n_steps, step_m, prob_flat, stop_tolerance, cells, edges, p,
+    own=None, mark=None, threshold=0.0, floor=-1.0,
+):  # fmt: skip
     """Constant-step sampling of one beam: cell k covers [k*step, (k+1)*step) and takes the grid
     cell containing its midpoint; ends after n_steps cells, before the first midpoint outside the
-    grid, or after the first cell where prod(1 - p_i) < stop_tolerance. Returns n."""
+    grid, or after the first cell where prod(1 - p_i) < stop_tolerance. Returns n.
+
+    With `own` and `mark` (flat per-cell arrays: the path scorer's scratch and accounted hit
+    probabilities) the hit probability p_k prod_{i<k} (1 - p_i) of each cell with p > `floor`
+    is added to own[c] (a grid cell met twice sums both), and the beam stops at the first cell
+    where own[c] and mark[c] both exceed `threshold`, returning -n: the independence rule's
+    shared cell, found while sampling (own only grows, so the first time it passes is as good as
+    the end; `floor` is a p below which own cannot pass). The caller zeroes own again at the
+    cells[0:n] with p > floor."""
     edges[0] = 0.0
     dx = math.cos(angle)
     dy = math.sin(angle)
@@ -236,6 +261,10 @@ def sample_beam(
         cells[k] = c
         p[k] = prob_flat[c]
         edges[k + 1] = (k + 1) * step_m
+        if own is not None and mark is not None and prob_flat[c] > floor:
+            own[c] += prob_flat[c] * passes
+            if own[c] > threshold and mark[c] > threshold:
+                return -(k + 1)
         passes *= 1.0 - prob_flat[c]
         if passes < stop_tolerance:
             return k + 1

@@ -174,6 +174,10 @@ def _walk_kernel(
     w = beam_scratch(cap, delta, hh)  # mi's per-beam work arrays, for beams of up to cap cells
     caching = mode == _CACHED
     inline = mode == _FULL or mode == _ALL_MI
+    # The shared-cell test runs during the traversal, which then stops at the first shared
+    # cell: the rest of a beam that does not count is never traversed (`dda_beam`'s and
+    # `sample_beam`'s mark). Not in _ALL_MI, which wants every beam whole.
+    early = mode == _WALK or mode == _FULL or mode == _CACHED
 
     n_vertices = child_start.shape[0] - 1
     # DFS frames: vertex, next child slot, undo-stack top on entry (what leaving it restores)
@@ -202,11 +206,32 @@ def _walk_kernel(
                 if caching:  # traverse straight into the cache; kept there only if it counts
                     p = cache_p[used:]
                     edges = cache_e[used + nb :]
-                if uniform:
+                tested = False  # the traversal ran the shared-cell test and found none
+                if uniform and early:
+                    nr = sample_beam(
+                        ny, nx, x0, y0, res, sx[smp], sy[smp], ang, n_steps, step_m, flat,
+                        stop_tolerance, cells, edges, p, own, accounted, threshold, cutoff,
+                    )  # fmt: skip
+                    stopped = nr < 0
+                    nr = -nr if stopped else nr
+                    for j in range(nr):
+                        if p[j] > cutoff:
+                            own[cells[j]] = 0.0
+                    if stopped:  # a shared cell: the beam does not count
+                        continue
+                    tested = True
+                elif uniform:
                     nr = sample_beam(
                         ny, nx, x0, y0, res, sx[smp], sy[smp], ang, n_steps, step_m, flat,
                         stop_tolerance, cells, edges, p,
                     )  # fmt: skip
+                elif early:
+                    nr = dda_beam(
+                        ny, nx, x0, y0, res, sx[smp], sy[smp], ang, range_m, flat,
+                        stop_tolerance, cells, edges, p, accounted, threshold,
+                    )  # fmt: skip
+                    if nr < 0:  # it met a shared cell: the beam does not count (below)
+                        continue
                 else:
                     nr = dda_beam(
                         ny, nx, x0, y0, res, sx[smp], sy[smp], ang, range_m, flat,
@@ -225,16 +250,17 @@ def _walk_kernel(
                 if mode == _TRAVERSE:
                     work += passes + nc  # keeps the work from being optimised away
                     continue
-                for i in range(nc):
-                    own[cand_cell[i]] += cand_hit[i]
                 shared = False
-                for i in range(nc):
-                    c = cand_cell[i]
-                    if own[c] > threshold and accounted[c] > threshold:
-                        shared = True
-                        break
-                for i in range(nc):
-                    own[cand_cell[i]] = 0.0
+                if not tested:
+                    for i in range(nc):
+                        own[cand_cell[i]] += cand_hit[i]
+                    for i in range(nc):
+                        c = cand_cell[i]
+                        if own[c] > threshold and accounted[c] > threshold:
+                            shared = True
+                            break
+                    for i in range(nc):
+                        own[cand_cell[i]] = 0.0
                 if inline and (mode == _ALL_MI or not shared):
                     t0 = cycle_counter()
                     bm = beam_mi(
