@@ -8,10 +8,11 @@ every method on identical inputs, in one process, side by side, several repeats:
 
 - staged: the reference `plan.scoring.score_tree_staged` (`location_batch`, `raycast.traverse` /
   `traverse_uniform`, `mi.evaluate` of every beam, `scoring.score_tree`), each stage timed;
-- fused: `pathscore.score_paths`, its stages timed by difference (traversal and hit probabilities;
-  + the independence walk; + the MI of the counted beams) and the MI stage alone (timed inside
-  the kernel by the cycle counter, per evaluated beam), plus the variant that evaluates MI for
-  every beam as the staged pipeline does.
+- fused: `pathscore.score_paths`, its stages timed by difference (traversal with the
+  independence walk, a beam stopping at its first shared cell; + the MI of the counted beams),
+  the MI stage alone (timed inside the kernel by the cycle counter, per evaluated beam), the
+  traversal of every beam to its end on its own, and the variant that evaluates MI for every
+  beam as the staged pipeline does.
 
 Two quantities, each named for what it measures: the per-location pipeline (50 beams, traversal
 and independence included: the paper's §VI.C quantity) and the MI alone per evaluated beam.
@@ -173,8 +174,8 @@ def _location_rows(times, check, specs, n_loc, n_beams):
                 "staged_walk_us": us * t["staged_walk"][0],
                 "staged_us": us * staged_total[0],
                 "staged_us_median": us * staged_total[1],
-                "fused_traverse_us": us * tr[0],
-                "fused_walk_us": us * max(wk[0] - tr[0], 0.0),
+                "fused_traverse_all_us": us * tr[0],  # every beam to its end: no early stop
+                "fused_traverse_walk_us": us * wk[0],  # traversal stopping at shared cells + walk
                 "fused_mi_us": us * max(fu[0] - wk[0], 0.0),
                 "fused_mi_only_us": us * mi_only[0],
                 "mi_beams": mi_beams,
@@ -320,15 +321,17 @@ def _print_location(rows, ratios, jrow, err_rows, info, margin_rows=()) -> str:
         "",
         "Pipeline, µs per sensor location (50 beams, traversal and independence included: the "
         "§VI.C quantity):",
-        "  staged: traverse + MI (all beams) + walk = total | fused: traverse + walk + MI stage "
-        "(counted beams) = total | fused, MI of all beams | speed-up | paper TX2",
+        "  staged: traverse + MI (all beams) + walk = total | fused: traverse and walk (a beam "
+        "stops at its first shared cell) + MI (counted beams) = total (traversal of every beam "
+        "to its end alone) | fused, MI of all beams | speed-up | paper TX2",
         "MI alone, µs per evaluated beam: fused (counted beams; MI stage timed directly) / "
         "staged (every beam)",
     ]
     fmt = (
         "{method:>29} {sampling:>7} | {staged_traverse_us:6.1f} {staged_mi_us:6.1f} "
-        "{staged_walk_us:5.1f} = {staged_us:6.1f} | {fused_traverse_us:5.1f} {fused_walk_us:4.1f} "
-        "{fused_mi_us:6.1f} = {fused_us:6.1f} | {fused_all_mi_us:6.1f} | {speedup:4.1f}x | "
+        "{staged_walk_us:5.1f} = {staged_us:6.1f} | {fused_traverse_walk_us:5.1f} "
+        "{fused_mi_us:6.1f} = {fused_us:6.1f} ({fused_traverse_all_us:5.1f}) | "
+        "{fused_all_mi_us:6.1f} | {speedup:4.1f}x | "
         "{paper:>5} | MI alone {mi_only_us_per_beam:5.2f} / {staged_mi_us_per_beam:5.2f}"
     )
     for r in rows:
