@@ -7,7 +7,7 @@ on whole batches (time per beam = batch time / batch size), after a JIT warm-up,
 
 Ground truth: the exact Theorem 1 double sum with Phi from math.erf and f evaluated exactly
 (the dz -> 0 limit of Julian et al.'s integral, tests/test_mi.py shows the convergence), because
-Julian et al. at dz = 10 um would take ~2 minutes per beam here. Uniform-FSMI and CSQMI are
+Julian et al. at dz = 10 um would take seconds per beam here. Uniform-FSMI and CSQMI are
 different quantities from Shannon MI under Gaussian noise, so each is compared with its own exact
 reference: Uniform-FSMI with the Theorem 4 double sum, CSQMI and Approx-CSQMI with the exact
 Eq. 3 double sum (corrected w_l, exp from math.exp).
@@ -18,18 +18,27 @@ from __future__ import annotations
 import argparse
 import csv
 import math
-import platform
 import time
 from pathlib import Path
 
 import numpy as np
-from numba import njit
 
 from carexplore import mi
+from carexplore.bench.beam_refs import (  # noqa: F401  (re-exported for the tests)
+    DELTA_OCC,
+    RES,
+    exact_csqmi,
+    exact_fsmi,
+    exact_uniform,
+    grid_ray_beams,
+    julian_naive,
+    paper_beams,
+)
+from carexplore.bench.common import cpu_name, fail, wrote_line
+
+PROG = "python -m carexplore.bench beam"
 
 SIGMA = 0.05  # [m]
-DELTA_OCC = 1.5
-RES = 0.1  # [m] cell size
 DELTA = 3  # [cells] Gaussian truncation of the approximate methods
 H = 1  # [cells] half-width of the uniform noise (Uniform-FSMI)
 JULIAN_DZ = 0.01  # [m] the paper's lambda_z for the original algorithm
@@ -62,175 +71,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--out", default="bench_out", help="output folder (default bench_out/)")
-
-
-# ---------------------------------------------------------------------------------------------
-# Exact references (no lookup tables); tests/test_mi.py checks them against tests/naive.py
-# ---------------------------------------------------------------------------------------------
-
-
-@njit(cache=True)
-def _exact_fsmi_kernel(p, edges, n, sigma, d_occ, d_emp, out):
-    for r in range(p.shape[0]):
-        nr = n[r]
-        P = np.empty(nr + 1)
-        C = np.empty(nr + 1)
-        e = 1.0
-        q = 0.0
-        for k in range(nr):
-            P[k + 1] = e * p[r, k]
-            e *= 1.0 - p[r, k]
-            C[k + 1] = q + mi._f_exact(d_occ, p[r, k])
-            q += mi._f_exact(d_emp, p[r, k])
-        total = e * q
-        s2 = sigma * math.sqrt(2.0)
-        for j in range(1, nr + 1):
-            mu = 0.5 * (edges[r, j - 1] + edges[r, j])
-            for k in range(1, nr + 1):
-                g = 0.5 * (
-                    math.erf((edges[r, k] - mu) / s2) - math.erf((edges[r, k - 1] - mu) / s2)
-                )
-                total += P[j] * C[k] * g
-        out[r] = total
-
-
-@njit(cache=True)
-def _exact_csqmi_kernel(p, edges, n, sigma, out):
-    """Eq. 3 as printed (w_l corrected to prod_{j>l}), exact Gaussians."""
-    for r in range(p.shape[0]):
-        nr = n[r]
-        P = np.empty(nr + 1)
-        s = np.empty(nr + 1)
-        w = np.empty(nr + 1)
-        loc = np.empty(nr + 1)
-        e = 1.0
-        for k in range(nr):
-            o = p[r, k]
-            P[k + 1] = e * o
-            e *= 1.0 - o
-            s[k + 1] = o * o + (1.0 - o) * (1.0 - o)
-            loc[k + 1] = 0.5 * (edges[r, k] + edges[r, k + 1])
-        P[0] = e
-        loc[0] = edges[r, nr]
-        suffix = 1.0
-        for k in range(nr, 0, -1):
-            w[k] = P[k] * P[k] * suffix
-            suffix *= s[k]
-        big_pi = suffix
-        w[0] = P[0] * P[0]
-        var2 = 2.0 * sigma * sigma
-        norm = 1.0 / math.sqrt(2.0 * math.pi * var2)
-        t1 = 0.0
-        t2 = 0.0
-        t3 = 0.0
-        for j in range(nr + 1):
-            t1 += w[j] * norm
-            for k in range(nr + 1):
-                d = loc[k] - loc[j]
-                g = norm * math.exp(-0.5 * d * d / var2)
-                t2 += P[j] * P[k] * g
-                t3 += P[j] * w[k] * g
-        out[r] = math.log(t1) + math.log(big_pi * t2) - 2.0 * math.log(t3)
-
-
-@njit(cache=True)
-def _exact_uniform_kernel(p, n, h, d_occ, d_emp, out):
-    for r in range(p.shape[0]):
-        nr = n[r]
-        P = np.empty(nr + 1)
-        C = np.empty(nr + 1)
-        e = 1.0
-        q = 0.0
-        for k in range(nr):
-            P[k + 1] = e * p[r, k]
-            e *= 1.0 - p[r, k]
-            C[k + 1] = q + mi._f_exact(d_occ, p[r, k])
-            q += mi._f_exact(d_emp, p[r, k])
-        total = e * q
-        for j in range(1, nr + 1):
-            for k in range(1, nr + 1):
-                if abs(k - j) <= h:
-                    total += P[j] * C[k] / (2 * h + 1)
-        out[r] = total
-
-
-def exact_fsmi(p, edges, n, sigma, delta_occ=DELTA_OCC, delta_emp=None):
-    """Theorem 1 double sum, exact Phi (math.erf) and exact f, per row of a padded batch."""
-    out = np.empty(p.shape[0])
-    d_emp = 1.0 / delta_occ if delta_emp is None else delta_emp
-    _exact_fsmi_kernel(
-        np.ascontiguousarray(p, float),
-        np.ascontiguousarray(edges, float),
-        np.asarray(n, np.int64),
-        float(sigma),
-        float(delta_occ),
-        float(d_emp),
-        out,
-    )
-    return out
-
-
-def exact_csqmi(p, edges, n, sigma):
-    """Eq. 3 (w_l corrected), exact Gaussians, per row of a padded batch."""
-    out = np.empty(p.shape[0])
-    _exact_csqmi_kernel(
-        np.ascontiguousarray(p, float),
-        np.ascontiguousarray(edges, float),
-        np.asarray(n, np.int64),
-        float(sigma),
-        out,
-    )
-    return out
-
-
-def exact_uniform(p, n, h, delta_occ=DELTA_OCC, delta_emp=None):
-    """Theorem 4 as a double sum with exact f, per row of a padded batch."""
-    out = np.empty(p.shape[0])
-    d_emp = 1.0 / delta_occ if delta_emp is None else delta_emp
-    _exact_uniform_kernel(
-        np.ascontiguousarray(p, float),
-        np.asarray(n, np.int64),
-        int(h),
-        float(delta_occ),
-        float(d_emp),
-        out,
-    )
-    return out
-
-
-# ---------------------------------------------------------------------------------------------
-# Beams
-# ---------------------------------------------------------------------------------------------
-
-
-def paper_beams(rng: np.random.Generator, trials: int, cells: int):
-    p = rng.uniform(0.0, 1.0, (trials, cells))
-    edges = np.tile(np.arange(cells + 1) * RES, (trials, 1))
-    return p, edges, np.full(trials, cells, dtype=np.int64)
-
-
-def grid_ray_beams(rng: np.random.Generator, trials: int, length_m: float):
-    """Rays of length_m from a random point at a random angle through a RES grid (uneven cells)."""
-    rows = []
-    for _ in range(trials):
-        x0, y0 = rng.uniform(0.0, RES, 2)
-        ang = rng.uniform(0.0, 2.0 * math.pi)
-        cuts = [np.array([0.0, length_m])]
-        for start, d in ((x0, math.cos(ang)), (y0, math.sin(ang))):
-            if abs(d) > 1e-12:
-                ks = np.arange(-int(length_m / RES) - 2, int(length_m / RES) + 3)
-                t = (ks * RES - start) / d
-                cuts.append(t[(t > 0.0) & (t < length_m)])
-        rows.append(np.unique(np.concatenate(cuts)))
-    n = np.array([r.size - 1 for r in rows], dtype=np.int64)
-    width = int(n.max())
-    edges = np.empty((trials, width + 1))
-    for i, r in enumerate(rows):
-        edges[i, : r.size] = r
-        edges[i, r.size :] = r[-1]
-    p = rng.uniform(0.0, 1.0, (trials, width))
-    p[np.arange(width)[None, :] >= n[:, None]] = 0.0
-    return p, edges, n
 
 
 # ---------------------------------------------------------------------------------------------
@@ -267,16 +107,6 @@ def _time_small_batches(method: str, p, edges, n, params: dict, batch: int, call
 def _rel_err(values: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
     err = np.abs(values - ref) / np.abs(ref)
     return float(err.mean()), float(err.max())
-
-
-def _cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def _run_cells(
@@ -374,6 +204,31 @@ def _run_cells(
                 "us_per_beam_best": best,
             }
         )
+    # the naive O(n^3 lambda_z) form of julian, labelled: what the >1000x claims of older
+    # versions of this benchmark were measured against
+    pj, ej, nj = p[:jt], edges[:jt], n[:jt]
+    julian_naive(pj[:1], ej[:1], nj[:1], SIGMA, JULIAN_DZ)  # compile / load the cache
+    times = []
+    for _ in range(max(1, min(args.repeats, 3))):
+        t0 = time.perf_counter()
+        values = julian_naive(pj, ej, nj, SIGMA, JULIAN_DZ)
+        times.append(time.perf_counter() - t0)
+    mean_err, max_err = _rel_err(values, truth[:jt])
+    rows.append(
+        {
+            "cells": cells,
+            "beam_m": length,
+            "method": "julian",
+            "variant": f"naive O(n^3) dz={JULIAN_DZ:g} m",
+            "mean_cells": float(nj.mean()),
+            "beams": int(pj.shape[0]),
+            "reference": ref_mi,
+            "mean_rel_err": mean_err,
+            "max_rel_err": max_err,
+            "us_per_beam_median": float(np.median(times)) * 1e6 / pj.shape[0],
+            "us_per_beam_best": float(np.min(times)) * 1e6 / pj.shape[0],
+        }
+    )
     extra = {"ref_seconds": ref_s}
     small = min(50, trials)
     for method, params in (
@@ -393,13 +248,14 @@ def _ratios(rows: list[dict]) -> list[dict]:
         best = {
             r["method"]: r["us_per_beam_best"]
             for r in rows
-            if r["cells"] == cells and "uneven" not in r["variant"]
+            if r["cells"] == cells and "uneven" not in r["variant"] and "naive" not in r["variant"]
         }
         med = {
             r["method"]: r["us_per_beam_median"]
             for r in rows
-            if r["cells"] == cells and "uneven" not in r["variant"]
+            if r["cells"] == cells and "uneven" not in r["variant"] and "naive" not in r["variant"]
         }
+        naive = [r for r in rows if r["cells"] == cells and "naive" in r["variant"]]
         uneven = {
             r["method"]: r["us_per_beam_best"]
             for r in rows
@@ -419,6 +275,18 @@ def _ratios(rows: list[dict]) -> list[dict]:
             if slow in uneven and fast in uneven:
                 entry["ours_uneven"] = uneven[slow] / uneven[fast]
             out.append(entry)
+            if name == "fsmi / julian" and naive:
+                ratio = naive[0]["us_per_beam_best"] / best["fsmi"]
+                out.append(
+                    {
+                        "cells": cells,
+                        "ratio": "fsmi faster than julian (naive O(n^3))",
+                        "ours_best": ratio,
+                        "ours_median": naive[0]["us_per_beam_median"] / med["fsmi"],
+                        "paper": paper_text,
+                        "met": ratio >= paper_val,
+                    }
+                )
     return out
 
 
@@ -428,7 +296,7 @@ def _print_table(rows: list[dict], ratios: list[dict], extras: dict[int, dict], 
         "delta_occ = 1/delta_emp = 1.5, p ~ U(0, 1), 0.1 m cells. Times via mi.evaluate on whole",
         f"batches, 1 thread, after JIT warm-up: best and median of {args.repeats} calls "
         f"(julian: of {min(args.repeats, 3)}), divided by the batch size.",
-        f"CPU: {_cpu_name()} (shared 2-core machine: timings are noisy; ratios are side by side).",
+        f"CPU: {cpu_name()} (shared 2-core machine: timings are noisy; ratios are side by side).",
         "Shannon-MI rows are compared with the exact Theorem 1 double sum (erf, exact f: the",
         "dz -> 0 limit of julian); 'own:' rows are other quantities, compared with their own exact",
         "reference. 'uneven' rows: rays at random angles through a 0.1 m grid (the general code",
@@ -436,14 +304,14 @@ def _print_table(rows: list[dict], ratios: list[dict], extras: dict[int, dict], 
         "",
     ]
     head = (
-        f"{'cells':>5} {'method':<13} {'variant':<17} {'beams':>6} {'reference':<24} "
+        f"{'cells':>5} {'method':<13} {'variant':<24} {'beams':>6} {'reference':<24} "
         f"{'mean rel err':>12} {'max rel err':>11} {'us/beam best':>12} {'median':>9}"
     )
     lines += [head, "-" * len(head)]
     for r in rows:
         variant = r["variant"] + (f" ({r['mean_cells']:.0f})" if "uneven" in r["variant"] else "")
         lines.append(
-            f"{r['cells']:>5} {r['method']:<13} {variant:<17} {r['beams']:>6} {r['reference']:<24} "
+            f"{r['cells']:>5} {r['method']:<13} {variant:<24} {r['beams']:>6} {r['reference']:<24} "
             f"{r['mean_rel_err']:>12.2e} {r['max_rel_err']:>11.2e} "
             f"{r['us_per_beam_best']:>12.3f} {r['us_per_beam_median']:>9.3f}"
         )
@@ -460,6 +328,19 @@ def _print_table(rows: list[dict], ratios: list[dict], extras: dict[int, dict], 
             f"{unev:>7} {q['paper']:>6}  {'yes' if q['met'] else 'NO'}"
         )
     lines.append("")
+    cts = sorted({r["cells"] for r in rows})
+    for variant, order in (("dz=", "O(n^2 lambda_z)"), ("naive", "O(n^3 lambda_z)")):
+        jt = {
+            r["cells"]: r["us_per_beam_best"]
+            for r in rows
+            if r["method"] == "julian" and r["variant"].startswith(variant)
+        }
+        if len(cts) >= 2 and cts[0] in jt and cts[-1] in jt:
+            k = cts[-1] / cts[0]
+            lines.append(
+                f"julian {order}: {cts[-1]} cells take {jt[cts[-1]] / jt[cts[0]]:.2f}x the time of "
+                f"{cts[0]} (the order predicts {k ** (2 if 'n^2' in order else 3):.0f}x)"
+            )
     for cells, extra in extras.items():
         bits = ", ".join(f"{k}: {v:.1f} us" for k, v in extra.items() if k != "ref_seconds")
         lines.append(f"{cells} cells, app-sized mi.evaluate calls ({bits})")
@@ -541,15 +422,13 @@ def run(args: argparse.Namespace) -> int:
 
     numba.set_num_threads(1)  # the kernels have no prange; this keeps it that way if one is added
     if args.trials < 1 or args.julian_trials < 1 or args.repeats < 1:
-        raise SystemExit("bench beam: --trials, --julian-trials and --repeats must be >= 1")
+        fail(PROG, "--trials, --julian-trials and --repeats must be >= 1")
     try:
         cell_counts = [int(c) for c in args.cells.split(",") if c.strip()]
     except ValueError:
-        raise SystemExit(
-            f"bench beam: --cells must be a comma list of integers, got {args.cells!r}"
-        ) from None
+        fail(PROG, f"--cells must be a comma list of integers, got {args.cells!r}")
     if not cell_counts or min(cell_counts) < 1:
-        raise SystemExit(f"bench beam: --cells must list positive integers, got {args.cells!r}")
+        fail(PROG, f"--cells must list positive integers, got {args.cells!r}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(args.seed)
@@ -574,7 +453,7 @@ def run(args: argparse.Namespace) -> int:
     (out / "beam.txt").write_text(text + "\n")
     _plot(rows, out / "beam.png")
     print(
-        f"\nwrote {out / 'beam.csv'}, {out / 'beam_ratios.csv'}, {out / 'beam.txt'}, "
-        f"{out / 'beam.png'}"
+        "\n"
+        + wrote_line([out / n for n in ("beam.csv", "beam_ratios.csv", "beam.txt", "beam.png")])
     )
     return 0
