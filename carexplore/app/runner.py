@@ -17,7 +17,6 @@ import sys
 import threading
 import time
 import traceback
-import warnings
 from collections.abc import Iterator
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
@@ -28,7 +27,6 @@ from carexplore.app import outputs
 from carexplore.errors import Interrupted
 from carexplore.explore.ground import GroundExplorer
 from carexplore.explore.loop import Explorer
-from carexplore.methods import SLOW_METHODS
 from carexplore.sim.scenario import load_scenario
 
 # The signals that stop a run cleanly (files complete, exit 128 + the signal's number).
@@ -183,11 +181,8 @@ class _Outcome:
 
 def _make_explorer(spec: TrialSpec) -> Explorer:
     scenario = load_scenario(spec.scenario)
-    if spec.method in SLOW_METHODS:
-        warnings.warn(
-            f"{spec.method} is the slow numerical-integration baseline: expect long replans",
-            stacklevel=3,
-        )
+    # A slow method (julian) warns with a cost estimate measured on its first real tree
+    # (plan.pathscore.warn_slow), not here.
     cls = GroundExplorer if scenario.robot.kind == "ground" else Explorer
     return cls(
         scenario, spec.method, spec.seed, duration_s=spec.duration_s, time_methods=spec.time_methods
