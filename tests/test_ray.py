@@ -38,9 +38,14 @@ SAME = (
 @pytest.fixture(scope="module")
 def local_ray():
     os.environ["RAY_ENABLE_UV_RUN_RUNTIME_ENV"] = "0"  # else Ray rebuilds the uv env per worker
+    # ray.init installs its own SIGTERM handler in the driver and keeps it after shutdown: give
+    # the rest of the test session back the handlers it had.
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)}
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     yield ray
     ray.shutdown()
+    for s, h in handlers.items():
+        signal.signal(s, h)
 
 
 def _by_trial(doc: dict) -> dict:

@@ -217,6 +217,7 @@ def test_one_worker_stops_at_a_signal_during_or_between_trials(tmp_path, monkeyp
 def test_interrupt_signals_raise_once_and_can_be_held_back():
     from carexplore.app.runner import interrupt_signals
 
+    before = signal.getsignal(signal.SIGTERM)
     reached = []
     with pytest.raises(Interrupted) as info:
         with interrupt_signals():
@@ -230,4 +231,4 @@ def test_interrupt_signals_raise_once_and_can_be_held_back():
             os.kill(os.getpid(), signal.SIGTERM)  # a second signal changes nothing
             reached.append("files written")
     assert reached == ["files written"] and info.value.signal_name == "SIGHUP"
-    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+    assert signal.getsignal(signal.SIGTERM) is before  # the handler in place before is back
