@@ -26,13 +26,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
 from pathlib import Path
 
 import numpy as np
 
 from carexplore import mi
+from carexplore.app import outputs
 from carexplore.bench.common import (
     cpu_name,
     fail,
@@ -487,7 +487,7 @@ def run_location(args: argparse.Namespace) -> int:
         "stop_margin": margin_rows,
         "note": UNIFORM_NOTE,
     }
-    (out / "location.json").write_text(json.dumps(payload, indent=2, default=float) + "\n")
+    outputs.write_json(out / "location.json", payload)  # strict: NaN -> null
     written.append(out / "location.json")
     print("\n" + wrote_line(written))
     return 0

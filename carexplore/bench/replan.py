@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
 import time
 from pathlib import Path
 
 import numpy as np
 
+from carexplore.app import outputs
 from carexplore.bench.common import (
     cpu_name,
     fail,
@@ -166,7 +166,7 @@ def run_replan(args: argparse.Namespace) -> int:
     (out / "replan.txt").write_text(text + "\n")
     written.append(out / "replan.txt")
     payload = {"rows": rows, "quality": quality, "cpu": cpu_name()}
-    (out / "replan.json").write_text(json.dumps(payload, indent=2, default=float) + "\n")
+    outputs.write_json(out / "replan.json", payload)  # strict: NaN -> null
     written.append(out / "replan.json")
     print("\n" + wrote_line(written))
     return 0
