@@ -129,24 +129,8 @@ class OccupancyGrid:
         xmin, ymin, xmax, ymax = (float(v) for v in bounds_m)
         if not (xmax > xmin and ymax > ymin):
             raise ValueError(f"bounds_m: need xmin < xmax and ymin < ymax, got {tuple(bounds_m)}")
+        # MapConfig checks its own ranges (resolution > 0, delta_occ > 1 > delta_emp > 0, ...).
         res = float(map_cfg.resolution_m)
-        if not res > 0.0:
-            raise ValueError(f"map.resolution_m: must be > 0, got {map_cfg.resolution_m}")
-        if not (map_cfg.delta_occ > 1.0 and 0.0 < map_cfg.delta_emp < 1.0):
-            raise ValueError(
-                f"map.delta_occ / map.delta_emp: need delta_occ > 1 > delta_emp > 0, got "
-                f"{map_cfg.delta_occ} / {map_cfg.delta_emp}"
-            )
-        if not map_cfg.logodds_min < 0.0 < map_cfg.logodds_max:
-            raise ValueError(
-                f"map.logodds_min / logodds_max: need min < 0 < max, got "
-                f"{map_cfg.logodds_min} / {map_cfg.logodds_max}"
-            )
-        if not 0.0 < map_cfg.p_free < 0.5 < map_cfg.p_occupied < 1.0:
-            raise ValueError(
-                f"map.p_free / p_occupied: need 0 < p_free < 0.5 < p_occupied < 1, got "
-                f"{map_cfg.p_free} / {map_cfg.p_occupied}"
-            )
         # The small slack keeps e.g. 4.0 / 0.05 = 80.00000000000001 at 80 cells.
         nx = int(math.ceil((xmax - xmin) / res - 1e-9))
         ny = int(math.ceil((ymax - ymin) / res - 1e-9))
