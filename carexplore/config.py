@@ -83,10 +83,31 @@ class PlannerConfig:
     range_m: float = 1.5  # [m] RRT* maximum edge length ("range")
     margin_m: float = 0.05  # [m] footprint inflation for validity checks
     check_resolution_m: float = 0.05  # [m] motion validity-check step
-    max_time_s: float = 2.0  # [s] wall-clock cap on one tree growth
+    # [s] wall-clock safety net on one tree growth, > 0. Decisions never depend on it: growth
+    # ends on node_limit, max_iterations or the stall rule; a growth that hits this instead is
+    # counted in the summary's `planner_time_caps` (the run is then not reproducible).
+    max_time_s: float = 30.0
+    # RRT* iterations (samples drawn) per tree growth, >= 1: the deterministic cap. A 200-vertex
+    # tree in lab takes 300-3000 iterations; a boxed-in start ends on the stall rule sooner.
+    max_iterations: int = 20000
     # [m] shortest path worth following: MI per metre favours short paths; at 0.4 m the car
     # replanned every ~1.8 s (104 replans in 180 s), at 1.0 m about every 3 s, exploring as well.
     min_path_m: float = 1.0
+    # --- global reach, the frontier rule, recovery (explore.strategies, explore.loop) ---
+    # [m] > 0: a pose "sees" a frontier cell within this distance of its lidar and inside its
+    # field of view (the frontier baseline's goal rule; frontier cells still unknown after the
+    # car stood there are given up). Measured in lab (frontier, seed 0): see README.
+    frontier_reach_m: float = 1.5
+    frontier_min_cluster_cells: int = 3  # >= 1; smaller clusters flicker with range noise
+    goal_spacing_m: float = 0.25  # [m] > 0, lattice of the global goal candidates
+    # [s] > 0: a car that has not moved `stuck_radius_m` for this long while it has no path
+    # (or is pressed against a wall) recovers by retracing its own trajectory
+    stuck_s: float = 3.0
+    stuck_radius_m: float = 0.25  # [m] > 0
+    retrace_m: float = 1.0  # [m] > 0, how far a recovery backs along the driven trajectory
+    # [s] > 0: a global goal whose route distance has not shrunk by 0.2 m for this long is
+    # marked unreachable for the car (its frontier no longer counts as reachable)
+    goal_patience_s: float = 20.0
 
 
 @dataclass(frozen=True)

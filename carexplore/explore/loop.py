@@ -1,21 +1,29 @@
 """The exploration loop (§VI.C of Zhang et al., ICRA 2019): sense, map, plan, score, follow.
 
-The car scans with its lidar, folds each scan into the occupancy grid (Eq. 1), grows an RRT* tree
-of Reeds-Shepp paths on the known-free map, scores every root-to-vertex path with mutual
-information sampled every 0.2 m over 50 beams (beam independence as in Charrow et al.), follows the
-path with the most MI per metre and replans at its end, or earlier when the growing map makes the
-path ahead invalid. The `frontier` method drives to the nearest frontier cluster instead (§VI.B).
+The car scans with its lidar, folds each scan into the occupancy grid (Eq. 1), and asks its
+strategy (`explore.strategies`) for a path: for MI methods an RRT* tree of Reeds-Shepp paths on
+the known-free map whose root-to-vertex paths are scored with mutual information sampled every
+0.2 m over 50 beams (beam independence as in Charrow et al.), or a distant goal reached along
+the tree when that carries more MI per metre; the `frontier` method drives to the nearest
+frontier instead (§VI.B). The car follows the path and replans at its end, or earlier when the
+growing map makes the path ahead invalid. The ground robot of §VI.B plans on grid routes.
 
-A run ends at the scenario's time budget, when the map's entropy falls below
-`stop_entropy_fraction` x its initial value, or when no reachable path carries information
-(`stop_reason` says which). Algorithms return data: the caller passes a `Recorder`-like sink and
-log files, and this module never imports rerun or OMPL.
+For the planner only, the cells the car's own body has covered count as known free (it stood
+there), so it can back out along its trajectory; the map and `explored_fraction` count only
+what the lidar saw. A contact with a wall, or no motion for `planner.stuck_s` seconds, triggers
+a recovery: the car retraces its trajectory in the opposite gear (`recoveries` counts them).
+
+A run ends at the time budget, when the map's entropy falls below `stop_entropy_fraction` x its
+initial value, or as "explored" when no reachable frontier remains (`stop_reason` says which).
+Algorithms return data: the caller passes a `Recorder`-like sink and log files; this module
+imports neither rerun nor OMPL (it reaches OMPL only through `plan.rrt.Planner`).
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from typing import Any, Protocol
 
@@ -24,11 +32,14 @@ import numpy as np
 from carexplore import mi
 from carexplore.config import Scenario
 from carexplore.errors import UserError
+from carexplore.explore.coverage import coverage_metrics
+from carexplore.explore.strategies import Decision, Strategy, make_strategy
 from carexplore.mapping import raycast
+from carexplore.mapping.frame import GridFrame
 from carexplore.mapping.grid import OccupancyGrid
 from carexplore.methods import mi_params, validate_methods
 from carexplore.plan import pathscore, scoring
-from carexplore.plan.frontier import choose_frontier_vertex
+from carexplore.plan.footprint import footprint, stamp_footprint
 from carexplore.plan.pathscore import PathScore
 from carexplore.plan.rrt import Planner
 from carexplore.plan.tree import StarTree, Tree
@@ -36,15 +47,17 @@ from carexplore.sim.lidar import Lidar
 from carexplore.sim.vehicle import make_follower
 from carexplore.sim.world import World
 
-# A path whose MI per metre is below this [nats/m] carries nothing worth driving for.
-_MIN_INFO_PER_M = 1e-3
-# [s] how long the car backs away from a wall it touched before replanning
-_BACKOFF_S = 1.0
-# [m] a frontier goal is a place from which a frontier cluster is at most this far (and at most
-# half the lidar's range)
-_FRONTIER_REACH_M = 1.5
-# Replans in a row that find nothing informative before the run gives up.
-_MAX_EMPTY_REPLANS = 5
+# [m/s] speed of a blind straight back-off (a contact or a stuck start with no trajectory yet)
+_BACKOFF_SPEED_MPS = 0.3
+# [m] how far a blind back-off reverses (the lidar does not see behind the car: keep it short)
+_BACKOFF_M = 0.3
+# [s] simulated time between two map logs to the sink
+_MAP_LOG_PERIOD_S = 1.0
+# Replans in a row that must find no reachable frontier before the run stops as "explored"
+# (the map still changes a little between scans with range noise).
+_EXPLORED_CONFIRMATIONS = 3
+# [m] the driven trajectory is kept this far back (retrace recoveries use its end)
+_HISTORY_M = 5.0
 
 
 class Sink(Protocol):
@@ -179,8 +192,11 @@ class Explorer:
         self.lidar = Lidar(scenario.sensor, seed)
         self.grid = OccupancyGrid(scenario.bounds_m, scenario.map)
         self.truth_free = self.world.truth_free_mask(scenario.bounds_m, scenario.map.resolution_m)
-        self.planner = self._make_planner()
+        self.frame = GridFrame.of_grid(self.grid)
+        self.strategy: Strategy = make_strategy(scenario.robot.kind, method)
+        self.planner = Planner(scenario) if self.strategy.uses_tree else None
         robot = scenario.robot
+        self.footprint = footprint(robot, scenario.planner.margin_m)
         self.follower = make_follower(robot)
         self.rng = np.random.default_rng(seed)
 
@@ -189,6 +205,8 @@ class Explorer:
         self.path_length_m = 0.0
         self.replans = 0
         self.empty_replans = 0
+        self.recoveries = 0
+        self.planner_time_caps = 0
         self.done = False
         self.stop_reason = ""
         self.entropy_initial = self.grid.entropy()
@@ -202,9 +220,20 @@ class Explorer:
         self._mi_beams: dict[str, int] = {}
         self._started = False
         self._given_up = np.zeros(self.grid.shape, dtype=bool)  # unknown cells given up on
+        self.bad_goal = np.zeros(self.grid.shape, dtype=bool)  # cells no longer goal candidates
+        self._swept = np.zeros(self.grid.shape, dtype=bool)  # where the body has been
+        self._stamp_swept(self.world.pose)
         self._blocked = False
-        self._backoff_s = 0.0  # [s] left of a back-off manoeuvre after a contact
-        self._backoff_speed = 0.0  # [m/s]
+        self._recovering = False  # the path being followed is a recovery manoeuvre
+        self._explored_count = 0
+        self._history: deque[tuple[np.ndarray, int, float]] = deque()  # (pose, gear, step m)
+        self._history_m = 0.0
+        self._anchor_xy = self.world.pose[:2].copy()
+        self._anchor_t = 0.0
+        self.last_decision: Decision | None = None
+        self._t_log: list[float] = []
+        self._d_log: list[float] = []
+        self._f_log: list[float] = []
 
     def start(self) -> None:
         """The first scan and the static logs; `step` calls it if the caller did not."""
@@ -213,6 +242,9 @@ class Explorer:
         self._started = True
         self._warm_up()
         self.sink.log_walls(self.world.wall_segments())
+        # Row 0 of trajectory.csv is the state before the first scan: its entropy is the
+        # summary's entropy_initial (the next row, also at t = 0, follows the first scan).
+        self._log_state(force_map=True)
         self._scan()
         self._log_state(force_map=True)
 
@@ -223,9 +255,6 @@ class Explorer:
         tree = StarTree.build(pose, pose[None, :], np.ones(1))
         for m in {self.method, *self.time_methods} - {"frontier"}:
             score_tree(tree, self.grid, self.scenario, m)  # type: ignore[arg-type]
-
-    def _make_planner(self) -> Any:
-        return Planner(self.scenario)
 
     # -- sensing --------------------------------------------------------------------------
     def _scan(self) -> None:
@@ -251,7 +280,10 @@ class Explorer:
             self.sink.log_map(
                 self.t_s, self.grid.probabilities(), self.grid.origin_xy_m, self.grid.resolution_m
             )
-            self._next_map_log_s = self.t_s + 1.0
+            self._next_map_log_s = self.t_s + _MAP_LOG_PERIOD_S
+        self._t_log.append(self.t_s)
+        self._d_log.append(self.path_length_m)
+        self._f_log.append(self.explored)
         if self.trajectory_log is not None:
             self.trajectory_log.write(
                 self.t_s,
@@ -275,71 +307,148 @@ class Explorer:
         if score.locations:
             self.sink.log_timing(self.t_s, m, 1e6 * score.seconds / score.locations)
 
-    def _plan(self) -> bool:
-        """Grow a tree, pick a path, hand it to the follower. False when nothing is worth it."""
-        self.replans += 1
-        grid = self.grid
+    # What strategies use (explore.strategies): the planner's map, scoring, tree growth.
+    def planner_free(self) -> np.ndarray:
+        """(ny, nx) bool cells the planner may use: known free, plus the cells the robot's body
+        has covered that the map does not know as occupied (it stood there)."""
+        g = self.grid
+        return g.free_mask() | (self._swept & ~g.occupied_mask())
+
+    def frontier_mask(self) -> np.ndarray:
+        """The grid's frontier cells, ignoring unknown cells given up on (`_give_up_seen`)."""
+        return self.grid.frontier_mask(ignore=self._given_up)
+
+    def grow_tree(self) -> Tree:
+        """An RRT* tree from the robot's pose on `planner_free` (seeded from the run's rng)."""
+        assert self.planner is not None
+        g = self.grid
         tree = self.planner.grow(
-            grid.free_mask(),
-            grid.origin_xy_m,
-            grid.resolution_m,
+            self.planner_free(),
+            g.origin_xy_m,
+            g.resolution_m,
             self.world.pose,
             seed=int(self.rng.integers(2**31 - 1)),
             spacing_m=self.scenario.mi.pose_spacing_m,
         )
+        stats = self.planner.last_stats
+        if stats is not None and stats.hit_time_cap:
+            self.planner_time_caps += 1
         self.sink.log_tree(self.t_s, tree_strips(tree))
+        return tree
+
+    def score(self, tree: Tree | StarTree) -> np.ndarray:
+        """(V,) path MI of every vertex of `tree` with the run's method (timed and logged)."""
+        score = score_tree(tree, self.grid, self.scenario, self.method)  # type: ignore[arg-type]
+        self._record_timing(score)
+        return score.path_mi
+
+    def time_methods_on(self, tree: Tree | StarTree) -> None:
+        """Score `tree` with every `time_methods` entry, for side-by-side timings only."""
         for m in self.time_methods:
-            self._record_timing(score_tree(tree, grid, self.scenario, m))
-        if self.method == "frontier":
-            v, _ = choose_frontier_vertex(
-                tree,
-                self.frontier_mask(),
-                grid.origin_xy_m,
-                grid.resolution_m,
-                reach_m=self.frontier_reach_m,
-                min_cluster_cells=3,
-            )
-            informative = v > 0
-        else:
-            score = score_tree(tree, grid, self.scenario, self.method)
-            self._record_timing(score)
-            v, rate = choose_vertex(tree, score.path_mi, self.scenario.planner.min_path_m)
-            informative = v > 0 and rate > _MIN_INFO_PER_M
-            rates = score.path_mi / np.maximum(tree.cost_m, 1e-9)
-            self.sink.log_scores(self.t_s, tree.poses[:, :2], rates)
-        if not informative:
+            self._record_timing(score_tree(tree, self.grid, self.scenario, m))  # type: ignore
+
+    def choose_vertex(self, tree: Tree, path_mi: np.ndarray) -> tuple[int, float]:
+        """`choose_vertex` with the scenario's minimum path length; logs every vertex's rate."""
+        self.time_methods_on(tree)
+        rates = path_mi / np.maximum(tree.cost_m, 1e-9)
+        self.sink.log_scores(self.t_s, tree.poses[:, :2], rates)
+        return choose_vertex(tree, path_mi, self.scenario.planner.min_path_m)
+
+    # -- planning -------------------------------------------------------------------------
+    def _plan(self) -> Decision:
+        """Ask the strategy for a path and hand it to the follower."""
+        self.replans += 1
+        d = self.strategy.plan(self)
+        self.last_decision = d
+        if d.poses is None:
             self._path = None
-            return False
-        poses, gears = self.planner.path_to(tree, v)
+            return d
+        self._set_path(d.poses, d.gears, recovering=False)
+        return d
+
+    def _set_path(self, poses: np.ndarray, gears: Any, *, recovering: bool) -> None:
         self.follower.set_path(poses, gears)
         self._path = poses
+        self._recovering = recovering
         self.sink.log_path(self.t_s, poses)
-        return True
 
-    @property
-    def frontier_reach_m(self) -> float:
-        return min(_FRONTIER_REACH_M, 0.5 * self.scenario.sensor.range_m)
-
-    def frontier_mask(self) -> np.ndarray:
-        """The grid's frontier cells, ignoring unknown cells given up on (see below)."""
-        return self.grid.frontier_mask(ignore=self._given_up)
-
-    def _give_up_frontiers_here(self) -> None:
-        """The robot reached a frontier goal: the never-observed cells that still border free
-        space within reach are ones the lidar cannot see from here (the inside of an obstacle
-        whose outline the grid renders with gaps, corners behind obstacles); the nearest-frontier
-        rule would choose them again for ever, so they stop counting as unknown."""
+    def _give_up_seen(self) -> None:
+        """At a path's end: never-observed cells next to known-free ones that the lidar faces
+        within `frontier_reach_m` with a clear line of sight are ones it cannot see from
+        anywhere near (the inside of an obstacle whose outline the grid renders with gaps); the
+        frontier rule would choose them again for ever, so they stop counting as unknown."""
         g = self.grid
-        xy = g.cell_centers()
-        pose = self.world.pose
-        near = np.hypot(xy[..., 0] - pose[0], xy[..., 1] - pose[1]) <= self.frontier_reach_m
-        self._given_up |= near & (g.logodds == 0.0)
+        sc = self.scenario
+        unknown = (g.logodds == 0.0) & ~self._given_up
+        free = g.free_mask()
+        near_free = np.zeros_like(free)
+        near_free[1:, :] |= free[:-1, :]
+        near_free[:-1, :] |= free[1:, :]
+        near_free[:, 1:] |= free[:, :-1]
+        near_free[:, :-1] |= free[:, 1:]
+        sensor = self.world.sensor_pose()
+        iy, ix = np.nonzero(unknown & near_free)
+        if iy.size == 0:
+            return
+        xy = self.frame.cell_to_world(iy, ix)
+        d = xy - sensor[:2]
+        dist = np.hypot(d[:, 0], d[:, 1])
+        ok = dist <= sc.planner.frontier_reach_m
+        if sc.sensor.fov_rad < 2 * math.pi:
+            bearing = np.angle(np.exp(1j * (np.arctan2(d[:, 1], d[:, 0]) - sensor[2])))
+            ok &= np.abs(bearing) <= 0.5 * sc.sensor.fov_rad
+        iy, ix, d, dist = iy[ok], ix[ok], d[ok], dist[ok]
+        if iy.size == 0:
+            return
+        # Clear line of sight: every sample from the sensor to within a cell of the target is on
+        # a known-free cell (half-cell steps).
+        n = max(2, int(math.ceil(dist.max() / (0.5 * g.resolution_m))))
+        t = np.linspace(0.0, 1.0, n)[None, :]
+        stop = np.maximum(1.0 - g.resolution_m / np.maximum(dist, 1e-9), 0.0)[:, None]
+        px = sensor[0] + d[:, :1] * t * stop
+        py = sensor[1] + d[:, 1:] * t * stop
+        jy, jx = self.frame.clip(*self.frame.world_to_cell(px, py))
+        clear = np.all(free[jy, jx] | self._swept[jy, jx], axis=1)
+        self._given_up[iy[clear], ix[clear]] = True
+
+    def _stamp_swept(self, pose: np.ndarray) -> None:
+        extra = self.planner.sweep_allowance_m if self.planner is not None else 0.0
+        stamp_footprint(self._swept, self.frame, pose, self.footprint, extra)
 
     def _path_still_valid(self) -> bool:
-        if self._path is None:
-            return False
-        g = self.grid
-        return self.planner.is_valid_path(self._path, g.free_mask(), g.origin_xy_m, g.resolution_m)
+        if self._path is None or self._recovering:
+            return self._path is not None
+        return self.strategy.path_still_valid(self, self._path)
+
+    # -- recovery -------------------------------------------------------------------------
+    def _recover(self) -> None:
+        """Retrace the driven trajectory in the opposite gear for up to `planner.retrace_m`
+        (every pose of it was collision-free); with no trajectory yet, back off blindly and
+        slowly for `_BACKOFF_M`. Counted in `recoveries`."""
+        self.recoveries += 1
+        self._anchor_xy = self.world.pose[:2].copy()
+        self._anchor_t = self.t_s
+        pose = self.world.pose
+        poses, gears, run = [pose], [], 0.0
+        for p, gear, step in reversed(self._history):
+            if run >= self.scenario.planner.retrace_m:
+                break
+            poses.append(p)
+            gears.append(-gear)
+            run += step
+        if run >= 0.1:
+            gears.append(gears[-1])
+            self._history.clear()
+            self._history_m = 0.0
+            self._set_path(np.asarray(poses), np.asarray(gears, dtype=np.int8), recovering=True)
+            return
+        back = np.array([pose[0], pose[1], pose[2]])
+        n = max(2, int(_BACKOFF_M / 0.05) + 1)
+        s = np.linspace(0.0, -_BACKOFF_M, n)
+        line = np.column_stack(
+            [back[0] + s * math.cos(back[2]), back[1] + s * math.sin(back[2]), np.full(n, back[2])]
+        )
+        self._set_path(line, -np.ones(n, dtype=np.int8), recovering=True)
 
     # -- the loop -------------------------------------------------------------------------
     def _stop(self, reason: str) -> None:
@@ -369,31 +478,33 @@ class Explorer:
             self._stop("entropy below threshold")
             return
         if self._path is None or self.follower.done:
-            if self.method == "frontier" and self._path is not None:
-                self._give_up_frontiers_here()
-            if not self._plan():
+            if self._path is not None:
+                self._give_up_seen()
+            d = self._plan()
+            self._explored_count = self._explored_count + 1 if d.explored else 0
+            if self._explored_count >= _EXPLORED_CONFIRMATIONS:
+                self._stop("explored")
+                return
+            if d.poses is None:
                 self.empty_replans += 1
-                if self.empty_replans >= _MAX_EMPTY_REPLANS:
-                    self._stop("nothing informative reachable")
-                    return
                 # Wait one scan period: the map may still change (noise), a new tree find more.
                 self._advance_time(1.0 / sc.sensor.rate_hz, 0.0, 0.0)
+                self._check_stuck()
                 return
             self.empty_replans = 0
-        if self._backoff_s > 0.0:
-            # After a contact: back away along the opposite gear, then replan from free space.
-            self._backoff_s -= sc.robot.control_dt_s
-            self._advance_time(sc.robot.control_dt_s, 0.0, self._backoff_speed)
-            if self._backoff_s <= 0.0:
-                self._path = None
-            return
         steer, speed = self.follower.control(self.world.pose)
         hits = self.world.collisions
         self._advance_time(sc.robot.control_dt_s, steer, speed)
         if self.world.collisions > hits or (speed != 0.0 and self._blocked):
-            self._path = None
-            self._backoff_s = _BACKOFF_S
-            self._backoff_speed = -math.copysign(0.3, speed) if speed != 0.0 else -0.3
+            self._recover()  # a contact: back out the way the car came
+        else:
+            self._check_stuck()
+
+    def _check_stuck(self) -> None:
+        """No motion beyond `stuck_radius_m` for `stuck_s`: a recovery, not a silent livelock."""
+        p = self.scenario.planner
+        if self.t_s - self._anchor_t >= p.stuck_s:
+            self._recover()
 
     def _advance_time(self, dt_s: float, steer: float, speed: float) -> None:
         before = self.world.pose.copy()
@@ -401,7 +512,18 @@ class Explorer:
         if speed != 0.0:
             self._blocked = not self.world.step(steer, speed, dt_s)
         after = self.world.pose
-        self.path_length_m += math.hypot(after[0] - before[0], after[1] - before[1])
+        step = math.hypot(after[0] - before[0], after[1] - before[1])
+        self.path_length_m += step
+        if step > 0.0:
+            self._stamp_swept(after)
+            self._history.append((after.copy(), 1 if speed > 0 else -1, step))
+            self._history_m += step
+            while self._history and self._history_m - self._history[0][2] > _HISTORY_M:
+                self._history_m -= self._history.popleft()[2]
+        p = self.scenario.planner
+        if math.hypot(*(after[:2] - self._anchor_xy)) > p.stuck_radius_m:
+            self._anchor_xy = after[:2].copy()
+            self._anchor_t = self.t_s + dt_s
         self.t_s += dt_s
         if self.t_s + 1e-9 >= self._next_scan_s:
             self._scan()
@@ -438,6 +560,9 @@ class Explorer:
             "entropy_initial": self.entropy_initial,
             "entropy_final": self.entropy,
             "explored_fraction": self.explored,
+            **coverage_metrics(self._t_log, self._d_log, self._f_log),
+            "recoveries": self.recoveries,
+            "planner_time_caps": self.planner_time_caps,
             "mi_us_per_location": per_loc,
             "mi_us_per_beam": per_beam,
             "final_pose": [float(v) for v in self.world.pose],

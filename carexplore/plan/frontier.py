@@ -8,6 +8,8 @@ the planner's tree vertices from which some cluster would be in view (a cluster 
 tree cost is chosen, so the same planner and path follower drive to it.
 
 Pure functions on arrays; the grid class is not needed (pass the mask, origin and resolution).
+`frontier_labels` is the one clustering: `frontier_clusters`, `clustered_frontier` (the ground
+robot and the global goals of `explore.strategies`) and `choose_frontier_vertex` all use it.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from numpy.typing import NDArray
 from scipy import ndimage as ndi
 from scipy.spatial import cKDTree
 
+from carexplore.mapping.frame import GridFrame
 from carexplore.mapping.grid import check_mask_args
 from carexplore.plan.tree import Tree
 
@@ -55,6 +58,29 @@ def _check_mask(
     )
 
 
+def frontier_labels(
+    frontier_mask: NDArray[np.bool_], min_cluster_cells: int
+) -> tuple[NDArray[np.int32], NDArray[np.int64]]:
+    """The frontier clustering: scipy.ndimage.label of the frontier cells by 8-connectivity.
+    Returns (labels (ny, nx), 0 = not frontier, k = cluster k; keep (n+1,) bool, which labels
+    have at least `min_cluster_cells` cells (keep[0] is False))."""
+    if not (isinstance(min_cluster_cells, int | np.integer) and min_cluster_cells >= 1):
+        raise ValueError(f"min_cluster_cells: expected an integer >= 1, got {min_cluster_cells!r}")
+    labels, n = ndi.label(frontier_mask, structure=_EIGHT)
+    sizes = np.bincount(labels.ravel(), minlength=n + 1)
+    keep = sizes >= min_cluster_cells
+    keep[0] = False
+    return labels, keep
+
+
+def clustered_frontier(
+    frontier_mask: NDArray[np.bool_], min_cluster_cells: int
+) -> NDArray[np.bool_]:
+    """(ny, nx) bool: the frontier cells that belong to a cluster of >= `min_cluster_cells`."""
+    labels, keep = frontier_labels(np.asarray(frontier_mask, dtype=bool), min_cluster_cells)
+    return keep[labels]
+
+
 def frontier_clusters(
     frontier_mask: NDArray[np.bool_],
     origin_xy_m: NDArray[np.float64],
@@ -64,24 +90,42 @@ def frontier_clusters(
     """8-connected clusters of frontier cells with at least `min_cluster_cells` cells, in
     scipy.ndimage.label order (row-major by each cluster's first cell)."""
     mask, origin, res = _check_mask(frontier_mask, origin_xy_m, resolution_m)
-    if not (isinstance(min_cluster_cells, int | np.integer) and min_cluster_cells >= 1):
-        raise ValueError(f"min_cluster_cells: expected an integer >= 1, got {min_cluster_cells!r}")
-    labels, n = ndi.label(mask, structure=_EIGHT)
+    labels, keep = frontier_labels(mask, min_cluster_cells)
+    n = len(keep) - 1
     if n == 0:
         return []
+    frame = GridFrame.of(mask, origin, res)
     iy, ix = np.nonzero(labels)
     lab = labels[iy, ix] - 1
     order = np.argsort(lab, kind="stable")
     counts = np.bincount(lab, minlength=n)
     bounds = np.concatenate([[0], np.cumsum(counts)])
-    xy = np.column_stack([origin[0] + (ix + 0.5) * res, origin[1] + (iy + 0.5) * res])[order]
+    xy = frame.cell_to_world(iy, ix)[order]
     out = []
     for k in range(n):
-        if counts[k] < min_cluster_cells:
+        if not keep[k + 1]:
             continue
         cells = xy[bounds[k] : bounds[k + 1]]
         out.append(FrontierCluster(cells.mean(axis=0), int(counts[k]), cells))
     return out
+
+
+def in_view(
+    sensor_xy: NDArray[np.float64],
+    heading_rad: float,
+    cells_xy: NDArray[np.float64],
+    reach_m: float,
+    fov_rad: float | None,
+) -> NDArray[np.bool_]:
+    """(n,) bool: which cells lie within `reach_m` of the sensor and, if `fov_rad` is given,
+    within +-fov/2 of its heading (the rule of `choose_frontier_vertex`)."""
+    d = np.asarray(cells_xy, dtype=np.float64) - np.asarray(sensor_xy, dtype=np.float64)
+    ok = np.hypot(d[:, 0], d[:, 1]) <= reach_m
+    if fov_rad is not None:
+        bearing = np.arctan2(d[:, 1], d[:, 0]) - heading_rad
+        bearing = (bearing + math.pi) % (2 * math.pi) - math.pi
+        ok &= np.abs(bearing) <= 0.5 * fov_rad
+    return ok
 
 
 def choose_frontier_vertex(

@@ -49,13 +49,18 @@ from ompl import util as ou
 from scipy import ndimage as ndi
 
 from carexplore.config import PlannerConfig, Pose2, RobotConfig, Scenario
-from carexplore.mapping.grid import check_mask_args
-from carexplore.plan.tree import Tree
+from carexplore.plan.footprint import (
+    Footprint,
+    _assume_free_under,
+    _check_grid,
+    _check_poses,
+    _disk_need_m,
+    footprint,
+)
+from carexplore.plan.tree import Tree, children_csr
 
 ou.setLogLevel(ou.LOG_WARN)
 
-_N_CIRCLES = 3  # disks covering the car's inflated box along its axis (3: radius 1.14 x half-width)
-_SQRT2 = math.sqrt(2.0)
 _OMPL_SEED_MOD = 2**32 - 1  # OMPL seeds are uint32 and 0 is refused: seed -> seed % MOD + 1
 _STALL_ITERATIONS = 2000  # RRT* iterations without a new vertex before growth gives up
 _CUSP_BISECTIONS = 24  # halvings of the interval holding a gear change (~1e-7 of an edge)
@@ -77,32 +82,7 @@ class GrowStats:
     stalled: bool  # growth ended after _STALL_ITERATIONS iterations added no vertex (boxed in)
 
 
-# -- footprint and clearance (pure functions on arrays) -----------------------------------------
-
-
-@dataclass(frozen=True)
-class Footprint:
-    """Disks covering the inflated body: centres at `offsets_m` along the body x axis from the
-    pose's reference point (rear axle for the car, centre for the ground robot), each of radius
-    `radius_m`. `box_m` = (x_min, x_max, half_width) of the inflated box in the body frame
-    (None for the ground robot's disk)."""
-
-    offsets_m: tuple[float, ...]
-    radius_m: float
-    box_m: tuple[float, float, float] | None
-
-
-def footprint(robot: RobotConfig, margin_m: float) -> Footprint:
-    """Covering disks of the car box (or the ground robot disk) inflated by `margin_m`."""
-    if robot.kind == "ground":
-        return Footprint((0.0,), robot.radius_m + margin_m, None)
-    x_min = -robot.rear_overhang_m - margin_m
-    x_max = robot.length_m - robot.rear_overhang_m + margin_m
-    half_w = 0.5 * robot.width_m + margin_m
-    piece = (x_max - x_min) / _N_CIRCLES
-    offsets = tuple(x_min + (i + 0.5) * piece for i in range(_N_CIRCLES))
-    radius = math.hypot(0.5 * piece, half_w)  # half-diagonal of each third: the thirds' union
-    return Footprint(offsets, radius, (x_min, x_max, half_w))
+# -- clearance grids and the validity callback (footprint geometry: plan.footprint) ------------
 
 
 @dataclass(frozen=True)
@@ -114,13 +94,6 @@ class _OkGrid:
     x0: float  # [m] padded origin
     y0: float
     res: float  # [m]
-
-
-def _disk_need_m(fp: Footprint, res: float, extra_m: float) -> float:
-    """[m] clearance a disk's cell centre needs: radius + extra + one cell diagonal. For a disk
-    centre p in cell q and a blocked cell c, the distance from p to c's square is
-    >= |q-c| - |p-q| - res/sqrt2 >= EDT(q) - sqrt2*res, which must be >= radius (+ extra)."""
-    return fp.radius_m + extra_m + _SQRT2 * res
 
 
 def _ok_grids(
@@ -165,33 +138,6 @@ def _poses_valid(poses: NDArray[np.float64], g: _OkGrid, fp: Footprint) -> NDArr
         iv = np.where(inside, v, 0.0).astype(np.int64)
         valid &= inside & g.ok[iv, iu]
     return valid
-
-
-def _assume_free_under(
-    free: NDArray[np.bool_],
-    origin: NDArray[np.float64],
-    res: float,
-    pose: NDArray[np.float64],
-    fp: Footprint,
-    extra_m: float = 0.0,
-) -> NDArray[np.bool_]:
-    """A copy of `free` with the cells around `pose`'s footprint disks set free, wide enough that
-    the pose itself passes `_ok_grid`'s test: the robot stands there, so that space is free even
-    if the lidar (230 deg, blind behind) has not seen it."""
-    out = free.copy()
-    ny, nx = free.shape
-    reach = _disk_need_m(fp, res, extra_m) + 1.5 * res  # [m] from the centre of the disk's cell
-    r = int(math.ceil(reach / res))
-    for off in fp.offsets_m:
-        cx = pose[0] + off * math.cos(pose[2])
-        cy = pose[1] + off * math.sin(pose[2])
-        ix = int(math.floor((cx - origin[0]) / res))
-        iy = int(math.floor((cy - origin[1]) / res))
-        jy, jx = np.mgrid[iy - r : iy + r + 1, ix - r : ix + r + 1]
-        near = (jy - iy) ** 2 + (jx - ix) ** 2 <= (reach / res) ** 2
-        near &= (jy >= 0) & (jy < ny) & (jx >= 0) & (jx < nx)
-        out[jy[near], jx[near]] = True
-    return out
 
 
 def _make_checker(g: _OkGrid, fp: Footprint, counter: list[int]) -> Callable[[object], bool]:
@@ -321,27 +267,6 @@ def _chord_gears(poses: NDArray[np.float64]) -> NDArray[np.int8]:
     return gears
 
 
-# -- input checks -------------------------------------------------------------------------------
-
-
-def _check_grid(
-    free_mask: object,
-    origin_xy_m: object,
-    resolution_m: object,
-) -> tuple[NDArray[np.bool_], NDArray[np.float64], float]:
-    return check_mask_args(free_mask, origin_xy_m, resolution_m, "free_mask", "grid.free_mask()")
-
-
-def _check_poses(poses: object, name: str) -> NDArray[np.float64]:
-    p = np.asarray(poses, dtype=np.float64)
-    if p.ndim != 2 or p.shape[1] != 3 or not np.all(np.isfinite(p)):
-        raise ValueError(
-            f"{name}: expected a finite (K, 3) array of x [m], y [m], yaw [rad], "
-            f"got shape {p.shape}"
-        )
-    return p
-
-
 # -- the planner --------------------------------------------------------------------------------
 
 
@@ -354,6 +279,8 @@ class Planner:
         cfg = self.cfg
         if cfg.node_limit < 1:
             raise ValueError(f"planner.node_limit: must be >= 1, got {cfg.node_limit}")
+        if cfg.max_iterations < 1:
+            raise ValueError(f"planner.max_iterations: must be >= 1, got {cfg.max_iterations}")
         for name in ("range_m", "check_resolution_m", "max_time_s"):
             if not getattr(cfg, name) > 0:
                 raise ValueError(f"planner.{name}: must be positive, got {getattr(cfg, name)}")
@@ -588,13 +515,16 @@ class Planner:
         capped = stalled = False
         data = None
         while n_vertices < cfg.node_limit:
+            done_iterations = int(planner.numIterations())
+            if done_iterations >= cfg.max_iterations:
+                break
             if time.perf_counter() >= deadline:
                 capped = True
                 break
             if idle >= _STALL_ITERATIONS:
                 stalled = True
                 break
-            budget = cfg.node_limit - n_vertices
+            budget = min(cfg.node_limit - n_vertices, cfg.max_iterations - done_iterations)
             count = [0]
 
             def stop(count: list[int] = count, budget: int = budget) -> bool:
@@ -655,7 +585,7 @@ class Planner:
         starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
         samples = np.concatenate(smp_k) if len(smp_k) else np.empty((0, 3))
         sample_vertex = np.repeat(np.arange(len(kept), dtype=np.int64), counts)
-        child_start, child_index = _children_csr(parent_k)
+        child_start, child_index = children_csr(parent_k)
         arrays = (
             poses_k,
             parent_k.astype(np.int64),
@@ -709,17 +639,6 @@ def _extract(
     parent = np.where(par[order] >= 0, new[np.maximum(par[order], 0)], -1).astype(np.int64)
     poses[0] = start  # bit-exact root
     return poses, parent
-
-
-def _children_csr(parent: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """child_index[child_start[v]:child_start[v+1]] = children of v, increasing."""
-    n = len(parent)
-    kids = np.flatnonzero(parent >= 0).astype(np.int64)
-    order = np.argsort(parent[kids], kind="stable")
-    child_index = kids[order]
-    counts = np.bincount(parent[kids], minlength=n) if len(kids) else np.zeros(n, np.int64)
-    child_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    return child_start, child_index
 
 
 def _benchmark() -> None:

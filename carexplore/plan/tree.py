@@ -67,3 +67,14 @@ class StarTree:
             child_start=np.array([0] + [c] * (c + 1), dtype=np.int64),
             child_index=np.arange(1, c + 1, dtype=np.int64),
         )
+
+
+def children_csr(parent: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """child_index[child_start[v]:child_start[v+1]] = children of v, increasing."""
+    n = len(parent)
+    kids = np.flatnonzero(parent >= 0).astype(np.int64)
+    order = np.argsort(parent[kids], kind="stable")
+    child_index = kids[order]
+    counts = np.bincount(parent[kids], minlength=n) if len(kids) else np.zeros(n, np.int64)
+    child_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    return child_start, child_index

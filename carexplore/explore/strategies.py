@@ -1,0 +1,362 @@
+"""How the robot chooses where to go: four strategies behind one small protocol.
+
+| strategy       | robot  | local choice                                   | beyond it (global reach)      |
+|----------------|--------|------------------------------------------------|-------------------------------|
+| `TreeMI`       | car    | RRT* path with the most MI per metre (§VI.C)   | goal with most MI per route m |
+| `TreeFrontier` | car    | cheapest RRT* vertex that sees a frontier      | nearest frontier by route     |
+| `GridMI`       | ground | scan location with most MI per route m (§VI.B) | nearest frontier by route     |
+| `GridFrontier` | ground | nearest frontier by route distance (§VI.B)     | (the same)                    |
+
+Global reach (the car). When the local tree has nothing worth driving for — its best path has
+less MI per metre than the best distant goal, or no vertex qualifies — the car picks a goal
+beyond it: a *viewpoint*, a known-free cell that fits the car (`plan.routes`) from which a live
+frontier cell lies within `frontier_reach_m`, faced by the lidar. MI methods rank viewpoints by
+the MI of a scan there per metre of grid-Dijkstra route (§VI.B's rule); the frontier baseline
+takes the nearest. The car then drives the RRT* vertex that brings it closest to the goal along
+the route (tree cost + route distance left): every driven edge is a checked Reeds-Shepp curve.
+Each replan scores the local tree again, so the car returns to local MI as soon as it is better.
+
+"Explored": no viewpoint is reachable (every frontier cell is unreachable for the footprint, or
+was given up after the lidar faced it from within reach with a clear line of sight, or its goal
+was marked unreachable after `goal_patience_s` without progress).
+
+A strategy sees the loop only through the `Explorer` it is handed (attributes documented in
+`explore.loop.Explorer`); this module imports neither the loop nor OMPL.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+import scipy.ndimage as ndi
+from numpy.typing import NDArray
+
+from carexplore.plan.frontier import choose_frontier_vertex, clustered_frontier
+from carexplore.plan.routes import GridRoutes, body_center_offset_m, fit_radius_m
+from carexplore.plan.tree import StarTree, Tree
+
+# [nats/m] a path or goal with less MI per metre than this carries nothing worth driving for
+MIN_INFO_PER_M = 1e-3
+# [m] a tree vertex must bring the car this much closer (route distance) to a global goal
+_PROGRESS_M = 0.2
+# [m] a global goal is reached when the body centre is within this route distance of it
+_ARRIVE_M = 0.3
+# [m] a new goal within this of the last one continues its patience count
+_SAME_GOAL_M = 0.5
+# The current goal is kept unless another is better by this factor (no dithering between two).
+_GOAL_HYSTERESIS = 1.25
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What a strategy decided: a path (poses (K,3), gears (K,)) or none; `explored` when no
+    reachable frontier remains; `kind` "local" or "global" (for logs and tests)."""
+
+    poses: NDArray[np.float64] | None = None
+    gears: NDArray[np.int8] | None = None
+    explored: bool = False
+    kind: str = "none"
+
+
+class Strategy(Protocol):
+    """Chooses paths for the `Explorer` `ex`."""
+
+    uses_tree: bool  # True: the loop builds an RRT* `Planner` (`ex.planner`)
+
+    def plan(self, ex: Any) -> Decision: ...
+
+    def path_still_valid(self, ex: Any, poses: NDArray[np.float64]) -> bool: ...
+
+
+@dataclass(frozen=True)
+class Goal:
+    flat: int  # the viewpoint cell (body centre)
+    pose: NDArray[np.float64]  # (3,) the robot pose there (rear axle for the car)
+    dist_m: float  # route distance from the robot
+    rate: float  # MI per metre (frontier: -dist)
+
+
+def make_strategy(robot_kind: str, method: str) -> Strategy:
+    frontier = method == "frontier"
+    if robot_kind == "ground":
+        return GridFrontier() if frontier else GridMI()
+    return TreeFrontier() if frontier else TreeMI()
+
+
+# -- shared pieces ------------------------------------------------------------------------------
+
+
+def routes_for(ex: Any) -> GridRoutes:
+    """Routes from the robot's body centre over the planner's free cells."""
+    sc = ex.scenario
+    pose = ex.world.pose
+    off = body_center_offset_m(sc.robot)
+    centre = pose[:2] + off * np.array([math.cos(pose[2]), math.sin(pose[2])])
+    return GridRoutes(
+        ex.planner_free(),
+        ex.frame,
+        fit_radius_m(sc.robot, sc.planner.margin_m),
+        centre,
+        start_radius_m=fit_radius_m(sc.robot, 0.0),
+    )
+
+
+def viewpoints(ex: Any, routes: GridRoutes, spacing_m: float) -> tuple[NDArray, NDArray]:
+    """Reachable viewpoint cells on a lattice of `spacing_m` (0: every cell) and the robot pose
+    at each, heading its lidar at the nearest live frontier cell: (flat (C,), poses (C,3))."""
+    sc = ex.scenario
+    frame = ex.frame
+    live = clustered_frontier(ex.frontier_mask(), sc.planner.frontier_min_cluster_cells)
+    if not live.any():
+        return np.empty(0, np.int64), np.empty((0, 3))
+    dist, (ny_i, nx_i) = ndi.distance_transform_edt(~live, return_indices=True)
+    ok = routes.reachable & routes.traversable & ~ex.bad_goal
+    # The lidar sits (mount - body-centre offset) ahead of the viewpoint: keep the frontier
+    # within reach of the lidar, not of the body centre.
+    ahead = sc.sensor.mount_x_m - body_center_offset_m(sc.robot)
+    ok &= dist * frame.resolution_m <= sc.planner.frontier_reach_m + min(ahead, 0.0)
+    step = max(1, round(spacing_m / frame.resolution_m)) if spacing_m > 0 else 1
+    if step > 1:
+        lattice = np.zeros_like(ok)
+        lattice[step // 2 :: step, step // 2 :: step] = True
+        ok &= lattice
+    flat = np.flatnonzero(ok)
+    if flat.size == 0:
+        return flat, np.empty((0, 3))
+    centre = frame.flat_to_world(flat)
+    iy, ix = np.divmod(flat, frame.shape[1])
+    target = frame.cell_to_world(ny_i[iy, ix], nx_i[iy, ix])
+    yaw = np.arctan2(target[:, 1] - centre[:, 1], target[:, 0] - centre[:, 0])
+    if sc.robot.kind == "ground":
+        yaw = np.zeros_like(yaw)
+    off = body_center_offset_m(sc.robot)
+    xy = centre - off * np.column_stack([np.cos(yaw), np.sin(yaw)])
+    return flat, np.column_stack([xy, yaw])
+
+
+class GlobalReach:
+    """Chooses distant goals (viewpoints) and the tree vertex that heads for them."""
+
+    def __init__(self) -> None:
+        self.goal: Goal | None = None
+        self._best_d = math.inf
+        self._since_t = 0.0
+        self.unreachable = 0  # goals given up for lack of progress
+
+    def choose(self, ex: Any, routes: GridRoutes, by_mi: bool) -> Goal | None:
+        """The goal with the most MI per route metre (`by_mi`) or the nearest; None: none left."""
+        sc = ex.scenario
+        flat, poses = viewpoints(ex, routes, sc.planner.goal_spacing_m)
+        if flat.size == 0:
+            self.goal = None
+            return None
+        dist = routes.dist_m.ravel()[flat]
+        if by_mi:
+            tree = StarTree.build(ex.world.pose.copy(), poses, dist)
+            gain = ex.score(tree)[1:]
+            rate = gain / np.maximum(dist, sc.planner.min_path_m)
+            if not np.max(rate) > MIN_INFO_PER_M:  # occluded frontiers: visit them to give up
+                rate = -dist
+        else:
+            rate = -dist
+        best = int(np.argmax(rate))
+        if self.goal is not None:
+            keep = np.flatnonzero(flat == self.goal.flat)
+            if keep.size and _better(rate[best], rate[keep[0]]) is False:
+                best = int(keep[0])
+        goal = Goal(int(flat[best]), poses[best], float(dist[best]), float(rate[best]))
+        self._track(ex, goal)
+        return self.goal
+
+    def _track(self, ex: Any, goal: Goal) -> None:
+        """Patience: a goal whose route distance has not shrunk by `_PROGRESS_M` for
+        `goal_patience_s` is marked unreachable (with its neighbourhood)."""
+        prev = self.goal
+        same = (
+            prev is not None
+            and float(
+                np.hypot(*(ex.frame.flat_to_world(prev.flat) - ex.frame.flat_to_world(goal.flat)))
+            )
+            <= _SAME_GOAL_M
+        )
+        if not same or goal.dist_m < self._best_d - _PROGRESS_M:
+            self._best_d = goal.dist_m
+            self._since_t = ex.t_s
+        self.goal = goal
+        if ex.t_s - self._since_t > ex.scenario.planner.goal_patience_s:
+            c = ex.frame.flat_to_world(goal.flat)
+            ex.bad_goal |= ex.frame.disk_mask(c[0], c[1], _SAME_GOAL_M)
+            self.unreachable += 1
+            self.goal = None
+            self._best_d = math.inf
+
+    def toward(self, ex: Any, tree: Tree, routes: GridRoutes, goal: Goal) -> int:
+        """The vertex to drive for `goal`: among vertices whose body centre is at least
+        `_PROGRESS_M` closer to it by route, the one with the least tree cost + route distance
+        left; at the goal, prefer vertices that see its frontier. -1 if none makes progress."""
+        sc = ex.scenario
+        frame = ex.frame
+        to_goal = routes.distances_from(goal.flat).ravel()
+        off = body_center_offset_m(sc.robot)
+        p = tree.poses
+        centre = p[:, :2] + off * np.column_stack([np.cos(p[:, 2]), np.sin(p[:, 2])])
+        d = to_goal[frame.flat_of_xy(centre[:, 0], centre[:, 1])]
+        d_root = d[0] if math.isfinite(d[0]) else goal.dist_m
+        ok = np.isfinite(d) & (d <= d_root - _PROGRESS_M)
+        ok[0] = False
+        if not ok.any():
+            return -1
+        total = np.where(ok, tree.cost_m + d, np.inf)
+        arrive = ok & (d <= _ARRIVE_M)
+        if arrive.any():
+            yaw_err = np.abs(np.angle(np.exp(1j * (p[:, 2] - goal.pose[2]))))
+            total = np.where(arrive, tree.cost_m + yaw_err * 0.5, np.inf)
+        return int(np.argmin(total))
+
+
+def _better(a: float, b: float) -> bool:
+    """Whether rate a beats rate b by the hysteresis factor (rates may be negative distances)."""
+    if b >= 0:
+        return a > _GOAL_HYSTERESIS * b
+    return a > b / _GOAL_HYSTERESIS
+
+
+# -- the car: RRT* trees ------------------------------------------------------------------------
+
+
+class _TreeBase:
+    uses_tree = True
+    by_mi = False
+
+    def __init__(self) -> None:
+        self.reach = GlobalReach()
+
+    def path_still_valid(self, ex: Any, poses: NDArray[np.float64]) -> bool:
+        g = ex.grid
+        return ex.planner.is_valid_path(poses, ex.planner_free(), g.origin_xy_m, g.resolution_m)
+
+    def _global(self, ex: Any, tree: Tree) -> Decision:
+        routes = routes_for(ex)
+        goal = self.reach.choose(ex, routes, self.by_mi)
+        if goal is None:
+            return Decision(explored=True)
+        v = self.reach.toward(ex, tree, routes, goal)
+        if v <= 0:
+            return Decision(kind="global")
+        poses, gears = ex.planner.path_to(tree, v)
+        return Decision(poses, gears, kind="global")
+
+
+class TreeMI(_TreeBase):
+    """§VI.C: the RRT* path with the most MI per metre, or a distant goal when that is better."""
+
+    by_mi = True
+
+    def plan(self, ex: Any) -> Decision:
+        tree = ex.grow_tree()
+        score = ex.score(tree)
+        v, rate = ex.choose_vertex(tree, score)
+        if v > 0 and rate > MIN_INFO_PER_M:
+            routes = routes_for(ex)
+            goal = self.reach.choose(ex, routes, True)
+            if goal is None or rate >= goal.rate:
+                poses, gears = ex.planner.path_to(tree, v)
+                # No viewpoint left: what local MI remains is noise on known cells.
+                return Decision(poses, gears, explored=goal is None, kind="local")
+            v = self.reach.toward(ex, tree, routes, goal)
+            if v > 0:
+                poses, gears = ex.planner.path_to(tree, v)
+                return Decision(poses, gears, kind="global")
+            return Decision(kind="global")
+        return self._global(ex, tree)
+
+
+class TreeFrontier(_TreeBase):
+    """Nearest frontier for the car: the cheapest tree vertex whose lidar (offset and field of
+    view) sees a frontier cluster within `frontier_reach_m`; beyond the tree, the nearest
+    viewpoint by route."""
+
+    def plan(self, ex: Any) -> Decision:
+        tree = ex.grow_tree()
+        ex.time_methods_on(tree)
+        sc = ex.scenario
+        g = ex.grid
+        v, _ = choose_frontier_vertex(
+            tree,
+            ex.frontier_mask(),
+            g.origin_xy_m,
+            g.resolution_m,
+            reach_m=sc.planner.frontier_reach_m,
+            min_cluster_cells=sc.planner.frontier_min_cluster_cells,
+            fov_rad=sc.sensor.fov_rad,
+            sensor_offset_m=sc.sensor.mount_x_m,
+        )
+        if v > 0:
+            poses, gears = ex.planner.path_to(tree, v)
+            return Decision(poses, gears, kind="local")
+        return self._global(ex, tree)
+
+
+# -- the ground robot of §VI.B: grid routes -----------------------------------------------------
+
+# [m] the §VI.B robot's candidate scanning locations: one every this many metres (both axes)
+CANDIDATE_SPACING_M = 0.5
+
+
+class _GridBase:
+    uses_tree = False
+
+    def path_still_valid(self, ex: Any, poses: NDArray[np.float64]) -> bool:
+        iy, ix = ex.frame.clip(*ex.frame.world_to_cell(poses[:, 0], poses[:, 1]))
+        return bool(np.all(ex.planner_free()[iy, ix]))
+
+    def _drive(self, routes: GridRoutes, flat: int, kind: str) -> Decision:
+        poses = routes.path_to(flat)
+        return Decision(poses, np.ones(len(poses), dtype=np.int8), kind=kind)
+
+    def _nearest_frontier(self, ex: Any, routes: GridRoutes) -> Decision:
+        """§VI.B's baseline: the closest viewpoint (any cell), at least `min_path_m` away when
+        one is (the robot is to go somewhere)."""
+        flat, _ = viewpoints(ex, routes, 0.0)
+        if flat.size == 0:
+            return Decision(explored=True)
+        dist = routes.dist_m.ravel()[flat]
+        far = dist >= ex.scenario.planner.min_path_m
+        if far.any():
+            flat, dist = flat[far], dist[far]
+        return self._drive(routes, int(flat[int(np.argmin(dist))]), "global")
+
+
+class GridMI(_GridBase):
+    """§VI.B: travel to the scanning location with the most MI per metre of route."""
+
+    def plan(self, ex: Any) -> Decision:
+        routes = routes_for(ex)
+        step = max(1, round(CANDIDATE_SPACING_M / ex.frame.resolution_m))
+        lattice = np.zeros_like(routes.reachable)
+        lattice[step // 2 :: step, step // 2 :: step] = True
+        ok = routes.reachable & routes.traversable & lattice
+        ok &= routes.dist_m >= ex.scenario.planner.min_path_m
+        flat = np.flatnonzero(ok)
+        if flat.size:
+            xy = ex.frame.flat_to_world(flat)
+            cand = np.column_stack([xy, np.zeros(len(flat))])
+            dist = routes.dist_m.ravel()[flat]
+            tree = StarTree.build(ex.world.pose.copy(), cand, dist)
+            ex.time_methods_on(tree)
+            rate = ex.score(tree)[1:] / np.maximum(dist, 1e-9)
+            ex.sink.log_scores(ex.t_s, xy, rate)
+            best = int(np.argmax(rate))
+            if rate[best] > MIN_INFO_PER_M:
+                return self._drive(routes, int(flat[best]), "local")
+        return self._nearest_frontier(ex, routes)
+
+
+class GridFrontier(_GridBase):
+    """§VI.B's nearest-frontier baseline over the same routes."""
+
+    def plan(self, ex: Any) -> Decision:
+        return self._nearest_frontier(ex, routes_for(ex))

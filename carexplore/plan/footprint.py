@@ -1,0 +1,122 @@
+"""The robot's footprint for the planner's validity rule (§VI.C): covering disks of the inflated
+body, the start-footprint exemption and the swept-trajectory stamp, and the array checks the
+planner's public methods share. Pure functions on arrays (no OMPL: that is `plan.rrt`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from carexplore.config import RobotConfig
+from carexplore.mapping.frame import GridFrame
+from carexplore.mapping.grid import check_mask_args
+
+_N_CIRCLES = 3  # disks covering the car's inflated box along its axis (3: radius 1.14 x half-width)
+_SQRT2 = math.sqrt(2.0)
+
+
+@dataclass(frozen=True)
+class Footprint:
+    """Disks covering the inflated body: centres at `offsets_m` along the body x axis from the
+    pose's reference point (rear axle for the car, centre for the ground robot), each of radius
+    `radius_m`. `box_m` = (x_min, x_max, half_width) of the inflated box in the body frame
+    (None for the ground robot's disk)."""
+
+    offsets_m: tuple[float, ...]
+    radius_m: float
+    box_m: tuple[float, float, float] | None
+
+
+def footprint(robot: RobotConfig, margin_m: float) -> Footprint:
+    """Covering disks of the car box (or the ground robot disk) inflated by `margin_m`."""
+    if robot.kind == "ground":
+        return Footprint((0.0,), robot.radius_m + margin_m, None)
+    x_min = -robot.rear_overhang_m - margin_m
+    x_max = robot.length_m - robot.rear_overhang_m + margin_m
+    half_w = 0.5 * robot.width_m + margin_m
+    piece = (x_max - x_min) / _N_CIRCLES
+    offsets = tuple(x_min + (i + 0.5) * piece for i in range(_N_CIRCLES))
+    radius = math.hypot(0.5 * piece, half_w)  # half-diagonal of each third: the thirds' union
+    return Footprint(offsets, radius, (x_min, x_max, half_w))
+
+
+def _disk_need_m(fp: Footprint, res: float, extra_m: float) -> float:
+    """[m] clearance a disk's cell centre needs: radius + extra + one cell diagonal. For a disk
+    centre p in cell q and a blocked cell c, the distance from p to c's square is
+    >= |q-c| - |p-q| - res/sqrt2 >= EDT(q) - sqrt2*res, which must be >= radius (+ extra)."""
+    return fp.radius_m + extra_m + _SQRT2 * res
+
+
+def _assume_free_under(
+    free: NDArray[np.bool_],
+    origin: NDArray[np.float64],
+    res: float,
+    pose: NDArray[np.float64],
+    fp: Footprint,
+    extra_m: float = 0.0,
+) -> NDArray[np.bool_]:
+    """A copy of `free` with the cells around `pose`'s footprint disks set free, wide enough that
+    the pose itself passes `_ok_grid`'s test: the robot stands there, so that space is free even
+    if the lidar (230 deg, blind behind) has not seen it."""
+    out = free.copy()
+    ny, nx = free.shape
+    reach = _disk_need_m(fp, res, extra_m) + 1.5 * res  # [m] from the centre of the disk's cell
+    r = int(math.ceil(reach / res))
+    for off in fp.offsets_m:
+        cx = pose[0] + off * math.cos(pose[2])
+        cy = pose[1] + off * math.sin(pose[2])
+        ix = int(math.floor((cx - origin[0]) / res))
+        iy = int(math.floor((cy - origin[1]) / res))
+        jy, jx = np.mgrid[iy - r : iy + r + 1, ix - r : ix + r + 1]
+        near = (jy - iy) ** 2 + (jx - ix) ** 2 <= (reach / res) ** 2
+        near &= (jy >= 0) & (jy < ny) & (jx >= 0) & (jx < nx)
+        out[jy[near], jx[near]] = True
+    return out
+
+
+def stamp_footprint(
+    mask: NDArray[np.bool_],
+    frame: GridFrame,
+    pose: NDArray[np.float64],
+    fp: Footprint,
+    extra_m: float = 0.0,
+) -> None:
+    """Set in `mask` (in place) the cells that `_assume_free_under` frees around `pose`: where
+    the robot has stood, its footprint is free (the car's swept trajectory, for the planner)."""
+    ny, nx = mask.shape
+    res = frame.resolution_m
+    reach = _disk_need_m(fp, res, extra_m) + 1.5 * res
+    r = int(math.ceil(reach / res))
+    for off in fp.offsets_m:
+        cx = pose[0] + off * math.cos(pose[2])
+        cy = pose[1] + off * math.sin(pose[2])
+        ix = int(math.floor((cx - frame.origin_xy_m[0]) / res))
+        iy = int(math.floor((cy - frame.origin_xy_m[1]) / res))
+        y0, y1 = max(iy - r, 0), min(iy + r + 1, ny)
+        x0, x1 = max(ix - r, 0), min(ix + r + 1, nx)
+        if y0 >= y1 or x0 >= x1:
+            continue
+        jy, jx = np.mgrid[y0:y1, x0:x1]
+        mask[y0:y1, x0:x1] |= (jy - iy) ** 2 + (jx - ix) ** 2 <= (reach / res) ** 2
+
+
+def _check_grid(
+    free_mask: object,
+    origin_xy_m: object,
+    resolution_m: object,
+) -> tuple[NDArray[np.bool_], NDArray[np.float64], float]:
+    return check_mask_args(free_mask, origin_xy_m, resolution_m, "free_mask", "grid.free_mask()")
+
+
+def _check_poses(poses: object, name: str) -> NDArray[np.float64]:
+    p = np.asarray(poses, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3 or not np.all(np.isfinite(p)):
+        raise ValueError(
+            f"{name}: expected a finite (K, 3) array of x [m], y [m], yaw [rad], "
+            f"got shape {p.shape}"
+        )
+    return p

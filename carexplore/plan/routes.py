@@ -1,0 +1,132 @@
+"""Routes over the known-free grid: Dijkstra distances and shortest paths (§VI.B).
+
+The ground robot of §VI.B ranks scanning locations by MI per metre of travel distance, where the
+distance is a shortest path over the known-free cells that fit the robot; the car uses the same
+routes to reach goals beyond its local RRT* tree (global reach). The graph is 8-connected over
+*traversable* cells, edge weights in metres, and solved with scipy.sparse.csgraph.dijkstra.
+
+Routes are geometric: they ignore the car's heading and turning radius. The car never drives a
+route as such; it drives checked Reeds-Shepp edges of its tree toward lower route distance
+(`explore.strategies`), so a route only ranks goals and points the way.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import scipy.ndimage as ndi
+from numpy.typing import NDArray
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from carexplore.config import RobotConfig
+from carexplore.mapping.frame import GridFrame
+
+_SQRT2 = math.sqrt(2.0)
+
+
+def fit_radius_m(robot: RobotConfig, margin_m: float) -> float:
+    """[m] the radius of the disk a route cell must clear: the ground robot's body, or the car's
+    half-width (it passes a gap along its axis), inflated by `margin_m`."""
+    if robot.kind == "ground":
+        return robot.radius_m + margin_m
+    return 0.5 * robot.width_m + margin_m
+
+
+def body_center_offset_m(robot: RobotConfig) -> float:
+    """[m] how far ahead of the pose's reference point (the car's rear axle) the body's centre
+    lies; routes are over body centres. 0 for the ground robot."""
+    if robot.kind == "ground":
+        return 0.0
+    return 0.5 * robot.length_m - robot.rear_overhang_m
+
+
+def traversable_cells(
+    free: NDArray[np.bool_], frame: GridFrame, radius_m: float
+) -> NDArray[np.bool_]:
+    """(ny, nx) bool: free cells whose centre clears every non-free cell centre by `radius_m`
+    plus one cell diagonal (as the car planner's validity rule does: a cell the map calls free
+    may still hold the tip of a wall that grazing beams saw past). Outside the grid is blocked."""
+    padded = np.pad(free, 1, constant_values=False)
+    clearance = ndi.distance_transform_edt(padded)[1:-1, 1:-1] * frame.resolution_m
+    return free & (clearance >= radius_m + _SQRT2 * frame.resolution_m)
+
+
+def grid_graph(traversable: NDArray[np.bool_], resolution_m: float) -> csr_matrix:
+    """8-connected graph over traversable cells (flat indices), edge weights in metres; a
+    diagonal step needs both its side cells traversable (no corner cutting)."""
+    ny, nx = traversable.shape
+    idx = np.arange(ny * nx).reshape(ny, nx)
+    rows, cols, w = [], [], []
+    for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        y0, y1 = max(0, -dy), ny - max(0, dy)
+        x0, x1 = max(0, -dx), nx - max(0, dx)
+        ok = traversable[y0:y1, x0:x1] & traversable[y0 + dy : y1 + dy, x0 + dx : x1 + dx]
+        if dx and dy:
+            ok &= traversable[y0 + dy : y1 + dy, x0:x1] & traversable[y0:y1, x0 + dx : x1 + dx]
+        rows.append(idx[y0:y1, x0:x1][ok])
+        cols.append(idx[y0 + dy : y1 + dy, x0 + dx : x1 + dx][ok])
+        w.append(np.full(int(ok.sum()), resolution_m * math.hypot(dx, dy)))
+    r, c, ww = np.concatenate(rows), np.concatenate(cols), np.concatenate(w)
+    n = ny * nx
+    return csr_matrix(
+        (np.concatenate([ww, ww]), (np.concatenate([r, c]), np.concatenate([c, r]))), shape=(n, n)
+    )
+
+
+class GridRoutes:
+    """Dijkstra distances [m] and shortest paths from a start point over the traversable cells.
+
+    free: (ny, nx) bool cells the planner may use; radius_m: `fit_radius_m`; start_xy: where the
+    robot's body centre is. The robot stands on its start cell and on the cells its body covers,
+    so those count as traversable (within `start_radius_m`) even where the map has narrowed."""
+
+    def __init__(
+        self,
+        free: NDArray[np.bool_],
+        frame: GridFrame,
+        radius_m: float,
+        start_xy: Any,
+        *,
+        start_radius_m: float = 0.0,
+    ) -> None:
+        self.frame = frame
+        self.traversable = traversable_cells(free, frame, radius_m)
+        x, y = float(start_xy[0]), float(start_xy[1])
+        iy, ix = frame.clip(*frame.world_to_cell(x, y))
+        self.traversable[iy, ix] = True
+        if start_radius_m > 0:
+            self.traversable |= free & frame.disk_mask(x, y, start_radius_m)
+        self.start = int(iy * frame.shape[1] + ix)
+        self.graph = grid_graph(self.traversable, frame.resolution_m)
+        dist, pred = dijkstra(
+            self.graph, directed=False, indices=self.start, return_predecessors=True
+        )
+        self.dist_m = dist.reshape(frame.shape)
+        self.pred = pred
+        self.reachable = np.isfinite(self.dist_m)
+
+    def distances_from(self, flat: int) -> NDArray[np.float64]:
+        """(ny, nx) [m] route distance of every cell to the cell `flat` (inf: not connected)."""
+        d = dijkstra(self.graph, directed=False, indices=int(flat))
+        return d.reshape(self.frame.shape)
+
+    def cell_chain(self, flat: int) -> NDArray[np.int64]:
+        """Flat indices of the shortest route from the start to `flat` (start first)."""
+        chain = [int(flat)]
+        while chain[-1] != self.start and chain[-1] >= 0:
+            chain.append(int(self.pred[chain[-1]]))
+        if chain[-1] < 0:
+            raise ValueError(f"cell {flat} is not reachable from the start")
+        return np.asarray(chain[::-1], dtype=np.int64)
+
+    def path_to(self, flat: int) -> NDArray[np.float64]:
+        """(K,3) poses at the route's cell centres from the start to `flat`, yaw along the motion."""
+        xy = self.frame.flat_to_world(self.cell_chain(flat))
+        d = np.diff(xy, axis=0, prepend=xy[:1])
+        yaw = np.arctan2(d[:, 1], d[:, 0])
+        if len(yaw) > 1:
+            yaw[0] = yaw[1]
+        return np.column_stack([xy, yaw])
