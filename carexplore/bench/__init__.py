@@ -9,6 +9,7 @@ never slow down or break another. A benchmark prints a table and writes CSV (and
     python -m carexplore.bench beam [--trials N] [--out DIR]    # Fig. 2 / §VI.A, single beams
     python -m carexplore.bench location [--out DIR]             # §VI.C, per sensor location
     python -m carexplore.bench replan [--quality] [--out DIR]   # planning cost vs node limit
+    python -m carexplore.bench worlds [--seeds 0,1] [--out DIR] # every world, MI vs frontier
 """
 
 from __future__ import annotations
@@ -29,6 +30,10 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "replan": (
         "carexplore.bench.location",
         "tree growth and scoring time against the RRT* node limit (and --quality runs)",
+    ),
+    "worlds": (
+        "carexplore.bench.worlds",
+        "every shipped world with approx-fsmi and frontier: coverage, collisions, recoveries",
     ),
 }
 

@@ -429,13 +429,16 @@ class Explorer:
         self._anchor_xy = self.world.pose[:2].copy()
         self._anchor_t = self.t_s
         pose = self.world.pose
+        # history[k] = (pose after step k, gear of step k, its length): backing from pose k to
+        # pose k-1 reverses step k.
         poses, gears, run = [pose], [], 0.0
-        for p, gear, step in reversed(self._history):
+        hist = list(self._history)
+        for k in range(len(hist) - 1, 0, -1):
             if run >= self.scenario.planner.retrace_m:
                 break
-            poses.append(p)
-            gears.append(-gear)
-            run += step
+            gears.append(-hist[k][1])
+            poses.append(hist[k - 1][0])
+            run += hist[k][2]
         if run >= 0.1:
             gears.append(gears[-1])
             self._history.clear()
@@ -497,8 +500,6 @@ class Explorer:
         self._advance_time(sc.robot.control_dt_s, steer, speed)
         if self.world.collisions > hits or (speed != 0.0 and self._blocked):
             self._recover()  # a contact: back out the way the car came
-        else:
-            self._check_stuck()
 
     def _check_stuck(self) -> None:
         """No motion beyond `stuck_radius_m` for `stuck_s`: a recovery, not a silent livelock."""

@@ -1,11 +1,11 @@
 """How the robot chooses where to go: four strategies behind one small protocol.
 
-| strategy       | robot  | local choice                                   | beyond it (global reach)      |
-|----------------|--------|------------------------------------------------|-------------------------------|
-| `TreeMI`       | car    | RRT* path with the most MI per metre (§VI.C)   | goal with most MI per route m |
-| `TreeFrontier` | car    | cheapest RRT* vertex that sees a frontier      | nearest frontier by route     |
-| `GridMI`       | ground | scan location with most MI per route m (§VI.B) | nearest frontier by route     |
-| `GridFrontier` | ground | nearest frontier by route distance (§VI.B)     | (the same)                    |
+| strategy       | robot  | local choice                              | beyond it (global reach)  |
+|----------------|--------|-------------------------------------------|---------------------------|
+| `TreeMI`       | car    | RRT* path, most MI per metre (§VI.C)      | most MI per route metre   |
+| `TreeFrontier` | car    | cheapest RRT* vertex seeing a frontier    | nearest viewpoint (route) |
+| `GridMI`       | ground | location, most MI per route metre (§VI.B) | nearest viewpoint (route) |
+| `GridFrontier` | ground | nearest viewpoint by route (§VI.B)        | (the same)                |
 
 Global reach (the car). When the local tree has nothing worth driving for — its best path has
 less MI per metre than the best distant goal, or no vertex qualifies — the car picks a goal

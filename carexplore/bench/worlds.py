@@ -1,0 +1,164 @@
+"""``python -m carexplore.bench worlds``: every shipped world, MI against nearest-frontier.
+
+Each world in `worlds/` runs with approx-fsmi and frontier (or `--methods`), seed 0 (or
+`--seeds`), two runs at a time on a local process pool, for a budget fixed by area:
+max(180 s, 0.7 s per m^2 of reachable free area) — free cells 4-connected to the start
+(`World.truth_free_mask`), whatever a world's `duration_s` says. It prints and writes
+(`--out`/worlds.md, worlds.csv, worlds.json) one row per world, method and seed: explored
+fraction, t90/d90 and t95/d95 (simulated time [s] and path length [m] at which 90% / 95% of the
+reachable free area was first known), collisions, recoveries, stop reason and wall time. The
+explored-fraction and coverage columns are deterministic for a seed; wall times are not (the
+machine may be shared).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
+from typing import Any
+
+from carexplore.app.pool import run_local
+from carexplore.app.runner import TrialSpec
+from carexplore.sim.scenario import list_scenarios, load_scenario
+from carexplore.sim.world import World
+
+# [s] the shortest budget, and the budget per m^2 of reachable free area
+MIN_BUDGET_S = 180.0
+BUDGET_S_PER_M2 = 0.7
+COLUMNS = (
+    "world",
+    "method",
+    "seed",
+    "budget_s",
+    "explored",
+    "t90_s",
+    "d90_m",
+    "t95_s",
+    "d95_m",
+    "path_m",
+    "collisions",
+    "recoveries",
+    "stop_reason",
+    "wall_s",
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--worlds", default="all", help="comma list of worlds (default: all)")
+    parser.add_argument(
+        "--methods",
+        default="approx-fsmi,frontier",
+        help="comma list (default approx-fsmi,frontier)",
+    )
+    parser.add_argument("--seeds", default="0", help="comma list of seeds (default 0)")
+    parser.add_argument("--workers", type=int, default=2, help="runs at a time (default 2)")
+    parser.add_argument("--out", default="bench_out", help="output folder (default bench_out/)")
+
+
+def reachable_area_m2(name: str) -> float:
+    """[m^2] the free area 4-connected to the start (the explored fraction's reference)."""
+    sc = load_scenario(name)
+    res = sc.map.resolution_m
+    return float(World(sc).truth_free_mask(sc.bounds_m, res).sum()) * res * res
+
+
+def budget_s(area_m2: float) -> float:
+    return max(MIN_BUDGET_S, BUDGET_S_PER_M2 * area_m2)
+
+
+def _fmt(v: Any, digits: int = 1) -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, float):
+        return f"{v:.{digits}f}"
+    return str(v)
+
+
+def table(rows: list[dict[str, Any]]) -> str:
+    """A markdown table of the rows (explored in %)."""
+    head = (
+        "| world | method | seed | budget s | explored | t90 s / d90 m | t95 s / d95 m | "
+        "collisions | recoveries | stop reason | wall s |"
+    )
+    out = [head, "|" + "---|" * 11]
+    for r in rows:
+        out.append(
+            f"| {r['world']} | {r['method']} | {r['seed']} | {r['budget_s']:.0f} | "
+            f"{100 * r['explored']:.1f}% | {_fmt(r['t90_s'])} / {_fmt(r['d90_m'])} | "
+            f"{_fmt(r['t95_s'])} / {_fmt(r['d95_m'])} | {r['collisions']} | "
+            f"{r['recoveries']} | {r['stop_reason']} | {r['wall_s']:.0f} |"
+        )
+    return "\n".join(out)
+
+
+def _list(text: str, what: str) -> list[str]:
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    if not items:
+        raise SystemExit(f"bench worlds: {what} must be a non-empty comma list")
+    return items
+
+
+def run(args: argparse.Namespace) -> int:
+    worlds = list_scenarios() if args.worlds == "all" else _list(args.worlds, "--worlds")
+    methods = _list(args.methods, "--methods")
+    try:
+        seeds = [int(s) for s in _list(args.seeds, "--seeds")]
+    except ValueError:
+        raise SystemExit(f"bench worlds: --seeds must be integers, got {args.seeds!r}") from None
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    budgets = {w: budget_s(reachable_area_m2(w)) for w in worlds}
+    specs = [
+        TrialSpec(
+            w, m, s, str(out / "runs"), duration_s=budgets[w], quiet=True, force=True, record=False
+        )
+        for w in worlds
+        for m in methods
+        for s in seeds
+    ]
+    print(f"bench worlds: {len(specs)} runs, {args.workers} at a time", flush=True)
+
+    def progress(s: dict[str, Any]) -> None:
+        print(
+            f"  {s['scenario']} {s['method']} seed {s['seed']}: "
+            f"{100 * s['explored_fraction']:.1f}% ({s['stop_reason']})",
+            flush=True,
+        )
+
+    res = run_local(specs, args.workers, progress)
+    order = {
+        (w, m, s): i
+        for i, (w, m, s) in enumerate((w, m, s) for w in worlds for m in methods for s in seeds)
+    }
+    rows = []
+    for s in sorted(res.summaries, key=lambda s: order[(s["scenario"], s["method"], s["seed"])]):
+        rows.append(
+            {
+                "world": s["scenario"],
+                "method": s["method"],
+                "seed": s["seed"],
+                "budget_s": budgets[s["scenario"]],
+                "explored": s["explored_fraction"],
+                "t90_s": s["t90_s"],
+                "d90_m": s["d90_m"],
+                "t95_s": s["t95_s"],
+                "d95_m": s["d95_m"],
+                "path_m": s["path_length_m"],
+                "collisions": s["collisions"],
+                "recoveries": s["recoveries"],
+                "stop_reason": s["stop_reason"],
+                "wall_s": s["wall_time_s"],
+            }
+        )
+    text = table(rows)
+    print(text)
+    (out / "worlds.md").write_text(text + "\n")
+    with open(out / "worlds.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=COLUMNS)
+        w.writeheader()
+        w.writerows(rows)
+    (out / "worlds.json").write_text(json.dumps(rows, indent=2) + "\n")
+    print(f"wrote {out / 'worlds.md'}, worlds.csv, worlds.json")
+    return 0
