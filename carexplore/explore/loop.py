@@ -40,6 +40,7 @@ from carexplore.mapping.grid import OccupancyGrid
 from carexplore.methods import mi_params, validate_methods
 from carexplore.plan import pathscore, scoring
 from carexplore.plan.footprint import footprint, stamp_footprint
+from carexplore.plan.frontier import line_of_sight
 from carexplore.plan.pathscore import PathScore
 from carexplore.plan.rrt import Planner
 from carexplore.plan.tree import StarTree, Tree
@@ -397,18 +398,11 @@ class Explorer:
         if sc.sensor.fov_rad < 2 * math.pi:
             bearing = np.angle(np.exp(1j * (np.arctan2(d[:, 1], d[:, 0]) - sensor[2])))
             ok &= np.abs(bearing) <= 0.5 * sc.sensor.fov_rad
-        iy, ix, d, dist = iy[ok], ix[ok], d[ok], dist[ok]
+        iy, ix = iy[ok], ix[ok]
         if iy.size == 0:
             return
-        # Clear line of sight: every sample from the sensor to within a cell of the target is on
-        # a known-free cell (half-cell steps).
-        n = max(2, int(math.ceil(dist.max() / (0.5 * g.resolution_m))))
-        t = np.linspace(0.0, 1.0, n)[None, :]
-        stop = np.maximum(1.0 - g.resolution_m / np.maximum(dist, 1e-9), 0.0)[:, None]
-        px = sensor[0] + d[:, :1] * t * stop
-        py = sensor[1] + d[:, 1:] * t * stop
-        jy, jx = self.frame.clip(*self.frame.world_to_cell(px, py))
-        clear = np.all(free[jy, jx] | self._swept[jy, jx], axis=1)
+        # A clear line of sight over known-free (or driven) cells: the lidar could see them.
+        clear = line_of_sight(self.planner_free(), self.frame, sensor[None, :2], xy[ok])
         self._given_up[iy[clear], ix[clear]] = True
 
     def _stamp_swept(self, pose: np.ndarray) -> None:

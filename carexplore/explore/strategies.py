@@ -34,7 +34,7 @@ import numpy as np
 import scipy.ndimage as ndi
 from numpy.typing import NDArray
 
-from carexplore.plan.frontier import choose_frontier_vertex, clustered_frontier
+from carexplore.plan.frontier import choose_frontier_vertex, clustered_frontier, line_of_sight
 from carexplore.plan.routes import GridRoutes, body_center_offset_m, fit_radius_m
 from carexplore.plan.tree import StarTree, Tree
 
@@ -129,6 +129,9 @@ def viewpoints(ex: Any, routes: GridRoutes, spacing_m: float) -> tuple[NDArray, 
     centre = frame.flat_to_world(flat)
     iy, ix = np.divmod(flat, frame.shape[1])
     target = frame.cell_to_world(ny_i[iy, ix], nx_i[iy, ix])
+    # The nearest frontier cell must be in sight (not behind a wall whose face noise freed).
+    seen = line_of_sight(ex.planner_free(), frame, centre, target)
+    flat, centre, target = flat[seen], centre[seen], target[seen]
     yaw = np.arctan2(target[:, 1] - centre[:, 1], target[:, 0] - centre[:, 0])
     if sc.robot.kind == "ground":
         yaw = np.zeros_like(yaw)
@@ -293,6 +296,7 @@ class TreeFrontier(_TreeBase):
             min_cluster_cells=sc.planner.frontier_min_cluster_cells,
             fov_rad=sc.sensor.fov_rad,
             sensor_offset_m=sc.sensor.mount_x_m,
+            sight_mask=ex.planner_free(),
         )
         if v > 0:
             poses, gears = ex.planner.path_to(tree, v)

@@ -128,6 +128,33 @@ def in_view(
     return ok
 
 
+def line_of_sight(
+    clear: NDArray[np.bool_],
+    frame: GridFrame,
+    from_xy: NDArray[np.float64],
+    to_xy: NDArray[np.float64],
+) -> NDArray[np.bool_]:
+    """(n,) bool: whether each segment from_xy[i] -> to_xy[i] runs over `clear` cells from its
+    start to within one cell of its end (samples every half cell; the end cell itself is not
+    tested). A cell behind an occupied or unknown one is not in sight."""
+    a = np.asarray(from_xy, dtype=np.float64).reshape(-1, 2)
+    b = np.asarray(to_xy, dtype=np.float64).reshape(-1, 2)
+    out = np.ones(len(b), dtype=bool)
+    if len(b) == 0:
+        return out
+    a = np.broadcast_to(a, b.shape)
+    d = b - a
+    dist = np.hypot(d[:, 0], d[:, 1])
+    res = frame.resolution_m
+    n = max(2, int(math.ceil(float(dist.max()) / (0.5 * res))) + 1)
+    stop = np.clip(1.0 - res / np.maximum(dist, 1e-12), 0.0, 1.0)[:, None]
+    t = np.linspace(0.0, 1.0, n)[None, :] * stop
+    iy, ix = frame.world_to_cell(a[:, :1] + d[:, :1] * t, a[:, 1:] + d[:, 1:] * t)
+    inside = frame.contains(iy, ix)
+    iy, ix = frame.clip(iy, ix)
+    return np.all(inside & clear[iy, ix], axis=1)
+
+
 def choose_frontier_vertex(
     tree: Tree,
     frontier_mask: NDArray[np.bool_],
@@ -139,6 +166,7 @@ def choose_frontier_vertex(
     fov_rad: float | None = None,
     sensor_offset_m: float = 0.0,
     min_cost_m: float = 0.0,
+    sight_mask: NDArray[np.bool_] | None = None,
 ) -> tuple[int, FrontierChoice]:
     """The tree vertex with the smallest cost_m (path length from the root; ties: lowest index)
     from which a frontier cluster would be in view, and what it sees; (-1, ...) if none.
@@ -147,6 +175,9 @@ def choose_frontier_vertex(
     ahead of the vertex pose along its heading, and, if `fov_rad` is given, within +-fov/2 of
     the heading. The root (the robot itself) and vertices cheaper than `min_cost_m` are not
     candidates: the robot is to go somewhere. The chosen cluster is the nearest one in view.
+    With `sight_mask` ((ny, nx) bool, e.g. the known-free cells), a cell is in view only with
+    a `line_of_sight` over it: a frontier behind a wall (range noise can free cells past a
+    wall's face) is not seen.
     """
     if not (math.isfinite(reach_m) and reach_m > 0):
         raise ValueError(f"reach_m: expected a positive distance [m], got {reach_m!r}")
@@ -177,6 +208,12 @@ def choose_frontier_vertex(
             bearing = (bearing + math.pi) % (2 * math.pi) - math.pi
             near = near[np.abs(bearing) <= 0.5 * fov_rad]
             d = d[np.abs(bearing) <= 0.5 * fov_rad]
+            if len(near) == 0:
+                continue
+        if sight_mask is not None:
+            frame = GridFrame.of(sight_mask, origin_xy_m, resolution_m)
+            seen = line_of_sight(sight_mask, frame, sensor[v][None, :], cells[near])
+            near, d = near[seen], d[seen]
             if len(near) == 0:
                 continue
         k = int(owner[near[np.argmin(np.hypot(d[:, 0], d[:, 1]))]])

@@ -123,7 +123,7 @@ class GridRoutes:
         return np.asarray(chain[::-1], dtype=np.int64)
 
     def path_to(self, flat: int) -> NDArray[np.float64]:
-        """(K,3) poses at the route's cell centres from the start to `flat`, yaw along the motion."""
+        """(K,3) poses at the route cell centres, start to `flat`, yaw along the motion."""
         xy = self.frame.flat_to_world(self.cell_chain(flat))
         d = np.diff(xy, axis=0, prepend=xy[:1])
         yaw = np.arctan2(d[:, 1], d[:, 0])
