@@ -262,6 +262,7 @@ class TreeMI(_TreeBase):
         tree = ex.grow_tree()
         score = ex.score(tree)
         v, rate = ex.choose_vertex(tree, score)
+        self.local_rate = rate
         if v > 0 and rate > MIN_INFO_PER_M:
             routes = routes_for(ex)
             goal = self.reach.choose(ex, routes, True)
