@@ -435,8 +435,10 @@ class Explorer:
             run += hist[k][2]
         if run >= 0.1:
             gears.append(gears[-1])
-            self._history.clear()
-            self._history_m = 0.0
+            # The retraced steps leave the history (and the manoeuvre adds none), so a second
+            # recovery backs further along the original trajectory instead of undoing this one.
+            for _ in range(len(poses) - 1):
+                self._history_m -= self._history.pop()[2]
             self._set_path(np.asarray(poses), np.asarray(gears, dtype=np.int8), recovering=True)
             return
         back = np.array([pose[0], pose[1], pose[2]])
@@ -511,6 +513,7 @@ class Explorer:
         self.path_length_m += step
         if step > 0.0:
             self._stamp_swept(after)
+        if step > 0.0 and not self._recovering:
             self._history.append((after.copy(), 1 if speed > 0 else -1, step))
             self._history_m += step
             while self._history and self._history_m - self._history[0][2] > _HISTORY_M:

@@ -1,0 +1,356 @@
+"""Global reach, the "explored" stop, recovery and determinism of the exploration loop, on small
+worlds written inside the tests (no timing is asserted)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from carexplore.explore.loop import Explorer
+from carexplore.explore.strategies import GlobalReach, routes_for, viewpoints
+from carexplore.mapping.frame import GridFrame
+from carexplore.plan.frontier import line_of_sight
+from carexplore.plan.routes import GridRoutes, traversable_cells
+from carexplore.sim.scenario import load_scenario
+
+# Two 3.5 m rooms joined by a 6 m corridor 1.4 m wide: the far room lies well beyond the lidar
+# (3 m) and the local RRT* tree (edges of 1.5 m), so only global reach gets the car there.
+TWO_ROOMS = """
+name = "two_rooms"
+duration_s = 150.0
+[world]
+bounds_m = [-0.25, -0.25, 13.25, 3.75]
+[[world.walls]]
+polyline = [[0.0, 0.0], [3.5, 0.0], [3.5, 1.05], [9.5, 1.05], [9.5, 0.0], [13.0, 0.0],
+            [13.0, 3.5], [9.5, 3.5], [9.5, 2.45], [3.5, 2.45], [3.5, 3.5], [0.0, 3.5], [0.0, 0.0]]
+[start]
+x = 1.0
+y = 1.75
+yaw_deg = 0.0
+[robot]
+kind = "car"
+[sensor]
+noise_std_m = 0.03
+[map]
+logodds_min = -12.0
+[planner]
+node_limit = 120
+"""
+
+# A 4 m x 3 m room with a dead-end pocket 0.9 m wide (too narrow to turn) and 1.3 m deep.
+POCKET = """
+name = "pocket"
+duration_s = 60.0
+[world]
+bounds_m = [-0.25, -0.25, 5.6, 3.25]
+wall_thickness_m = 0.1
+[[world.walls]]
+polyline = [[0.0, 0.0], [4.0, 0.0], [4.0, 1.0], [5.3, 1.0], [5.3, 2.0], [4.0, 2.0],
+            [4.0, 3.0], [0.0, 3.0], [0.0, 0.0]]
+[start]
+x = 3.0
+y = 1.5
+yaw_deg = 0.0
+[robot]
+kind = "car"
+[map]
+logodds_min = -12.0
+[planner]
+node_limit = 120
+"""
+
+# A closed 3 m x 2.5 m room: small enough to be explored in well under a minute.
+SMALL_ROOM = """
+name = "small_room"
+duration_s = 90.0
+[world]
+bounds_m = [-0.25, -0.25, 3.25, 2.75]
+[[world.walls]]
+polyline = [[0.0, 0.0], [3.0, 0.0], [3.0, 2.5], [0.0, 2.5], [0.0, 0.0]]
+[start]
+x = 0.8
+y = 1.25
+yaw_deg = 0.0
+[robot]
+kind = "car"
+[map]
+logodds_min = -12.0
+[planner]
+node_limit = 100
+"""
+
+
+def _scenario(tmp_path: Path, text: str, name: str):
+    p = tmp_path / f"{name}.toml"
+    p.write_text(textwrap.dedent(text))
+    return load_scenario(p)
+
+
+def _run(ex: Explorer) -> Explorer:
+    while not ex.done:
+        ex.step()
+    return ex
+
+
+class _Rows:
+    """A trajectory log that keeps its rows."""
+
+    def __init__(self) -> None:
+        self.rows: list[tuple] = []
+
+    def write(self, *row) -> None:
+        self.rows.append(tuple(float(v) for v in row))
+
+
+def _drive_into_pocket(ex: Explorer) -> None:
+    """Scan for a second (the pocket becomes known free), then drive 1.4 m straight into it."""
+    for _ in range(10):
+        ex._advance_time(0.1, 0.0, 0.0)
+    start = ex.world.pose.copy()
+    line = np.column_stack([start[0] + np.linspace(0, 1.4, 29), np.full(29, 1.5), np.zeros(29)])
+    ex._set_path(line, np.ones(29, dtype=np.int8), recovering=False)
+    while not ex.follower.done:
+        ex.step()
+        assert ex._path is not None, "the path into the pocket became invalid"
+
+
+def _mark_known(ex: Explorer, region: np.ndarray) -> None:
+    """Make the grid know `region`'s truly free cells as free and its wall cells as occupied."""
+    g = ex.grid
+    g.logodds[region & ex.truth_free] = g.map_cfg.logodds_min
+    walls = region & ~ex.truth_free
+    g.logodds[walls] = g.map_cfg.logodds_max
+
+
+# -- routes and the grid frame -------------------------------------------------------------------
+
+
+def test_grid_frame_round_trip_and_floor_rule():
+    f = GridFrame((-1.0, 2.0), 0.1, (30, 40))
+    iy, ix = f.world_to_cell([-1.0, -0.95, 2.999], [2.0, 2.05, 4.99])
+    assert ix.tolist() == [0, 0, 39] and iy.tolist() == [0, 0, 29]
+    c = f.cell_to_world(iy, ix)
+    assert np.allclose(c[0], [-0.95, 2.05])
+    flat = f.flat_of_xy(c[:, 0], c[:, 1])
+    assert np.allclose(f.flat_to_world(flat), c)
+    assert not f.contains(*f.world_to_cell(-1.01, 2.0))
+
+
+def test_routes_on_an_open_grid_are_octile_distances_and_connected():
+    free = np.ones((40, 50), dtype=bool)
+    f = GridFrame((0.0, 0.0), 0.1, free.shape)
+    r = GridRoutes(free, f, 0.0, (1.05, 1.05))  # cell (10, 10)
+    dy, dx = 30 - 10, 45 - 10
+    octile = 0.1 * (max(dy, dx) - min(dy, dx) + math.sqrt(2) * min(dy, dx))
+    assert r.dist_m[30, 45] == pytest.approx(octile, rel=1e-9)
+    chain = r.cell_chain(30 * 50 + 45)
+    cy, cx = np.divmod(chain, 50)
+    assert np.all(np.maximum(np.abs(np.diff(cy)), np.abs(np.diff(cx))) == 1)
+    # A wall with a gap: the route goes through the gap; without the gap there is none.
+    free[:, 25] = False
+    free[30:33, 25] = True
+    r = GridRoutes(free, f, 0.0, (1.05, 1.05))
+    assert 31 * 50 + 25 in r.cell_chain(10 * 50 + 40).tolist()
+    free[30:33, 25] = False
+    assert np.isinf(GridRoutes(free, f, 0.0, (1.05, 1.05)).dist_m[10, 40])
+
+
+def test_traversable_cells_keep_the_robot_radius_from_every_blocked_cell():
+    free = np.ones((60, 60), dtype=bool)
+    free[30, 30] = False
+    f = GridFrame((0.0, 0.0), 0.05, free.shape)
+    t = traversable_cells(free, f, 0.2)
+    centres = f.centers()
+    d = np.hypot(centres[..., 0] - 1.525, centres[..., 1] - 1.525)
+    assert not t[d < 0.2 + math.sqrt(2) * 0.05 - 1e-9].any()
+    assert t[(d > 0.4) & (d < 1.0)].all()
+    assert not t[0, :].any()  # the grid's edge counts as blocked
+
+
+def test_line_of_sight_is_blocked_by_a_wall():
+    clear = np.ones((20, 20), dtype=bool)
+    clear[:, 10] = False
+    f = GridFrame((0.0, 0.0), 0.1, clear.shape)
+    los = line_of_sight(clear, f, np.array([[0.25, 1.0]]), np.array([[0.85, 1.0], [1.5, 1.0]]))
+    assert los.tolist() == [True, False]
+
+
+# -- global goals --------------------------------------------------------------------------------
+
+
+def test_global_goal_is_the_far_frontier_and_its_route_fits_the_car(tmp_path):
+    sc = _scenario(tmp_path, TWO_ROOMS, "two_rooms")
+    ex = Explorer(sc, "approx-fsmi", 0, duration_s=1.0)
+    ex.start()
+    # The map knows the left room and the corridor up to x = 8 m; beyond is unknown.
+    c = ex.frame.centers()
+    _mark_known(ex, c[..., 0] < 8.0)
+    routes = routes_for(ex)
+    reach = GlobalReach()
+    goal = reach.choose(ex, routes, by_mi=True)
+    assert goal is not None
+    gxy = ex.frame.flat_to_world(goal.flat)
+    # The only live frontier is the corridor's end at x ~ 8 m: the goal looks at it from within
+    # the reach, along the corridor.
+    assert 8.0 - sc.planner.frontier_reach_m - 0.3 <= gxy[0] < 8.0
+    assert 1.05 < gxy[1] < 2.45
+    # Its route: connected cells that all fit the car, as long as the reported distance.
+    chain = routes.cell_chain(goal.flat)
+    assert routes.traversable.ravel()[chain].all()
+    xy = ex.frame.flat_to_world(chain)
+    assert np.hypot(*np.diff(xy, axis=0).T).sum() == pytest.approx(goal.dist_m, rel=1e-9)
+    # Every viewpoint has a frontier cell within reach of its lidar.
+    flat, poses = viewpoints(ex, routes, sc.planner.goal_spacing_m)
+    assert flat.size > 0 and goal.flat in flat.tolist()
+
+
+def test_the_path_driven_toward_a_global_goal_is_feasible_and_makes_progress(tmp_path):
+    sc = _scenario(tmp_path, TWO_ROOMS, "two_rooms")
+    ex = Explorer(sc, "frontier", 0, duration_s=1.0)
+    ex.start()
+    c = ex.frame.centers()
+    _mark_known(ex, c[..., 0] < 8.0)
+    routes = routes_for(ex)
+    reach = GlobalReach()
+    goal = reach.choose(ex, routes, by_mi=False)
+    tree = ex.grow_tree()
+    v = reach.toward(ex, tree, routes, goal)
+    assert v > 0
+    poses, gears = ex.planner.path_to(tree, v)
+    g = ex.grid
+    # Feasible: every pose passes the planner's validity rule on the map it planned on, the
+    # motion is continuous, gears are +-1.
+    assert ex.planner.is_valid_path(poses, ex.planner_free(), g.origin_xy_m, g.resolution_m)
+    assert np.max(np.hypot(*np.diff(poses[:, :2], axis=0).T)) <= 0.05 + 1e-9
+    assert set(np.unique(gears).tolist()) <= {-1, 1}
+    # Progress: the end is closer to the goal by route than the start.
+    to_goal = routes.distances_from(goal.flat)
+    off = 0.5 * sc.robot.length_m - sc.robot.rear_overhang_m
+
+    def d_at(p):
+        x = p[0] + off * math.cos(p[2])
+        y = p[1] + off * math.sin(p[2])
+        return to_goal.ravel()[ex.frame.flat_of_xy(x, y)]
+
+    assert d_at(poses[-1]) < d_at(poses[0]) - 0.2
+
+
+def test_two_rooms_end_to_end_needs_global_reach(tmp_path):
+    sc = _scenario(tmp_path, TWO_ROOMS, "two_rooms")
+    kinds = []
+    ex = Explorer(sc, "approx-fsmi", 0)
+    while not ex.done:
+        ex.step()
+        if ex.last_decision is not None:
+            kinds.append(ex.last_decision.kind)
+    s = ex.summary()
+    assert s["collisions"] == 0
+    assert "global" in kinds
+    far = ex.truth_free & (ex.frame.centers()[..., 0] > 9.6)
+    assert (ex.grid.free_mask() & far).sum() >= 0.9 * far.sum()
+    assert s["explored_fraction"] >= 0.95
+    assert s["t90_s"] is not None and s["t90_s"] <= s["sim_time_s"]
+
+
+# -- the "explored" stop, coverage fields, entropy_initial ---------------------------------------
+
+
+def test_a_small_room_stops_as_explored_with_consistent_summary(tmp_path):
+    sc = _scenario(tmp_path, SMALL_ROOM, "small_room")
+    rows = _Rows()
+    ex = _run(Explorer(sc, "frontier", 0, trajectory_log=rows))
+    s = ex.summary()
+    assert s["stop_reason"] == "explored"
+    assert s["sim_time_s"] < sc.duration_s
+    assert s["explored_fraction"] >= 0.95
+    # No reachable viewpoint remains.
+    assert viewpoints(ex, routes_for(ex), 0.0)[0].size == 0
+    # Row 0 is the state before the first scan: its entropy is entropy_initial.
+    assert rows.rows[0][0] == 0.0 and rows.rows[0][5] == s["entropy_initial"]
+    assert rows.rows[0][6] == 0.0
+    from carexplore.explore.coverage import coverage_metrics
+
+    t, d, f = (np.array([r[i] for r in rows.rows]) for i in (0, 4, 6))
+    for k, v in coverage_metrics(t, d, f).items():
+        assert s[k] == v
+    assert s["recoveries"] >= 0 and s["planner_time_caps"] == 0
+
+
+def test_empty_replans_do_not_stop_the_run(tmp_path):
+    sc = _scenario(tmp_path, SMALL_ROOM, "small_room")
+    ex = Explorer(sc, "approx-fsmi", 0, duration_s=8.0)
+    ex.start()
+    from carexplore.explore.strategies import Decision
+
+    ex.strategy.plan = lambda _ex: Decision(kind="global")  # type: ignore[method-assign]
+    _run(ex)
+    assert ex.summary()["stop_reason"] == "time budget reached"
+    # Nothing to drive for stuck_s: recoveries back the car off instead of a silent livelock.
+    assert ex.recoveries >= 1
+
+
+# -- tight places --------------------------------------------------------------------------------
+
+
+def test_recovery_retraces_the_driven_trajectory(tmp_path):
+    sc = _scenario(tmp_path, POCKET, "pocket")
+    ex = Explorer(sc, "approx-fsmi", 0, duration_s=40.0)
+    ex.start()
+    _drive_into_pocket(ex)
+    inside = ex.world.pose.copy()
+    assert inside[0] > 4.3 and ex.world.collisions == 0
+    # The swept cells count as free for the planner, never for the map.
+    iy, ix = ex.frame.world_to_cell(4.2, 1.5)
+    assert ex.planner_free()[iy, ix]
+    # Nothing to drive for: after stuck_s the car retraces its way out, in reverse.
+    from carexplore.explore.strategies import Decision
+
+    ex.strategy.plan = lambda _ex: Decision(kind="global")  # type: ignore[method-assign]
+    t_end = ex.t_s + sc.planner.stuck_s + 6.0
+    while ex.t_s < t_end:
+        ex.step()
+    assert ex.recoveries >= 1
+    assert ex.world.collisions == 0
+    assert ex.world.pose[0] < inside[0] - 0.5 * sc.planner.retrace_m
+    assert abs(ex.world.pose[1] - 1.5) < 0.1  # along the way it came
+
+
+def test_the_car_gets_out_of_a_pocket_it_drove_into(tmp_path):
+    sc = _scenario(tmp_path, POCKET, "pocket")
+    ex = Explorer(sc, "approx-fsmi", 0, duration_s=40.0)
+    ex.start()
+    _drive_into_pocket(ex)
+    _run(ex)
+    assert ex.world.collisions == 0
+    assert ex.world.pose[0] < 3.9  # back in the room
+    assert ex.summary()["explored_fraction"] > 0.8
+
+
+# -- determinism under load ----------------------------------------------------------------------
+
+
+def test_same_seed_same_trajectory_while_both_cores_are_busy():
+    sc = load_scenario("lab")
+    sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, node_limit=80))
+    busy = [
+        subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)
+    ]
+    try:
+        logs = []
+        for _ in range(2):
+            rows = _Rows()
+            ex = _run(Explorer(sc, "approx-fsmi", 3, duration_s=5.0, trajectory_log=rows))
+            assert ex.summary()["planner_time_caps"] == 0
+            logs.append(rows.rows)
+    finally:
+        for p in busy:
+            p.kill()
+            p.wait()
+    assert logs[0] == logs[1]
