@@ -244,19 +244,28 @@ def test_the_path_driven_toward_a_global_goal_is_feasible_and_makes_progress(tmp
 
 def test_two_rooms_end_to_end_needs_global_reach(tmp_path):
     sc = _scenario(tmp_path, TWO_ROOMS, "two_rooms")
-    kinds = []
-    ex = Explorer(sc, "approx-fsmi", 0)
-    while not ex.done:
-        ex.step()
-        if ex.last_decision is not None:
-            kinds.append(ex.last_decision.kind)
-    s = ex.summary()
-    assert s["collisions"] == 0
-    assert "global" in kinds
-    far = ex.truth_free & (ex.frame.centers()[..., 0] > 9.6)
-    assert (ex.grid.free_mask() & far).sum() >= 0.9 * far.sum()
-    assert s["explored_fraction"] >= 0.95
-    assert s["t90_s"] is not None and s["t90_s"] <= s["sim_time_s"]
+    # A tree of 5 vertices has at most 4 edges of <= range_m = 1.5 m: it reaches 6 m at most,
+    # while the far room's doorway is 8.5 m from the start (in a known corridor a 100-vertex
+    # tree would stretch all the way there by itself).
+    sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, node_limit=5))
+    for method in ("approx-fsmi", "frontier"):
+        ex = Explorer(sc, method, 0)
+        ex.start()
+        # The near room and the corridor are already mapped up to the far room's doorway: the
+        # only information left lies beyond the local tree.
+        _mark_known(ex, ex.frame.centers()[..., 0] < 9.3)
+        kinds = []
+        while not ex.done:
+            ex.step()
+            if ex.last_decision is not None and ex.replans > len(kinds):
+                kinds.append(ex.last_decision.kind)
+        s = ex.summary()
+        assert s["collisions"] == 0, method
+        assert kinds[0] == "global", method
+        far = ex.truth_free & (ex.frame.centers()[..., 0] > 9.6)
+        assert (ex.grid.free_mask() & far).sum() >= 0.9 * far.sum(), method
+        assert s["explored_fraction"] >= 0.95, method
+        assert s["stop_reason"] == "explored", method
 
 
 # -- the "explored" stop, coverage fields, entropy_initial ---------------------------------------
