@@ -113,6 +113,26 @@ def test_field_of_view_and_root_are_respected() -> None:
     assert v == -1  # the only cluster is too small
 
 
+def test_sensor_offset_and_line_of_sight_decide_what_a_vertex_sees() -> None:
+    # A cluster 1.6 m ahead of vertex 1: out of reach from the pose, in reach from a lidar
+    # 0.15 m ahead of it.
+    mask = np.zeros((60, 60), dtype=bool)
+    mask[20, 31] = mask[21, 31] = True  # centres x = 2.15, y = 0.05 / 0.15
+    tree = hand_tree([(0, 0, 0), (0.5, 0.1, 0)], [-1, 0], [0.0, 0.5])
+    kw = dict(reach_m=1.55, min_cluster_cells=2, fov_rad=math.radians(230))
+    assert choose_frontier_vertex(tree, mask, ORIGIN, RES, **kw)[0] == -1
+    assert choose_frontier_vertex(tree, mask, ORIGIN, RES, sensor_offset_m=0.15, **kw)[0] == 1
+    # A wall between the lidar and the cluster hides it; without the wall it is seen.
+    clear = np.ones_like(mask)
+    assert choose_frontier_vertex(
+        tree, mask, ORIGIN, RES, sensor_offset_m=0.15, sight_mask=clear, **kw
+    )[0] == 1
+    clear[:, 25] = False  # x = 1.5 .. 1.6
+    assert choose_frontier_vertex(
+        tree, mask, ORIGIN, RES, sensor_offset_m=0.15, sight_mask=clear, **kw
+    )[0] == -1
+
+
 def test_choice_matches_brute_force_on_a_grown_tree() -> None:
     sc = Scenario(
         name="t",

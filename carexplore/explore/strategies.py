@@ -159,6 +159,7 @@ class GlobalReach:
         dist = routes.dist_m.ravel()[flat]
         if by_mi:
             tree = StarTree.build(ex.world.pose.copy(), poses, dist)
+            ex.time_methods_on(tree)
             gain = ex.score(tree)[1:]
             rate = gain / np.maximum(dist, sc.planner.min_path_m)
             if not np.max(rate) > MIN_INFO_PER_M:  # occluded frontiers: visit them to give up
