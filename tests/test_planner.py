@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -458,3 +460,19 @@ def test_boxed_in_start_and_tiny_limits_return_quickly() -> None:
     one = Planner(scenario(node_limit=1)).grow(open_grid(), ORIGIN, RES, start, seed=1)
     assert len(one.poses) == 1 and one.parent.tolist() == [-1] and len(one.samples) == 1
     assert one.child_start.tolist() == [0, 0] and len(one.child_index) == 0
+
+
+def test_growth_ends_on_the_iteration_cap_and_is_reproducible():
+    sc = scenario(node_limit=5000)
+    sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, max_iterations=300))
+    planner = Planner(sc)
+    free = open_grid()
+    a = planner.grow(free, ORIGIN, RES, np.array([4.0, 4.0, 0.0]), seed=3)
+    stats = planner.last_stats
+    assert stats is not None and not stats.hit_time_cap and not stats.stalled
+    assert stats.iterations <= 300 + 1 and len(a.poses) < 5000
+    b = planner.grow(free, ORIGIN, RES, np.array([4.0, 4.0, 0.0]), seed=3)
+    np.testing.assert_array_equal(a.poses, b.poses)
+    np.testing.assert_array_equal(a.parent, b.parent)
+    with pytest.raises(ValueError, match="max_iterations"):
+        Planner(dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, max_iterations=0)))

@@ -2,8 +2,10 @@
 
 The car plans with RRT* [20] using Reeds-Shepp curves [21] as the steering function. There is no
 goal: the tree grows from the car's pose until it holds `PlannerConfig.node_limit` vertices (or
-`max_time_s` passes), then the whole tree is extracted and every root-to-vertex path is a
-candidate that the MI scorer rates at `MIConfig.pose_spacing_m` intervals along its arc length.
+`max_iterations` RRT* iterations, or the stall rule; `max_time_s` is only a wall-clock safety
+net, counted when it ends a growth), then the whole tree is extracted and every root-to-vertex
+path is a candidate that the MI scorer rates at `MIConfig.pose_spacing_m` intervals along its arc
+length.
 
 Validity. A pose is valid when the car's body box inflated by `PlannerConfig.margin_m` (a disk of
 `radius_m + margin_m` for the ground robot) lies on known-free cells; unknown space is not free,
@@ -24,8 +26,8 @@ Reproducibility. OMPL seeds every random generator it creates from one global se
 silence, because the message is about generators that already exist and we create all of ours
 afterwards). `Planner.grow` therefore reseeds with `seed` and then builds a fresh space,
 SpaceInformation, problem and planner, so the same (grid, start pose, seed, configuration) gives
-the same tree in any process and in any order of calls, provided growth ends on the node limit
-rather than on the wall-clock cap.
+the same tree in any process and in any order of calls, under any load, provided growth ends on
+the node limit, the iteration cap or the stall rule rather than on the wall-clock safety net.
 
 ompl 2.0.x nanobind sharp edges handled here: the validity checker returns a Python `bool`;
 `pdef.getStartState(0)` is never called; each extraction uses a fresh `ob.PlannerData`; the
@@ -37,7 +39,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -57,7 +58,7 @@ from carexplore.plan.footprint import (
     _disk_need_m,
     footprint,
 )
-from carexplore.plan.tree import Tree, children_csr
+from carexplore.plan.tree import Tree, bfs_renumber, children_csr
 
 ou.setLogLevel(ou.LOG_WARN)
 
@@ -607,80 +608,13 @@ def _extract(
     start: NDArray[np.float64],
 ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """Vertex poses and final parents (RRT* rewires; PlannerData's edges are the final ones),
-    renumbered breadth-first from the root, children in PlannerData order."""
+    renumbered breadth-first from the root (`tree.bfs_renumber`)."""
     n = int(data.numVertices())  # type: ignore[attr-defined]
     if n == 0:  # node_limit 1: RRT* adds its start only when it solves
         return start[None, :].copy(), np.full(1, -1, dtype=np.int64)
     raw = np.empty((n, 3))
-    par = np.full(n, -1, dtype=np.int64)
     kids: list[list[int]] = []
     for i in range(n):
         raw[i] = _get(data.getVertex(i).getState())  # type: ignore[attr-defined]
-        k = [int(j) for j in data.getEdges(i)]  # type: ignore[attr-defined]
-        kids.append(k)
-        for j in k:
-            if par[j] != -1:
-                raise RuntimeError(f"RRT* tree: vertex {j} has two parents")
-            par[j] = i
-    roots = np.flatnonzero(par == -1)
-    if len(roots) != 1 or not np.allclose(raw[roots[0]], start, atol=1e-9):
-        raise RuntimeError(f"RRT* tree: expected one root at the start pose, got {len(roots)}")
-    order: list[int] = []
-    queue = deque([int(roots[0])])
-    while queue:
-        u = queue.popleft()
-        order.append(u)
-        queue.extend(kids[u])
-    if len(order) != n:
-        raise RuntimeError("RRT* tree: not every vertex is reachable from the root")
-    new = np.empty(n, dtype=np.int64)
-    new[np.asarray(order)] = np.arange(n)
-    poses = raw[order]
-    parent = np.where(par[order] >= 0, new[np.maximum(par[order], 0)], -1).astype(np.int64)
-    poses[0] = start  # bit-exact root
-    return poses, parent
-
-
-def _benchmark() -> None:
-    """`python -m carexplore.plan.rrt`: growth time, validity calls and their cost in an open,
-    known 8 m x 8 m map at 0.05 m cells (a table; nothing asserted)."""
-    from pathlib import Path
-
-    free = np.ones((160, 160), dtype=bool)
-    origin = np.zeros(2)
-    start = np.array([4.0, 4.0, 0.0])
-    print("node_limit  vertices  iterations  validity_calls  solve_s  extract_s  us/call(cb)")
-    for limit in (100, 300, 1000):
-        sc = Scenario(
-            "bench",
-            Path("."),
-            (0.0, 0.0, 8.0, 8.0),
-            (),
-            (4.0, 4.0, 0.0),
-            planner=PlannerConfig(node_limit=limit, max_time_s=60.0),
-        )
-        planner = Planner(sc)
-        rows = []
-        for seed in range(3):
-            planner.grow(free, origin, 0.05, start, seed=seed)
-            rows.append(planner.last_stats)
-        # the callback alone, on a stand-in state (OMPL's call overhead is not included)
-        g = _ok_grids(free, origin, 0.05, planner.footprint, (planner.sweep_allowance_m,))[0]
-        check = _make_checker(g, planner.footprint, [0])
-        state = planner._curves.out
-        _set(state, start)
-        n = 100_000
-        t = time.perf_counter()
-        for _ in range(n):
-            check(state)
-        per_call_us = 1e6 * (time.perf_counter() - t) / n
-        for s in rows:
-            assert s is not None
-            print(
-                f"{limit:10d}  {s.vertices:8d}  {s.iterations:10d}  {s.validity_calls:14d}  "
-                f"{s.solve_s:7.3f}  {s.extract_s:9.3f}  {per_call_us:11.2f}"
-            )
-
-
-if __name__ == "__main__":
-    _benchmark()
+        kids.append([int(j) for j in data.getEdges(i)])  # type: ignore[attr-defined]
+    return bfs_renumber(raw, kids, start)

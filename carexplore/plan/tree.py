@@ -7,6 +7,7 @@ children of the robot in the same layout, for the scorers that rank single scan 
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -78,3 +79,34 @@ def children_csr(parent: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[
     counts = np.bincount(parent[kids], minlength=n) if len(kids) else np.zeros(n, np.int64)
     child_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     return child_start, child_index
+
+
+def bfs_renumber(
+    raw: NDArray[np.float64], kids: list[list[int]], start: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """Vertex poses (n,3) and parents of a tree given as children lists, renumbered
+    breadth-first from its one root (children in list order); the root must be at `start`."""
+    n = len(raw)
+    par = np.full(n, -1, dtype=np.int64)
+    for i, k in enumerate(kids):
+        for j in k:
+            if par[j] != -1:
+                raise RuntimeError(f"RRT* tree: vertex {j} has two parents")
+            par[j] = i
+    roots = np.flatnonzero(par == -1)
+    if len(roots) != 1 or not np.allclose(raw[roots[0]], start, atol=1e-9):
+        raise RuntimeError(f"RRT* tree: expected one root at the start pose, got {len(roots)}")
+    order: list[int] = []
+    queue = deque([int(roots[0])])
+    while queue:
+        u = queue.popleft()
+        order.append(u)
+        queue.extend(kids[u])
+    if len(order) != n:
+        raise RuntimeError("RRT* tree: not every vertex is reachable from the root")
+    new = np.empty(n, dtype=np.int64)
+    new[np.asarray(order)] = np.arange(n)
+    poses = raw[order]
+    parent = np.where(par[order] >= 0, new[np.maximum(par[order], 0)], -1).astype(np.int64)
+    poses[0] = start  # bit-exact root
+    return poses, parent
