@@ -226,6 +226,7 @@ class Explorer:
         self._stamp_swept(self.world.pose)
         self._blocked = False
         self._recovering = False  # the path being followed is a recovery manoeuvre
+        self._blind = False  # ... and a blind one (no trajectory to retrace): slow
         self._explored_count = 0
         self._history: deque[tuple[np.ndarray, int, float]] = deque()  # (pose, gear, step m)
         self._history_m = 0.0
@@ -367,10 +368,13 @@ class Explorer:
         self._set_path(d.poses, d.gears, recovering=False)
         return d
 
-    def _set_path(self, poses: np.ndarray, gears: Any, *, recovering: bool) -> None:
+    def _set_path(
+        self, poses: np.ndarray, gears: Any, *, recovering: bool, blind: bool = False
+    ) -> None:
         self.follower.set_path(poses, gears)
         self._path = poses
         self._recovering = recovering
+        self._blind = blind
         self.sink.log_path(self.t_s, poses)
 
     def _give_up_seen(self) -> None:
@@ -447,7 +451,7 @@ class Explorer:
         line = np.column_stack(
             [back[0] + s * math.cos(back[2]), back[1] + s * math.sin(back[2]), np.full(n, back[2])]
         )
-        self._set_path(line, -np.ones(n, dtype=np.int8), recovering=True)
+        self._set_path(line, -np.ones(n, dtype=np.int8), recovering=True, blind=True)
 
     # -- the loop -------------------------------------------------------------------------
     def _stop(self, reason: str) -> None:
@@ -492,6 +496,8 @@ class Explorer:
                 return
             self.empty_replans = 0
         steer, speed = self.follower.control(self.world.pose)
+        if self._blind:
+            speed = max(min(speed, _BACKOFF_SPEED_MPS), -_BACKOFF_SPEED_MPS)
         hits = self.world.collisions
         self._advance_time(sc.robot.control_dt_s, steer, speed)
         if self.world.collisions > hits or (speed != 0.0 and self._blocked):

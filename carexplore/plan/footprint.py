@@ -94,8 +94,8 @@ def stamp_footprint(
     for off in fp.offsets_m:
         cx = pose[0] + off * math.cos(pose[2])
         cy = pose[1] + off * math.sin(pose[2])
-        ix = int(math.floor((cx - frame.origin_xy_m[0]) / res))
-        iy = int(math.floor((cy - frame.origin_xy_m[1]) / res))
+        iy_a, ix_a = frame.world_to_cell(cx, cy)
+        iy, ix = int(iy_a), int(ix_a)
         y0, y1 = max(iy - r, 0), min(iy + r + 1, ny)
         x0, x1 = max(ix - r, 0), min(ix + r + 1, nx)
         if y0 >= y1 or x0 >= x1:

@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from carexplore.config import Pose2, RobotConfig, Scenario
+from carexplore.mapping.frame import GridFrame
 from carexplore.sim.vehicle import bicycle_step, unicycle_step, wrap_angle
 
 WALL_CATEGORY = 0b01  # pymunk ShapeFilter category bits
@@ -284,11 +285,10 @@ class World:
         if key not in self._truth_cache:
             blocked = rasterize_segments(self._segments, key[0], key[1])
             labels, _ = ndimage.label(~blocked)
-            ny, nx = blocked.shape
             x, y = self.scenario.start_pose[:2]
-            ix = int(math.floor((x - key[0][0]) / key[1]))
-            iy = int(math.floor((y - key[0][1]) / key[1]))
-            if not (0 <= ix < nx and 0 <= iy < ny):
+            frame = GridFrame.of(blocked, key[0][:2], key[1])
+            iy, ix = (int(v) for v in frame.world_to_cell(x, y))
+            if not frame.contains(iy, ix):
                 raise ValueError(f"bounds: {list(key[0])} do not contain the start ({x:g}, {y:g})")
             if blocked[iy, ix]:  # a wall crosses the start's cell (a coarse grid): nearest free
                 _, (iys, ixs) = ndimage.distance_transform_edt(blocked, return_indices=True)
