@@ -271,11 +271,12 @@ class TreeMI(_TreeBase):
                 poses, gears = ex.planner.path_to(tree, v)
                 # No viewpoint left: what local MI remains is noise on known cells.
                 return Decision(poses, gears, explored=goal is None, kind="local")
-            v = self.reach.toward(ex, tree, routes, goal)
-            if v > 0:
-                poses, gears = ex.planner.path_to(tree, v)
+            u = self.reach.toward(ex, tree, routes, goal)
+            if u > 0:
+                poses, gears = ex.planner.path_to(tree, u)
                 return Decision(poses, gears, kind="global")
-            return Decision(kind="global")
+            poses, gears = ex.planner.path_to(tree, v)  # no way toward the goal from here yet
+            return Decision(poses, gears, kind="local")
         return self._global(ex, tree)
 
 
