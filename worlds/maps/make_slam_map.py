@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 
 RES = 0.05  # [m] per pixel
-W, H = 220, 180  # pixels: 11 m x 9 m
-ORIGIN = (-0.5, -0.5)  # [m] the lower-left corner of the image in the world
+W, H = 210, 170  # pixels: 10.5 m x 8.5 m
+ORIGIN = (-0.25, -0.25)  # [m] the lower-left corner of the image in the world
 FREE, OCC, UNKNOWN = 254, 0, 205
 SEED = 7
 
@@ -24,8 +24,8 @@ SEED = 7
 def main() -> None:
     rng = np.random.default_rng(SEED)
     img = np.full((H, W), UNKNOWN, dtype=np.uint8)  # row 0 = bottom here; flipped when written
-    x = (np.arange(W) + 0.5) * RES - 0.5  # [m] pixel centres in world coordinates
-    y = (np.arange(H) + 0.5) * RES - 0.5
+    x = (np.arange(W) + 0.5) * RES + ORIGIN[0]  # [m] pixel centres in world coordinates
+    y = (np.arange(H) + 0.5) * RES + ORIGIN[1]
     X, Y = np.meshgrid(x, y)
 
     # The room: [0, 10] x [0, 7] less two bevelled corners, plus an alcove on the top wall.
