@@ -348,9 +348,7 @@ def test_the_car_gets_out_of_a_pocket_it_drove_into(tmp_path):
 def test_same_seed_same_trajectory_while_both_cores_are_busy():
     sc = load_scenario("lab")
     sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, node_limit=80))
-    busy = [
-        subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)
-    ]
+    busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
     try:
         logs = []
         for _ in range(2):
