@@ -6,7 +6,6 @@ from __future__ import annotations
 import subprocess
 import sys
 
-
 from carexplore.bench import SUBCOMMANDS
 from carexplore.bench.worlds import budget_s, reachable_area_m2, table
 from carexplore.sim.scenario import load_scenario

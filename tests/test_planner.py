@@ -3,12 +3,11 @@ Reeds-Shepp closed forms, reproducibility, and maps that must not be crossed."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import subprocess
 import sys
 from pathlib import Path
-
-import dataclasses
 
 import numpy as np
 import pytest
