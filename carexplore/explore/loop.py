@@ -320,6 +320,20 @@ class Explorer:
         """The grid's frontier cells, ignoring unknown cells given up on (`_give_up_seen`)."""
         return self.grid.frontier_mask(ignore=self._given_up)
 
+    def frontier_targets(self) -> np.ndarray:
+        """(ny, nx) bool: the other side of the frontier, never-observed cells 4-adjacent to a
+        known-free cell, less those given up. What the car goes to look at: a target in sight
+        (`plan.frontier.line_of_sight` over `planner_free`, up to the cell before it) is exactly
+        what `_give_up_seen` gives up when it stays unknown, so the two rules cannot disagree."""
+        g = self.grid
+        free = g.free_mask()
+        near_free = np.zeros_like(free)
+        near_free[1:, :] |= free[:-1, :]
+        near_free[:-1, :] |= free[1:, :]
+        near_free[:, 1:] |= free[:, :-1]
+        near_free[:, :-1] |= free[:, 1:]
+        return (g.logodds == 0.0) & ~self._given_up & near_free
+
     def grow_tree(self) -> Tree:
         """An RRT* tree from the robot's pose on `planner_free` (seeded from the run's rng)."""
         assert self.planner is not None
@@ -382,17 +396,9 @@ class Explorer:
         within `frontier_reach_m` with a clear line of sight are ones it cannot see from
         anywhere near (the inside of an obstacle whose outline the grid renders with gaps); the
         frontier rule would choose them again for ever, so they stop counting as unknown."""
-        g = self.grid
         sc = self.scenario
-        unknown = (g.logodds == 0.0) & ~self._given_up
-        free = g.free_mask()
-        near_free = np.zeros_like(free)
-        near_free[1:, :] |= free[:-1, :]
-        near_free[:-1, :] |= free[1:, :]
-        near_free[:, 1:] |= free[:, :-1]
-        near_free[:, :-1] |= free[:, 1:]
         sensor = self.world.sensor_pose()
-        iy, ix = np.nonzero(unknown & near_free)
+        iy, ix = np.nonzero(self.frontier_targets())
         if iy.size == 0:
             return
         xy = self.frame.cell_to_world(iy, ix)

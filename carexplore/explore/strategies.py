@@ -109,7 +109,7 @@ def viewpoints(ex: Any, routes: GridRoutes, spacing_m: float) -> tuple[NDArray, 
     at each, heading its lidar at the nearest live frontier cell: (flat (C,), poses (C,3))."""
     sc = ex.scenario
     frame = ex.frame
-    live = clustered_frontier(ex.frontier_mask(), sc.planner.frontier_min_cluster_cells)
+    live = clustered_frontier(ex.frontier_targets(), sc.planner.frontier_min_cluster_cells)
     if not live.any():
         return np.empty(0, np.int64), np.empty((0, 3))
     dist, (ny_i, nx_i) = ndi.distance_transform_edt(~live, return_indices=True)
@@ -294,7 +294,7 @@ class TreeFrontier(_TreeBase):
         g = ex.grid
         v, _ = choose_frontier_vertex(
             tree,
-            ex.frontier_mask(),
+            ex.frontier_targets(),
             g.origin_xy_m,
             g.resolution_m,
             reach_m=sc.planner.frontier_reach_m,
