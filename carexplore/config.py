@@ -96,9 +96,9 @@ class PlannerConfig:
     # --- global reach, the frontier rule, recovery (explore.strategies, explore.loop) ---
     # [m] > 0: a pose "sees" a frontier cell within this distance of its lidar and inside its
     # field of view (the frontier baseline's goal rule; frontier cells still unknown after the
-    # car stood there are given up). Measured with frontier, seed 0, area budget (distance to
-    # 95% known): lab 1.0 / 1.5 / 2.0 / 2.5 m -> 21.9 / 19.6 / 35.6 / 40.0 m; warehouse 1.0 /
-    # 1.5 / 2.0 / 2.5 m -> 48.4 / 47.2 m / never (87.1% at 180 s) / 62.1 m.
+    # car stood there are given up). Measured with frontier, seed 0, area budget, driving to
+    # 95% known: lab 1.0 / 1.5 / 2.0 m -> 23.6 / 11.9 / 19.3 m; warehouse -> 39.6 / 48.2 / 57.6 m
+    # (every run 100% explored). 1.5 m: best in the paper's room, mid-range in the warehouse.
     frontier_reach_m: float = 1.5
     frontier_min_cluster_cells: int = 3  # >= 1; smaller clusters flicker with range noise
     goal_spacing_m: float = 0.25  # [m] > 0, lattice of the global goal candidates
