@@ -201,10 +201,43 @@ class PlannerConfig:
     range_m: float = _f(1.5, "RRT* maximum edge length (OMPL's range)", _gt(0.0))
     margin_m: float = _f(0.05, "footprint inflation for validity checks", _ge(0.0))
     check_resolution_m: float = _f(0.05, "motion validity-check step", _gt(0.0))
-    max_time_s: float = _f(2.0, "wall-clock cap on one tree growth", _gt(0.0))
+    # Decisions never depend on max_time_s: growth ends on node_limit, max_iterations or the
+    # stall rule; a growth that hits the wall clock instead is counted in the summary's
+    # `planner_time_caps` (the run is then not reproducible).
+    max_time_s: float = _f(30.0, "wall-clock safety net on one tree growth", _gt(0.0))
+    # A 200-vertex tree in lab takes 300-3000 iterations; a boxed-in start ends on the stall
+    # rule sooner.
+    max_iterations: int = _f(
+        20000, "RRT* iterations (samples drawn) per tree growth: the deterministic cap", _ge(1),
+        "iterations",
+    )
     # MI per metre favours short paths; at 0.4 m the car replanned every ~1.8 s (104 replans in
     # 180 s), at 1.0 m about every 3 s, exploring as well.
     min_path_m: float = _f(1.0, "shortest path worth following", _ge(0.0))
+    # --- global reach, the frontier rule, recovery (explore.strategies, explore.loop) ---
+    # Measured with frontier, seed 0, area budget (distance to 95% known): lab 1.0 / 1.5 / 2.0 /
+    # 2.5 m -> 21.9 / 19.6 / 35.6 / 40.0 m; warehouse 1.0 / 1.5 / 2.0 / 2.5 m -> 48.4 / 47.2 m /
+    # never (87.1% at 180 s) / 62.1 m.
+    frontier_reach_m: float = _f(
+        1.5, "a pose sees a frontier cell within this distance of its lidar, in its field of "
+        "view and line of sight (frontier goals; cells still unknown after that are given up)",
+        _gt(0.0),
+    )
+    frontier_min_cluster_cells: int = _f(
+        3, "smallest frontier cluster that counts (smaller ones flicker with range noise)", _ge(1),
+        "cells",
+    )
+    goal_spacing_m: float = _f(0.25, "lattice spacing of the global goal candidates", _gt(0.0))
+    stuck_s: float = _f(
+        3.0, "a car that has not moved stuck_radius_m for this long recovers by retracing its "
+        "own trajectory", _gt(0.0),
+    )
+    stuck_radius_m: float = _f(0.25, "the stuck rule's radius", _gt(0.0))
+    retrace_m: float = _f(1.0, "how far a recovery backs along the driven trajectory", _gt(0.0))
+    goal_patience_s: float = _f(
+        20.0, "a global goal whose route distance has not shrunk by 0.2 m for this long is "
+        "marked unreachable", _gt(0.0),
+    )
 
     def __post_init__(self) -> None:
         check_fields(self, self.SECTION)

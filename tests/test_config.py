@@ -500,3 +500,15 @@ def test_a_scenario_built_in_code_is_checked_too():
     outside = Scenario(**{**base, "bounds_m": (0.0, 0.0, 3.0, 4.0)})
     with pytest.raises(ScenarioError, match=r"t\.toml: walls\[0\]: the point \(4, 0\)"):
         check_world(outside)
+
+
+def test_a_bare_map_yaml_is_a_car_world_with_the_area_budget():
+    from carexplore.sim.scenario import CAR_LIDAR_NOISE_STD_M, CAR_LOGODDS_MIN, reachable_area_m2
+
+    sc = load_scenario(MAPS / "office.yaml")
+    assert sc.robot.kind == "car"
+    assert sc.sensor.noise_std_m == CAR_LIDAR_NOISE_STD_M == 0.03
+    assert sc.map.logodds_min == CAR_LOGODDS_MIN == -12.0
+    area = reachable_area_m2(sc)
+    assert 10.0 < area < (sc.bounds_m[2] - sc.bounds_m[0]) * (sc.bounds_m[3] - sc.bounds_m[1])
+    assert sc.duration_s == pytest.approx(max(180.0, 0.7 * area), abs=0.05)

@@ -3,6 +3,7 @@ Reeds-Shepp closed forms, reproducibility, and maps that must not be crossed."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import subprocess
 import sys
@@ -457,3 +458,19 @@ def test_boxed_in_start_and_tiny_limits_return_quickly() -> None:
     assert tree.poses[0, 2] == pytest.approx(7.0 - 2 * math.pi)
     with pytest.raises(ValueError, match=r"planner\.node_limit: 1 must be >= 2"):
         scenario(node_limit=1)  # PlannerConfig checks itself: a root alone has no path
+
+
+def test_growth_ends_on_the_iteration_cap_and_is_reproducible():
+    sc = scenario(node_limit=5000)
+    sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, max_iterations=300))
+    planner = Planner(sc)
+    free = open_grid()
+    a = planner.grow(free, ORIGIN, RES, np.array([4.0, 4.0, 0.0]), seed=3)
+    stats = planner.last_stats
+    assert stats is not None and not stats.hit_time_cap and not stats.stalled
+    assert stats.iterations <= 300 + 1 and len(a.poses) < 5000
+    b = planner.grow(free, ORIGIN, RES, np.array([4.0, 4.0, 0.0]), seed=3)
+    np.testing.assert_array_equal(a.poses, b.poses)
+    np.testing.assert_array_equal(a.parent, b.parent)
+    with pytest.raises(ValueError, match="max_iterations"):
+        Planner(dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, max_iterations=0)))

@@ -2,8 +2,10 @@
 
 The car plans with RRT* [20] using Reeds-Shepp curves [21] as the steering function. There is no
 goal: the tree grows from the car's pose until it holds `PlannerConfig.node_limit` vertices (or
-`max_time_s` passes), then the whole tree is extracted and every root-to-vertex path is a
-candidate that the MI scorer rates at `MIConfig.pose_spacing_m` intervals along its arc length.
+`max_iterations` RRT* iterations, or the stall rule; `max_time_s` is only a wall-clock safety
+net, counted when it ends a growth), then the whole tree is extracted and every root-to-vertex
+path is a candidate that the MI scorer rates at `MIConfig.pose_spacing_m` intervals along its arc
+length.
 
 Validity. A pose is valid when the car's body box inflated by `PlannerConfig.margin_m` (a disk of
 `radius_m + margin_m` for the ground robot) lies on known-free cells; unknown space is not free,
@@ -24,8 +26,8 @@ Reproducibility. OMPL seeds every random generator it creates from one global se
 silence, because the message is about generators that already exist and we create all of ours
 afterwards). `Planner.grow` therefore reseeds with `seed` and then builds a fresh space,
 SpaceInformation, problem and planner, so the same (grid, start pose, seed, configuration) gives
-the same tree in any process and in any order of calls, provided growth ends on the node limit
-rather than on the wall-clock cap.
+the same tree in any process and in any order of calls, under any load, provided growth ends on
+the node limit, the iteration cap or the stall rule rather than on the wall-clock safety net.
 
 ompl 2.0.x nanobind sharp edges handled here: the validity checker returns a Python `bool`;
 `pdef.getStartState(0)` is never called; each extraction uses a fresh `ob.PlannerData`; the
@@ -37,7 +39,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -49,13 +50,18 @@ from ompl import util as ou
 from scipy import ndimage as ndi
 
 from carexplore.config import PlannerConfig, Pose2, RobotConfig, Scenario
-from carexplore.mapping.grid import check_mask_args
-from carexplore.plan.tree import Tree
+from carexplore.plan.footprint import (
+    Footprint,
+    _assume_free_under,
+    _check_grid,
+    _check_poses,
+    _disk_need_m,
+    footprint,
+)
+from carexplore.plan.tree import Tree, bfs_renumber, children_csr
 
 ou.setLogLevel(ou.LOG_WARN)
 
-_N_CIRCLES = 3  # disks covering the car's inflated box along its axis (3: radius 1.14 x half-width)
-_SQRT2 = math.sqrt(2.0)
 _OMPL_SEED_MOD = 2**32 - 1  # OMPL seeds are uint32 and 0 is refused: seed -> seed % MOD + 1
 _STALL_ITERATIONS = 2000  # RRT* iterations without a new vertex before growth gives up
 _CUSP_BISECTIONS = 24  # halvings of the interval holding a gear change (~1e-7 of an edge)
@@ -77,32 +83,7 @@ class GrowStats:
     stalled: bool  # growth ended after _STALL_ITERATIONS iterations added no vertex (boxed in)
 
 
-# -- footprint and clearance (pure functions on arrays) -----------------------------------------
-
-
-@dataclass(frozen=True)
-class Footprint:
-    """Disks covering the inflated body: centres at `offsets_m` along the body x axis from the
-    pose's reference point (rear axle for the car, centre for the ground robot), each of radius
-    `radius_m`. `box_m` = (x_min, x_max, half_width) of the inflated box in the body frame
-    (None for the ground robot's disk)."""
-
-    offsets_m: tuple[float, ...]
-    radius_m: float
-    box_m: tuple[float, float, float] | None
-
-
-def footprint(robot: RobotConfig, margin_m: float) -> Footprint:
-    """Covering disks of the car box (or the ground robot disk) inflated by `margin_m`."""
-    if robot.kind == "ground":
-        return Footprint((0.0,), robot.radius_m + margin_m, None)
-    x_min = -robot.rear_overhang_m - margin_m
-    x_max = robot.length_m - robot.rear_overhang_m + margin_m
-    half_w = 0.5 * robot.width_m + margin_m
-    piece = (x_max - x_min) / _N_CIRCLES
-    offsets = tuple(x_min + (i + 0.5) * piece for i in range(_N_CIRCLES))
-    radius = math.hypot(0.5 * piece, half_w)  # half-diagonal of each third: the thirds' union
-    return Footprint(offsets, radius, (x_min, x_max, half_w))
+# -- clearance grids and the validity callback (footprint geometry: plan.footprint) ------------
 
 
 @dataclass(frozen=True)
@@ -114,13 +95,6 @@ class _OkGrid:
     x0: float  # [m] padded origin
     y0: float
     res: float  # [m]
-
-
-def _disk_need_m(fp: Footprint, res: float, extra_m: float) -> float:
-    """[m] clearance a disk's cell centre needs: radius + extra + one cell diagonal. For a disk
-    centre p in cell q and a blocked cell c, the distance from p to c's square is
-    >= |q-c| - |p-q| - res/sqrt2 >= EDT(q) - sqrt2*res, which must be >= radius (+ extra)."""
-    return fp.radius_m + extra_m + _SQRT2 * res
 
 
 def _ok_grids(
@@ -165,33 +139,6 @@ def _poses_valid(poses: NDArray[np.float64], g: _OkGrid, fp: Footprint) -> NDArr
         iv = np.where(inside, v, 0.0).astype(np.int64)
         valid &= inside & g.ok[iv, iu]
     return valid
-
-
-def _assume_free_under(
-    free: NDArray[np.bool_],
-    origin: NDArray[np.float64],
-    res: float,
-    pose: NDArray[np.float64],
-    fp: Footprint,
-    extra_m: float = 0.0,
-) -> NDArray[np.bool_]:
-    """A copy of `free` with the cells around `pose`'s footprint disks set free, wide enough that
-    the pose itself passes `_ok_grid`'s test: the robot stands there, so that space is free even
-    if the lidar (230 deg, blind behind) has not seen it."""
-    out = free.copy()
-    ny, nx = free.shape
-    reach = _disk_need_m(fp, res, extra_m) + 1.5 * res  # [m] from the centre of the disk's cell
-    r = int(math.ceil(reach / res))
-    for off in fp.offsets_m:
-        cx = pose[0] + off * math.cos(pose[2])
-        cy = pose[1] + off * math.sin(pose[2])
-        ix = int(math.floor((cx - origin[0]) / res))
-        iy = int(math.floor((cy - origin[1]) / res))
-        jy, jx = np.mgrid[iy - r : iy + r + 1, ix - r : ix + r + 1]
-        near = (jy - iy) ** 2 + (jx - ix) ** 2 <= (reach / res) ** 2
-        near &= (jy >= 0) & (jy < ny) & (jx >= 0) & (jx < nx)
-        out[jy[near], jx[near]] = True
-    return out
 
 
 def _make_checker(g: _OkGrid, fp: Footprint, counter: list[int]) -> Callable[[object], bool]:
@@ -319,27 +266,6 @@ def _chord_gears(poses: NDArray[np.float64]) -> NDArray[np.int8]:
     gears[:-1] = seg
     gears[-1] = seg[-1]
     return gears
-
-
-# -- input checks -------------------------------------------------------------------------------
-
-
-def _check_grid(
-    free_mask: object,
-    origin_xy_m: object,
-    resolution_m: object,
-) -> tuple[NDArray[np.bool_], NDArray[np.float64], float]:
-    return check_mask_args(free_mask, origin_xy_m, resolution_m, "free_mask", "grid.free_mask()")
-
-
-def _check_poses(poses: object, name: str) -> NDArray[np.float64]:
-    p = np.asarray(poses, dtype=np.float64)
-    if p.ndim != 2 or p.shape[1] != 3 or not np.all(np.isfinite(p)):
-        raise ValueError(
-            f"{name}: expected a finite (K, 3) array of x [m], y [m], yaw [rad], "
-            f"got shape {p.shape}"
-        )
-    return p
 
 
 # -- the planner --------------------------------------------------------------------------------
@@ -581,13 +507,16 @@ class Planner:
         capped = stalled = False
         data = None
         while n_vertices < cfg.node_limit:
+            done_iterations = int(planner.numIterations())
+            if done_iterations >= cfg.max_iterations:
+                break
             if time.perf_counter() >= deadline:
                 capped = True
                 break
             if idle >= _STALL_ITERATIONS:
                 stalled = True
                 break
-            budget = cfg.node_limit - n_vertices
+            budget = min(cfg.node_limit - n_vertices, cfg.max_iterations - done_iterations)
             count = [0]
 
             def stop(count: list[int] = count, budget: int = budget) -> bool:
@@ -648,7 +577,7 @@ class Planner:
         starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
         samples = np.concatenate(smp_k) if len(smp_k) else np.empty((0, 3))
         sample_vertex = np.repeat(np.arange(len(kept), dtype=np.int64), counts)
-        child_start, child_index = _children_csr(parent_k)
+        child_start, child_index = children_csr(parent_k)
         arrays = (
             poses_k,
             parent_k.astype(np.int64),
@@ -670,91 +599,13 @@ def _extract(
     start: NDArray[np.float64],
 ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """Vertex poses and final parents (RRT* rewires; PlannerData's edges are the final ones),
-    renumbered breadth-first from the root, children in PlannerData order."""
+    renumbered breadth-first from the root (`tree.bfs_renumber`)."""
     n = int(data.numVertices())  # type: ignore[attr-defined]
     if n == 0:  # node_limit 1: RRT* adds its start only when it solves
         return start[None, :].copy(), np.full(1, -1, dtype=np.int64)
     raw = np.empty((n, 3))
-    par = np.full(n, -1, dtype=np.int64)
     kids: list[list[int]] = []
     for i in range(n):
         raw[i] = _get(data.getVertex(i).getState())  # type: ignore[attr-defined]
-        k = [int(j) for j in data.getEdges(i)]  # type: ignore[attr-defined]
-        kids.append(k)
-        for j in k:
-            if par[j] != -1:
-                raise RuntimeError(f"RRT* tree: vertex {j} has two parents")
-            par[j] = i
-    roots = np.flatnonzero(par == -1)
-    if len(roots) != 1 or not np.allclose(raw[roots[0]], start, atol=1e-9):
-        raise RuntimeError(f"RRT* tree: expected one root at the start pose, got {len(roots)}")
-    order: list[int] = []
-    queue = deque([int(roots[0])])
-    while queue:
-        u = queue.popleft()
-        order.append(u)
-        queue.extend(kids[u])
-    if len(order) != n:
-        raise RuntimeError("RRT* tree: not every vertex is reachable from the root")
-    new = np.empty(n, dtype=np.int64)
-    new[np.asarray(order)] = np.arange(n)
-    poses = raw[order]
-    parent = np.where(par[order] >= 0, new[np.maximum(par[order], 0)], -1).astype(np.int64)
-    poses[0] = start  # bit-exact root
-    return poses, parent
-
-
-def _children_csr(parent: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """child_index[child_start[v]:child_start[v+1]] = children of v, increasing."""
-    n = len(parent)
-    kids = np.flatnonzero(parent >= 0).astype(np.int64)
-    order = np.argsort(parent[kids], kind="stable")
-    child_index = kids[order]
-    counts = np.bincount(parent[kids], minlength=n) if len(kids) else np.zeros(n, np.int64)
-    child_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    return child_start, child_index
-
-
-def _benchmark() -> None:
-    """`python -m carexplore.plan.rrt`: growth time, validity calls and their cost in an open,
-    known 8 m x 8 m map at 0.05 m cells (a table; nothing asserted)."""
-    from pathlib import Path
-
-    free = np.ones((160, 160), dtype=bool)
-    origin = np.zeros(2)
-    start = np.array([4.0, 4.0, 0.0])
-    print("node_limit  vertices  iterations  validity_calls  solve_s  extract_s  us/call(cb)")
-    for limit in (100, 300, 1000):
-        sc = Scenario(
-            "bench",
-            Path("."),
-            (0.0, 0.0, 8.0, 8.0),
-            (),
-            (4.0, 4.0, 0.0),
-            planner=PlannerConfig(node_limit=limit, max_time_s=60.0),
-        )
-        planner = Planner(sc)
-        rows = []
-        for seed in range(3):
-            planner.grow(free, origin, 0.05, start, seed=seed)
-            rows.append(planner.last_stats)
-        # the callback alone, on a stand-in state (OMPL's call overhead is not included)
-        g = _ok_grids(free, origin, 0.05, planner.footprint, (planner.sweep_allowance_m,))[0]
-        check = _make_checker(g, planner.footprint, [0])
-        state = planner._curves.out
-        _set(state, start)
-        n = 100_000
-        t = time.perf_counter()
-        for _ in range(n):
-            check(state)
-        per_call_us = 1e6 * (time.perf_counter() - t) / n
-        for s in rows:
-            assert s is not None
-            print(
-                f"{limit:10d}  {s.vertices:8d}  {s.iterations:10d}  {s.validity_calls:14d}  "
-                f"{s.solve_s:7.3f}  {s.extract_s:9.3f}  {per_call_us:11.2f}"
-            )
-
-
-if __name__ == "__main__":
-    _benchmark()
+        kids.append([int(j) for j in data.getEdges(i)])  # type: ignore[attr-defined]
+    return bfs_renumber(raw, kids, start)

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from carexplore.config import SECTIONS, Scenario
+from carexplore.config import SECTIONS, MapConfig, Scenario, SensorConfig
 from carexplore.errors import ConfigError, ScenarioError
 from carexplore.sim.rosmap import load_ros_map, ros_map_start, ros_map_walls, ros_pixel_free
 from carexplore.sim.world import World
@@ -330,16 +330,42 @@ def _load_toml_scenario(path: Path) -> Scenario:
     return scenario
 
 
+# A bare map.yaml is a real room or hall: the shipped car worlds' sensor and map settings.
+# [m] Hokuyo UST-10LX range noise (specified at +-40 mm; the MI model keeps sigma = 0.05 m)
+CAR_LIDAR_NOISE_STD_M = 0.03
+# At the default -6, the MI residual of known-free cells outbid every distant frontier in lab
+# and the car circled the doorway (measured); -12 lets known space go quiet.
+CAR_LOGODDS_MIN = -12.0
+# [s] the shortest time budget, and the budget per m^2 of reachable free area (issue targets)
+MIN_BUDGET_S = 180.0
+BUDGET_S_PER_M2 = 0.7
+
+
+def reachable_area_m2(scenario: Scenario) -> float:
+    """[m^2] the free area 4-connected to the start (the explored fraction's reference)."""
+    res = scenario.map.resolution_m
+    return float(World(scenario).truth_free_mask(scenario.bounds_m, res).sum()) * res * res
+
+
+def area_budget_s(scenario: Scenario) -> float:
+    """[s] max(180 s, 0.7 s per m^2 of reachable free area): the time budget by area."""
+    return max(MIN_BUDGET_S, BUDGET_S_PER_M2 * reachable_area_m2(scenario))
+
+
 def _load_yaml_scenario(path: Path) -> Scenario:
-    """A ROS map_server map alone: the dataclass defaults (the car, 180 s, seed 0) and the
-    start of most clearance (`sim.rosmap.ros_map_start`, yaw 0)."""
+    """A ROS map_server map alone: the car with the shipped car worlds' lidar noise
+    (`CAR_LIDAR_NOISE_STD_M`) and log-odds floor (`CAR_LOGODDS_MIN`), the start of most
+    clearance (`sim.rosmap.ros_map_start`, yaw 0), seed 0, and the area budget
+    (`area_budget_s`) as its duration."""
     ros = load_ros_map(path)
     walls = ros_map_walls(ros)
     scenario = _built(path, Scenario, name=path.stem, source=path, bounds_m=ros.bounds_m,
                       walls=tuple(walls), start_pose=ros_map_start(ros),
+                      sensor=SensorConfig(noise_std_m=CAR_LIDAR_NOISE_STD_M),
+                      map=MapConfig(logodds_min=CAR_LOGODDS_MIN),
                       description=f"ROS map {path.name}")
     check_world(scenario, [f"the occupied pixels of {path.name}"] * len(walls))
-    return scenario
+    return dataclasses.replace(scenario, duration_s=round(area_budget_s(scenario), 1))
 
 
 # [m] slack of the walls-in-bounds test: coordinates written with a few decimals may round.
