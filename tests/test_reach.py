@@ -287,8 +287,11 @@ def test_a_small_room_stops_as_explored_with_consistent_summary(tmp_path):
     from carexplore.explore.coverage import coverage_metrics
 
     t, d, f = (np.array([r[i] for r in rows.rows]) for i in (0, 4, 6))
+    t = np.round(t, 6)  # the times as trajectory.csv writes them: no float noise in t90_s ...
     for k, v in coverage_metrics(t, d, f).items():
         assert s[k] == v
+        if k.startswith("t") and v is not None:
+            assert v == round(v, 6)
     assert s["recoveries"] >= 0 and s["planner_time_caps"] == 0
 
 

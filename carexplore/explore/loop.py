@@ -256,7 +256,7 @@ class Explorer:
                 self.t_s, self.grid.probabilities(), self.grid.origin_xy_m, self.grid.resolution_m
             )
             self._next_map_log_s = self.t_s + _MAP_LOG_PERIOD_S
-        self._t_log.append(self.t_s)
+        self._t_log.append(round(self.t_s, 6))  # as trajectory.csv writes it
         self._d_log.append(self.path_length_m)
         self._f_log.append(self.explored)
         if self.trajectory_log is not None:
