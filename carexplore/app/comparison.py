@@ -16,7 +16,6 @@ reached the level; null when none did), the MI timings, the stop reasons; at the
 from __future__ import annotations
 
 import math
-import shutil
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -340,25 +339,8 @@ class Outcome:
 
 
 def output_folder(parent: Path, name: str, *, force: bool) -> Path:
-    """`parent/name`, or with --force that folder emptied; else the first free `name-N`, so a
-    second comparison never silently replaces the first (the run folders' suffix rule)."""
-    parent.mkdir(parents=True, exist_ok=True)
-    if force:
-        folder = parent / name
-        if folder.is_dir() and not folder.is_symlink():
-            shutil.rmtree(folder)
-        elif folder.exists() or folder.is_symlink():
-            folder.unlink()
-        folder.mkdir()
-        return folder
-    n = 1
-    while True:
-        folder = parent / (name if n == 1 else f"{name}-{n}")
-        try:
-            folder.mkdir()
-            return folder
-        except FileExistsError:
-            n += 1
+    """`parent/name` under the run folders' suffix rule (`outputs.claim_folder`)."""
+    return outputs.claim_folder(parent, name, force=force)
 
 
 def execute(

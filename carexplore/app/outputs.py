@@ -88,24 +88,31 @@ def make_run_dir(
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise UserError(f"output folder {out_dir} is a file; pass a folder path")
-    out_dir.mkdir(parents=True, exist_ok=True)
-    base = f"{scenario}_{method}_seed{int(seed)}"
+    return claim_folder(out_dir, f"{scenario}_{method}_seed{int(seed)}", force=force)
+
+
+def claim_folder(parent: Path, name: str, *, force: bool = False) -> Path:
+    """Create and return `parent/name`; if it exists, the first free `name-2`, `name-3`, ...
+    (the suffix rule of run, comparison and sweep folders: nothing is replaced silently). With
+    `force=True` an existing `parent/name` is emptied and reused instead."""
+    parent = Path(parent)
+    parent.mkdir(parents=True, exist_ok=True)
     if force:
-        run = out_dir / base
-        if run.is_dir() and not run.is_symlink():
-            shutil.rmtree(run)
-        elif run.exists() or run.is_symlink():
-            run.unlink()
-        run.mkdir()
-        return run
+        folder = parent / name
+        if folder.is_dir() and not folder.is_symlink():
+            shutil.rmtree(folder)
+        elif folder.exists() or folder.is_symlink():
+            folder.unlink()
+        folder.mkdir()
+        return folder
     # mkdir(exist_ok=False) claims a name atomically, so two runs started together never share
     # a folder.
     n = 1
     while True:
-        run = out_dir / (base if n == 1 else f"{base}-{n}")
+        folder = parent / (name if n == 1 else f"{name}-{n}")
         try:
-            run.mkdir()
-            return run
+            folder.mkdir()
+            return folder
         except FileExistsError:
             n += 1
 
