@@ -364,3 +364,15 @@ def test_same_seed_same_trajectory_while_both_cores_are_busy():
             p.kill()
             p.wait()
     assert logs[0] == logs[1]
+
+
+def test_routes_keep_off_unknown_space_next_to_the_swept_trajectory():
+    """Regression: routes over the swept stamps (which reach past the body into unknown cells)
+    grazed a wall in synthetic18, frontier, seed 1, at 121.2 s; over known-free cells the run
+    stays contact-free."""
+    from carexplore.sim.scenario import load_scenario
+
+    ex = Explorer(load_scenario("synthetic18"), "frontier", 1, duration_s=130.0)
+    while not ex.done:
+        ex.step()
+    assert ex.world.collisions == 0

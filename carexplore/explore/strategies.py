@@ -91,13 +91,18 @@ def make_strategy(robot_kind: str, method: str) -> Strategy:
 
 
 def routes_for(ex: Any) -> GridRoutes:
-    """Routes from the robot's body centre over the planner's free cells."""
+    """Routes from the robot's body centre over the known-free cells.
+
+    Not over `ex.planner_free()`: its swept stamps reach past the body (so that the poses the
+    robot stood at stay valid for the tree planner), into cells the map does not know, which
+    may hold a wall. Routes over them grazed walls: on synthetic18, seeds 1 and 9, four of
+    forty runs touched one; over known-free cells none did."""
     sc = ex.scenario
     pose = ex.world.pose
     off = body_center_offset_m(sc.robot)
     centre = pose[:2] + off * np.array([math.cos(pose[2]), math.sin(pose[2])])
     return GridRoutes(
-        ex.planner_free(),
+        ex.grid.free_mask(),
         ex.frame,
         fit_radius_m(sc.robot, sc.planner.margin_m),
         centre,
