@@ -3,12 +3,25 @@ CPU's name, CSV writing, comma lists and the one-line usage error."""
 
 from __future__ import annotations
 
+import argparse
 import csv
 import platform
 import sys
 from pathlib import Path
 
 from carexplore.config import Scenario
+
+
+def add_map_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of the mid-exploration map both benchmarks time on (`mid_exploration`)."""
+    parser.add_argument("--scenario", default="lab", help="world to explore (default lab)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the mapping run (default 0)")
+    parser.add_argument(
+        "--sim-s",
+        type=float,
+        default=15.0,
+        help="simulated seconds of approx-fsmi exploration that make the map (default 15)",
+    )
 
 
 def fail(prog: str, message: str) -> None:

@@ -18,6 +18,7 @@ import numpy as np
 
 from carexplore.app import outputs
 from carexplore.bench.common import (
+    add_map_arguments,
     cpu_name,
     fail,
     grow,
@@ -34,14 +35,7 @@ PROG = "python -m carexplore.bench replan"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--scenario", default="lab", help="world to explore (default lab)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the mapping run (default 0)")
-    parser.add_argument(
-        "--sim-s",
-        type=float,
-        default=15.0,
-        help="simulated seconds of approx-fsmi exploration that make the map (default 15)",
-    )
+    add_map_arguments(parser)
     parser.add_argument("--repeats", type=int, default=5, help="trees per node limit (default 5)")
     parser.add_argument("--out", default="bench_out", help="output folder (default bench_out/)")
     parser.add_argument(
