@@ -526,7 +526,8 @@ def test_evaluate_runs_in_chunks_with_the_same_values(monkeypatch):
     n = rng.integers(0, 13, 40)
     whole = mi.evaluate("approx-fsmi", p, edges, n, sigma=SIGMA)
     calls = []
-    real = beam._batch
+    code = beam.METHOD_CODES["approx-fsmi"]
+    real = beam._BATCH[code]
 
     def spy(r0, r1, *args):
         calls.append((r0, r1))
@@ -534,7 +535,7 @@ def test_evaluate_runs_in_chunks_with_the_same_values(monkeypatch):
 
     monkeypatch.setattr(beam, "FIRST_CHUNK", 3)
     monkeypatch.setattr(beam, "CHUNK_S", 1e-12)
-    monkeypatch.setattr(beam, "_batch", spy)
+    monkeypatch.setitem(beam._BATCH, code, spy)
     got = mi.evaluate("approx-fsmi", p, edges, n, sigma=SIGMA)
     assert len(calls) > 3 and calls[0] == (0, 3) and calls[-1][1] == 40
     assert [b for _, b in calls[:-1]] == [a for a, _ in calls[1:]]

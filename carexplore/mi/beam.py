@@ -94,7 +94,7 @@ def beam_scratch(width, delta, hh):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def beam_mi(code, p, edges, nr, sigma, delta, hh, dz, delta_occ, delta_emp, phitab, ftab, gtab, w):
     """MI [nats] of one traversed beam, p[:nr] and edges[:nr+1], with method `code`
     (`METHOD_CODES`); `w` is `beam_scratch(width >= nr, delta, hh)`."""
@@ -165,17 +165,25 @@ def run_chunked(kernel, n_rows: int, args: tuple, out: np.ndarray) -> None:
         chunk = max(1, int(chunk * min(8.0, grow)))
 
 
-@njit(cache=True)
-def _batch(
-    r0, r1, code, p, edges, n, sigma, delta, hh, dz, delta_occ, delta_emp, phitab, ftab, gtab, out
-):
-    """`beam_mi` of rows r0..r1-1 of a padded (B, N) batch into out[r0:r1]."""
-    w = beam_scratch(p.shape[1], delta, hh)
-    for r in range(r0, r1):
-        out[r] = beam_mi(
-            code, p[r], edges[r], n[r], sigma, delta, hh, dz, delta_occ, delta_emp,
-            phitab, ftab, gtab, w,
-        )  # fmt: skip
+def _make_batch(code: int):
+    """The batch loop of one method: `beam_mi` with `code` frozen in as a constant (a closure
+    constant is a compile-time constant to numba), so the compiler keeps only that method's
+    branch of the inlined dispatch and the loop is as tight as a hand-written per-method one.
+    With the code a runtime value, `bench beam` measured 0.69-0.73 us per 100-cell approx-fsmi
+    beam against 0.45 us."""
+
+    @njit(cache=True)
+    def batch(r0, r1, p, edges, n, sigma, delta, hh, dz, delta_occ, delta_emp, phitab, ftab, gtab,
+              out):  # fmt: skip
+        w = beam_scratch(p.shape[1], delta, hh)
+        for r in range(r0, r1):
+            out[r] = beam_mi(code, p[r], edges[r], n[r], sigma, delta, hh, dz, delta_occ,
+                             delta_emp, phitab, ftab, gtab, w)  # fmt: skip
+
+    return batch
+
+
+_BATCH = {c: _make_batch(c) for c in sorted(set(METHOD_CODES.values()))}
 
 
 def evaluate_batch(
@@ -186,6 +194,6 @@ def evaluate_batch(
     if p.shape[0] == 0:
         return out
     code, sigma, delta, hh, dz, d_occ, d_emp, ftab = kernel_args(method, q)
-    args = (code, p, edges, n, sigma, delta, hh, dz, d_occ, d_emp, _PHI_TAB, ftab, _GAUSS_TAB)
-    run_chunked(_batch, p.shape[0], args, out)
+    args = (p, edges, n, sigma, delta, hh, dz, d_occ, d_emp, _PHI_TAB, ftab, _GAUSS_TAB)
+    run_chunked(_BATCH[code], p.shape[0], args, out)
     return out
