@@ -253,3 +253,26 @@ def free_pixel_edge_count(free: NDArray[np.bool_]) -> int:
     return int((fp[1:, :] != fp[:-1, :]).sum() + (fp[:, 1:] != fp[:, :-1]).sum())
 
 
+
+
+def write_ros_map(
+    folder: Path, name: str, img: NDArray[np.uint8], resolution_m: float,
+    origin_xy_m: tuple[float, float], comment: str, writer: str,
+) -> None:
+    """Write `folder/name.pgm` and `folder/name.yaml` in map_server's trinary convention (what
+    `load_ros_map` reads). `img` (ny, nx) has row iy along +y; `comment` goes into the PGM
+    header, `writer` (the script's name) into the YAML's first line."""
+    ny, nx = img.shape
+    with open(Path(folder) / f"{name}.pgm", "wb") as f:
+        f.write(f"P5\n# {comment}\n{nx} {ny}\n255\n".encode())
+        f.write(img[::-1].tobytes())  # PGM rows run top to bottom
+    (Path(folder) / f"{name}.yaml").write_text(
+        f"# ROS map_server map written by {writer}\n"
+        f"image: {name}.pgm\n"
+        f"resolution: {resolution_m}\n"
+        f"origin: [{origin_xy_m[0]}, {origin_xy_m[1]}, 0.0]\n"
+        "negate: 0\n"
+        "occupied_thresh: 0.65\n"
+        "free_thresh: 0.196\n"
+        "mode: trinary\n"
+    )

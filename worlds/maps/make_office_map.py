@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from carexplore.sim.rosmap import write_ros_map
+
 RES = 0.05  # [m] per pixel
 W, H = 160, 120  # pixels: 8 m x 6 m
 ORIGIN = (-1.0, -0.5)  # [m] the lower-left corner of the image in the world
@@ -36,19 +38,8 @@ def main() -> None:
     img[(X < 1.3) & (Y > 4.7) & (Y - 4.7 > X - 0.3) & (img == FREE)] = OCC  # the bevelled corner
 
     here = Path(__file__).resolve().parent
-    with open(here / "office.pgm", "wb") as f:
-        f.write(f"P5\n# carexplore example map\n{W} {H}\n255\n".encode())
-        f.write(img[::-1].tobytes())  # PGM rows run top to bottom
-    (here / "office.yaml").write_text(
-        "# ROS map_server map written by make_office_map.py\n"
-        "image: office.pgm\n"
-        f"resolution: {RES}\n"
-        f"origin: [{ORIGIN[0]}, {ORIGIN[1]}, 0.0]\n"
-        "negate: 0\n"
-        "occupied_thresh: 0.65\n"
-        "free_thresh: 0.196\n"
-        "mode: trinary\n"
-    )
+    write_ros_map(here, "office", img, RES, ORIGIN, "carexplore example map",
+                  Path(__file__).name)
 
 
 if __name__ == "__main__":

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from carexplore.sim.rosmap import write_ros_map
+
 RES = 0.05  # [m] per pixel
 W, H = 210, 170  # pixels: 10.5 m x 8.5 m
 ORIGIN = (-0.25, -0.25)  # [m] the lower-left corner of the image in the world
@@ -69,19 +71,8 @@ def main() -> None:
     img[iy[pick], ix[pick]] = UNKNOWN
 
     here = Path(__file__).resolve().parent
-    with open(here / "slam_room.pgm", "wb") as f:
-        f.write(f"P5\n# carexplore SLAM-like map (make_slam_map.py, seed {SEED})\n{W} {H}\n255\n".encode())
-        f.write(img[::-1].tobytes())  # PGM rows run top to bottom
-    (here / "slam_room.yaml").write_text(
-        "# ROS map_server map written by make_slam_map.py\n"
-        "image: slam_room.pgm\n"
-        f"resolution: {RES}\n"
-        f"origin: [{ORIGIN[0]}, {ORIGIN[1]}, 0.0]\n"
-        "negate: 0\n"
-        "occupied_thresh: 0.65\n"
-        "free_thresh: 0.196\n"
-        "mode: trinary\n"
-    )
+    comment = f"carexplore SLAM-like map (make_slam_map.py, seed {SEED})"
+    write_ros_map(here, "slam_room", img, RES, ORIGIN, comment, Path(__file__).name)
 
 
 if __name__ == "__main__":
