@@ -172,6 +172,11 @@ class RobotConfig:
     control_dt_s: float = _f(0.05, "simulation and control step", _gt(0.0))
     max_yaw_rate_radps: float = _f(1.5, "maximum turn rate (ground robot)", _gt(0.0))
     max_accel_mps2: float = _f(1.0, "braking the follower plans with (cusps, path end)", _gt(0.0))
+    # A 1/10-scale car on a floor holds ~5 m/s^2 sideways before it slides; 2 keeps a margin.
+    # At the default 1 m/s it never binds (v^2 / r_min = 1.09 m/s^2): the car takes its
+    # minimum-radius arcs, most of a Reeds-Shepp path, at full speed.
+    max_lateral_accel_mps2: float = _f(2.0, "the follower keeps v^2 |curvature| within this",
+                                       _gt(0.0))
     goal_tolerance_m: float = _f(0.05, "the follower is done within this of the final pose",
                                  _gt(0.0))
 

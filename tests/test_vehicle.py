@@ -150,6 +150,22 @@ def test_follows_an_arc_of_the_minimum_turning_radius():
     assert _cross_track(traj[:, :2], poses[:, :2]) < 0.02
 
 
+def test_speed_on_an_arc_keeps_the_lateral_acceleration_within_its_limit():
+    """v^2 tan(delta) / L <= max_lateral_accel_mps2 at every step; at the default limit the
+    minimum-radius arc is driven at full speed (v^2 / r_min = 1.09 < 2 m/s^2)."""
+    R = CAR.turning_radius_m
+    th = np.linspace(0.0, math.pi, 120)
+    poses = np.stack([R * np.sin(th), R * (1 - np.cos(th)), th], axis=1)
+    for a_lat, cruise in [(2.0, 1.0), (0.5, math.sqrt(0.5 * R))]:
+        cfg = RobotConfig(max_lateral_accel_mps2=a_lat)
+        traj, cmds = _drive(PathFollower(cfg), poses, np.ones(120, np.int8), [0.0, 0.0, 0.0])
+        _check_end(traj, poses[-1])
+        lateral = cmds[:, 1] ** 2 * np.abs(np.tan(cmds[:, 0])) / cfg.wheelbase_m
+        assert np.all(lateral <= a_lat + 1e-9)
+        mid = cmds[len(cmds) // 3 : len(cmds) // 2, 1]  # on the arc, before braking
+        assert np.median(mid) == pytest.approx(cruise, rel=0.05)
+
+
 def test_follows_a_path_with_a_cusp_forward_then_reverse():
     s = np.linspace(0.0, 1.5, 31)
     fwd = np.stack([s, 0 * s, 0 * s], axis=1)

@@ -188,7 +188,8 @@ class PathFollower(_Tracker):
     steers the heading onto the path's, so each short manoeuvre of a Reeds-Shepp path ends near
     its cusp pose. In reverse the same law runs in the frame of the direction of motion (heading
     + pi) with the steering's sign flipped (there dheading/ds = -tan(delta) / L). Speed brakes
-    to a stop at each cusp and at the end, and slows in tight turns.
+    to a stop at each cusp and at the end, and keeps the lateral acceleration v^2 |tan(delta)| / L
+    within `max_lateral_accel_mps2`.
     """
 
     def control(self, pose: Pose2) -> tuple[float, float]:
@@ -221,7 +222,10 @@ class PathFollower(_Tracker):
         steer = min(max(gear * math.atan(self.cfg.wheelbase_m * c), -lim), lim)
         v_max = self.cfg.max_speed_mps if gear > 0 else self.cfg.max_reverse_mps
         v = self._speed(remaining, v_max)
-        return steer, gear * v * (1.0 - 0.5 * abs(steer) / lim)
+        curv = abs(math.tan(steer)) / self.cfg.wheelbase_m  # [1/m] of the commanded arc
+        if curv > 0.0:
+            v = min(v, math.sqrt(self.cfg.max_lateral_accel_mps2 / curv))
+        return steer, gear * v
 
 
 class DiskFollower(_Tracker):
