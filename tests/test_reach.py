@@ -17,7 +17,7 @@ from carexplore.explore.loop import Explorer
 from carexplore.explore.strategies import GlobalReach, routes_for, viewpoints
 from carexplore.mapping.frame import GridFrame
 from carexplore.plan.frontier import line_of_sight
-from carexplore.plan.routes import GridRoutes, traversable_cells
+from carexplore.plan.routes import GridRoutes, shortcut_route, traversable_cells
 from carexplore.sim.scenario import load_scenario
 
 # Two 3.5 m rooms joined by a 6 m corridor 1.4 m wide: the far room lies well beyond the lidar
@@ -160,6 +160,46 @@ def test_routes_on_an_open_grid_are_octile_distances_and_connected():
     assert 31 * 50 + 25 in r.cell_chain(10 * 50 + 40).tolist()
     free[30:33, 25] = False
     assert np.isinf(GridRoutes(free, f, 0.0, (1.05, 1.05)).dist_m[10, 40])
+
+
+def _clearance_m(xy, free, frame, step_m=0.005):
+    """[m] the least distance from the polyline xy (sampled every `step_m`) to the centre of a
+    cell that is not free (brute force over every such cell)."""
+    blocked = frame.cell_to_world(*np.nonzero(~free))
+    best = math.inf
+    for a, b in zip(xy[:-1], xy[1:], strict=True):
+        n = max(2, int(math.hypot(*(b - a)) / step_m) + 1)
+        p = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
+        d = np.hypot(p[:, None, 0] - blocked[None, :, 0], p[:, None, 1] - blocked[None, :, 1])
+        best = min(best, float(d.min()))
+    return best
+
+
+def test_shortcut_route_is_straight_in_the_open_and_bends_only_at_a_wall_end():
+    free = np.ones((40, 50), dtype=bool)
+    f = GridFrame((0.0, 0.0), 0.1, free.shape)
+    r = GridRoutes(free, f, 0.0, (1.05, 1.05))
+    goal = 30 * 50 + 45
+    p = r.path_to(goal, shortcut=True)
+    length = np.hypot(*np.diff(p[:, :2], axis=0).T).sum()
+    assert length == pytest.approx(math.hypot(3.5, 2.0), rel=1e-9)  # one straight leg
+    assert np.allclose(p[0, :2], [1.05, 1.05]) and np.allclose(p[-1, :2], [4.55, 3.05])
+    assert np.all(np.hypot(*np.diff(p[:, :2], axis=0).T) <= 0.1 + 1e-9)  # a point every cell
+    # A wall from the bottom up to y = 3 m between start and goal: the route goes round its end,
+    # keeps the radius from every blocked cell (as the cells it shortcuts do), is not shorter
+    # than the straight line and not longer than the staircase.
+    free[:30, 25] = False
+    r = GridRoutes(free, f, 0.2, (1.05, 1.05))
+    goal = 5 * 50 + 45
+    chain = f.flat_to_world(r.cell_chain(goal))
+    p = r.path_to(goal, shortcut=True)
+    length = np.hypot(*np.diff(p[:, :2], axis=0).T).sum()
+    assert _clearance_m(p[:, :2], free, f) >= 0.2
+    assert math.hypot(3.5, 0.5) < length <= np.hypot(*np.diff(chain, axis=0).T).sum() + 1e-9
+    assert np.allclose(p[-1, :2], chain[-1]) and np.allclose(p[0, :2], chain[0])
+    turns = np.abs(np.diff(np.unwrap(p[1:, 2])))
+    assert np.count_nonzero(turns > 1e-6) <= 3  # straight legs, a bend or two at the wall's end
+    assert shortcut_route(chain[:2], r.traversable, f).shape == (2, 2)
 
 
 def test_traversable_cells_keep_the_robot_radius_from_every_blocked_cell():

@@ -329,7 +329,7 @@ class _GridBase:
         return bool(np.all(ex.planner_free()[iy, ix]))
 
     def _drive(self, routes: GridRoutes, flat: int, kind: str) -> Decision:
-        poses = routes.path_to(flat)
+        poses = routes.path_to(flat, shortcut=True)
         return Decision(poses, np.ones(len(poses), dtype=np.int8), kind=kind)
 
     def _nearest_frontier(self, ex: Any, routes: GridRoutes) -> Decision:

@@ -23,6 +23,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from carexplore.config import RobotConfig
 from carexplore.mapping.frame import GridFrame
+from carexplore.plan.frontier import line_of_sight
 
 _SQRT2 = math.sqrt(2.0)
 
@@ -122,11 +123,43 @@ class GridRoutes:
             raise ValueError(f"cell {flat} is not reachable from the start")
         return np.asarray(chain[::-1], dtype=np.int64)
 
-    def path_to(self, flat: int) -> NDArray[np.float64]:
-        """(K,3) poses at the route cell centres, start to `flat`, yaw along the motion."""
+    def path_to(self, flat: int, *, shortcut: bool = False) -> NDArray[np.float64]:
+        """(K,3) poses at the route cell centres, start to `flat`, yaw along the motion.
+
+        shortcut: string-pull the 8-connected cell chain into straight legs over traversable
+        cells (`shortcut_route`), resampled every cell: a robot that follows the staircase of
+        45 deg steps slows down at every step for nothing."""
         xy = self.frame.flat_to_world(self.cell_chain(flat))
+        if shortcut:
+            xy = shortcut_route(xy, self.traversable, self.frame)
         d = np.diff(xy, axis=0, prepend=xy[:1])
         yaw = np.arctan2(d[:, 1], d[:, 0])
         if len(yaw) > 1:
             yaw[0] = yaw[1]
         return np.column_stack([xy, yaw])
+
+
+def shortcut_route(
+    xy: NDArray[np.float64], clear: NDArray[np.bool_], frame: GridFrame
+) -> NDArray[np.float64]:
+    """(M,2) the route `xy (K,2)` string-pulled: from each corner, the straight leg to the
+    farthest route point in sight over `clear` cells (greedy line-of-sight shortcutting), then
+    points every cell along the legs. Start and end are kept; every leg runs over `clear` cells
+    (sampled every half cell), so a route over traversable cells stays on them."""
+    xy = np.asarray(xy, dtype=np.float64)
+    if len(xy) <= 2:
+        return xy.copy()
+    corners = [0]
+    i = 0
+    while i < len(xy) - 1:
+        ahead = np.arange(i + 1, len(xy))
+        seen = line_of_sight(clear, frame, xy[i], xy[ahead])
+        seen[0] = True  # the next cell of an 8-connected route is always reachable
+        i = int(ahead[np.flatnonzero(seen)[-1]])
+        corners.append(i)
+    legs = [xy[corners[0]][None, :]]
+    for a, b in zip(corners[:-1], corners[1:], strict=True):
+        n = max(1, int(math.ceil(math.hypot(*(xy[b] - xy[a])) / frame.resolution_m)))
+        t = np.linspace(0.0, 1.0, n + 1)[1:, None]
+        legs.append(xy[a] + t * (xy[b] - xy[a]))
+    return np.concatenate(legs)
