@@ -205,6 +205,14 @@ class PlannerConfig:
     node_limit: int = _f(200, "tree vertices grown before scoring", _ge(2), "vertices")
     range_m: float = _f(1.5, "RRT* maximum edge length (OMPL's range)", _gt(0.0))
     margin_m: float = _f(0.05, "footprint inflation for validity checks", _ge(0.0))
+    # Paths planned at the car's own minimum radius leave the follower no steering to correct
+    # with: on a min-radius arc it saturates, and the heading error grows from cusp to cusp
+    # (warehouse seed 1: 0.03 -> 0.46 rad over 8 short legs, the car 0.45 m off its path and
+    # into a shelf). At 1.15 the planned arcs need 0.298 of the 0.34 rad of steering.
+    turning_radius_scale: float = _f(
+        1.15, "the planner's Reeds-Shepp turning radius over the car's minimum (steering held "
+        "in reserve for the follower)", _ge(1.0),
+    )
     check_resolution_m: float = _f(0.05, "motion validity-check step", _gt(0.0))
     # Decisions never depend on max_time_s: growth ends on node_limit, max_iterations or the
     # stall rule; a growth that hits the wall clock instead is counted in the summary's
@@ -238,6 +246,10 @@ class PlannerConfig:
         "own trajectory", _gt(0.0),
     )
     stuck_radius_m: float = _f(0.25, "the stuck rule's radius", _gt(0.0))
+    max_path_error_m: float = _f(
+        0.15, "a car farther than this from the path it follows stops and replans (the path "
+        "was checked, the car's actual sweep beside it was not)", _gt(0.0),
+    )
     retrace_m: float = _f(1.0, "how far a recovery backs along the driven trajectory", _gt(0.0))
     goal_patience_s: float = _f(
         20.0, "a global goal whose route distance has not shrunk by 0.2 m for this long is "

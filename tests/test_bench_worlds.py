@@ -36,11 +36,12 @@ def test_table_shows_missing_levels_as_dashes():
         path_m=5.0,
         collisions=0,
         recoveries=2,
+        path_aborts=1,
         stop_reason="time budget reached",
         wall_s=7.0,
     )
     text = table([row])
-    assert "| 93.1% | 12.0 / 3.2 | — / — | 0 | 2 | time budget reached |" in text
+    assert "| 93.1% | 12.0 / 3.2 | — / — | 0 | 2 | 1 | time budget reached |" in text
     assert len(text.splitlines()) == 3  # header, rule, one row
 
 

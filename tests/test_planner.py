@@ -248,9 +248,11 @@ def test_samples_every_spacing_along_arc_length(open_tree: tuple[Planner, Tree])
     planner, tree = open_tree
     spacing = 0.2
     for v in (len(tree.poses) - 1, len(tree.poses) // 2, 7):
-        fine, _ = planner.path_to(tree, v, step_m=0.002)
+        # 0.5 mm steps: a Reeds-Shepp edge may hold a cusp leg of about a millimetre, which
+        # coarser chords cut across (2 mm steps: 1.6 mm short over 7.4 m).
+        fine, _ = planner.path_to(tree, v, step_m=0.0005)
         arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(fine[:, :2], axis=0).T))])
-        assert arc[-1] == pytest.approx(tree.cost_m[v], rel=2e-4)
+        assert arc[-1] == pytest.approx(tree.cost_m[v], rel=2e-5)
         chain = [v]
         while chain[-1] > 0:
             chain.append(int(tree.parent[chain[-1]]))
@@ -298,7 +300,7 @@ def test_gears_of_reeds_shepp_manoeuvres() -> None:
     poses, gears = planner.rs_path(a, np.array([2.0, 1.0, 0.0]))
     assert np.all(gears == 1)
     # a half-circle forward to the left: length pi * rho
-    rho = planner.robot.turning_radius_m
+    rho = planner.turning_radius_m  # the car's minimum x planner.turning_radius_scale
     b = np.array([1.0, 1.0 + 2 * rho, math.pi])
     assert planner.rs_distance(a, b) == pytest.approx(math.pi * rho, rel=1e-6)
     assert np.all(planner.rs_path(a, b)[1] == 1)

@@ -37,6 +37,7 @@ COLUMNS = (
     "path_m",
     "collisions",
     "recoveries",
+    "path_aborts",
     "stop_reason",
     "wall_s",
 )
@@ -76,15 +77,15 @@ def table(rows: list[dict[str, Any]]) -> str:
     """A markdown table of the rows (explored in %)."""
     head = (
         "| world | method | seed | budget s | explored | t90 s / d90 m | t95 s / d95 m | "
-        "collisions | recoveries | stop reason | wall s |"
+        "collisions | recoveries | path aborts | stop reason | wall s |"
     )
-    out = [head, "|" + "---|" * 11]
+    out = [head, "|" + "---|" * 12]
     for r in rows:
         out.append(
             f"| {r['world']} | {r['method']} | {r['seed']} | {r['budget_s']:.0f} | "
             f"{100 * r['explored']:.1f}% | {_fmt(r['t90_s'])} / {_fmt(r['d90_m'])} | "
             f"{_fmt(r['t95_s'])} / {_fmt(r['d95_m'])} | {r['collisions']} | "
-            f"{r['recoveries']} | {r['stop_reason']} | {r['wall_s']:.0f} |"
+            f"{r['recoveries']} | {r['path_aborts']} | {r['stop_reason']} | {r['wall_s']:.0f} |"
         )
     return "\n".join(out)
 
@@ -144,6 +145,7 @@ def run(args: argparse.Namespace) -> int:
                 "path_m": s["path_length_m"],
                 "collisions": s["collisions"],
                 "recoveries": s["recoveries"],
+                "path_aborts": s["path_aborts"],
                 "stop_reason": s["stop_reason"],
                 "wall_s": s["wall_time_s"],
             }

@@ -173,6 +173,7 @@ class Explorer:
         self.replans = 0
         self.empty_replans = 0
         self.recoveries = 0
+        self.path_aborts = 0  # paths left because the car strayed beyond max_path_error_m
         self.planner_time_caps = 0
         self.done = False
         self.stop_reason = ""
@@ -486,6 +487,13 @@ class Explorer:
         self._advance_time(sc.robot.control_dt_s, steer, speed)
         if self.world.collisions > hits or (speed != 0.0 and self._blocked):
             self._recover()  # a contact: back out the way the car came
+        elif (
+            self._path is not None
+            and not self._recovering
+            and self.follower.path_error_m > sc.planner.max_path_error_m
+        ):
+            self.path_aborts += 1
+            self._path = None  # off the checked path: replan from where the car is
 
     def _check_stuck(self) -> None:
         """No motion beyond `stuck_radius_m` for `stuck_s`: a recovery, not a silent livelock."""
@@ -560,6 +568,7 @@ class Explorer:
             "explored_fraction": self.explored,
             **coverage_metrics(self._t_log, self._d_log, self._f_log),
             "recoveries": self.recoveries,
+            "path_aborts": self.path_aborts,
             "planner_time_caps": self.planner_time_caps,
             "mi_us_per_location": per_loc,
             "mi_us_per_beam": per_beam,

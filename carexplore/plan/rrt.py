@@ -280,7 +280,10 @@ class Planner:
         cfg = self.cfg  # PlannerConfig checks its own ranges (node_limit >= 2, ...)
         # The ground robot turns in place; a tiny turning radius makes Reeds-Shepp curves nearly
         # straight segments between headings (the §VI.B robot plans on the grid in ground.py).
-        self.turning_radius_m = self.robot.turning_radius_m if self.robot.kind == "car" else 1e-3
+        self.turning_radius_m = (
+            self.robot.turning_radius_m * cfg.turning_radius_scale
+            if self.robot.kind == "car" else 1e-3
+        )
         self.footprint = footprint(self.robot, cfg.margin_m)
         # RRT* checks poses check_resolution_m apart along each curve; a disk centre at offset d
         # moves at most sqrt(1 + (d/rho)^2) per metre of rear-axle arc, so every pose in between

@@ -68,6 +68,7 @@ class _Tracker:
         self._segments: list[tuple[NDArray[np.float64], int, NDArray[np.float64]]] = []
         self._seg = 0
         self._idx = 0  # polyline piece of the current segment holding the last projection
+        self.path_error_m = 0.0  # [m] distance to the path's closest point at the last control
 
     def set_path(self, poses: NDArray[np.float64], gears: NDArray[np.int8]) -> None:
         """Follow `poses (K, 3)`; `gears[k]` (+1 forward, -1 reverse) is the gear of the motion
@@ -104,6 +105,7 @@ class _Tracker:
             self._segments.append((np.vstack([p[-1], p[-1]]), 1, np.array([0.0, 0.0])))
         self._seg = 0
         self._idx = 0
+        self.path_error_m = 0.0
         self.done = False
 
     @property
@@ -150,7 +152,7 @@ class _Tracker:
         (arc length, remaining length) on the segment now followed, None when the path is done."""
         while True:
             seg, _, s = self._segments[self._seg]
-            s_proj, _ = self._project(xy)
+            s_proj, self.path_error_m = self._project(xy)
             end, before = seg[-1, :2], seg[-2, :2]
             to_end = end - xy
             dist = float(np.hypot(*to_end))
