@@ -476,3 +476,38 @@ def test_growth_ends_on_the_iteration_cap_and_is_reproducible():
     np.testing.assert_array_equal(a.parent, b.parent)
     with pytest.raises(ValueError, match="max_iterations"):
         Planner(dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, max_iterations=0)))
+
+
+def test_the_start_exemption_never_frees_a_known_obstacle() -> None:
+    """A start pose next to unseen cells is exempt (the car stands there: the cells around its
+    footprint count as free), but a post the map knows, within the exemption's reach and clear
+    of the start's own footprint, stays an obstacle with `occupied_mask`: a pose beside it is
+    invalid, and no tree sample comes closer to it than the validity rule allows."""
+    planner = Planner(scenario())
+    free = open_grid()
+    start = np.array([4.0, 4.0, 0.0])
+    free[int(3.9 / RES) : int(4.1 / RES), int(3.82 / RES)] = False  # unseen, behind the bumper
+    post = (int(4.37 / RES), int(4.165 / RES))  # ~0.36 m left of the body's middle disk
+    occupied = np.zeros_like(free)
+    occupied[post] = True
+    free[post] = False
+    assert not planner.poses_valid(start[None], free, ORIGIN, RES)[0]  # exempt only
+    assert planner.poses_valid(start[None], free | (~free & ~occupied), ORIGIN, RES)[0]
+    path = np.array([start, [4.0, 4.06, 0.0], [4.0, 4.12, 0.0]])  # 0.12 m toward the post
+    assert planner.is_valid_path(path, free, ORIGIN, RES)  # without the mask: post freed
+    assert not planner.is_valid_path(path, free, ORIGIN, RES, occupied_mask=occupied)
+    tree = planner.grow(free, ORIGIN, RES, start, seed=3, occupied_mask=occupied)
+    assert len(tree.poses) > 10
+    seen_free = free | (~free & ~occupied)  # the unseen strip free, the post blocked
+    assert planner.poses_valid(tree.samples, seen_free, ORIGIN, RES).all()
+    with pytest.raises(ValueError, match="occupied_mask"):
+        planner.is_valid_path(path, free, ORIGIN, RES, occupied_mask=occupied[:-1])
+    # A post within the margin of the start's footprint: no edge leaves, the root stays.
+    occupied[post] = False
+    free[post] = True
+    near_post = (int(4.24 / RES), int(4.165 / RES))
+    occupied[near_post] = True
+    free[near_post] = False
+    tree = planner.grow(free, ORIGIN, RES, start, seed=3, occupied_mask=occupied)
+    assert len(tree.poses) == 1 and tree.parent[0] == -1
+    assert np.allclose(tree.poses[0], start)

@@ -385,6 +385,32 @@ def test_the_car_gets_out_of_a_pocket_it_drove_into(tmp_path):
     assert ex.summary()["explored_fraction"] > 0.8
 
 
+def test_a_car_pushed_off_its_path_stops_and_replans(tmp_path):
+    """The follower's distance to the path beyond planner.max_path_error_m: the path is left
+    (counted in path_aborts) and the next step plans from where the car is."""
+    sc = _scenario(tmp_path, SMALL_ROOM, "small_room")
+    ex = Explorer(sc, "approx-fsmi", 0, duration_s=20.0)
+    ex.start()
+    start = ex.world.pose.copy()
+    xs = start[0] + np.linspace(0, 1.2, 25)
+    line = np.column_stack([xs, np.full(25, start[1]), np.zeros(25)])
+    ex._set_path(line, np.ones(25, dtype=np.int8), recovering=False)
+    ex.step()
+    assert ex._path is not None and ex.path_aborts == 0  # on the path
+    p = ex.world.pose
+    ex.world.set_pose([p[0], p[1] + 0.1, p[2]])  # within the limit (0.15 m): keeps going
+    ex.step()
+    assert ex._path is not None and ex.path_aborts == 0
+    p = ex.world.pose
+    ex.world.set_pose([p[0], p[1] + sc.planner.max_path_error_m, p[2]])  # beyond it
+    ex.step()
+    assert ex.path_aborts == 1 and ex._path is None
+    replans = ex.replans
+    ex.step()
+    assert ex.replans == replans + 1  # a new plan from the new pose
+    assert ex.summary()["path_aborts"] == 1
+
+
 # -- determinism under load ----------------------------------------------------------------------
 
 

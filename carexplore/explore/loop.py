@@ -324,6 +324,7 @@ class Explorer:
             self.world.pose,
             seed=int(self.rng.integers(2**31 - 1)),
             spacing_m=self.scenario.mi.pose_spacing_m,
+            occupied_mask=g.occupied_mask(),
         )
         stats = self.planner.last_stats
         if stats is not None and stats.hit_time_cap:

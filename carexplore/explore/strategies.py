@@ -246,7 +246,10 @@ class _TreeBase:
 
     def path_still_valid(self, ex: Any, poses: NDArray[np.float64]) -> bool:
         g = ex.grid
-        return ex.planner.is_valid_path(poses, ex.planner_free(), g.origin_xy_m, g.resolution_m)
+        return ex.planner.is_valid_path(
+            poses, ex.planner_free(), g.origin_xy_m, g.resolution_m,
+            occupied_mask=g.occupied_mask(),
+        )
 
     def _global(self, ex: Any, tree: Tree) -> Decision:
         routes = routes_for(ex)

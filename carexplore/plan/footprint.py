@@ -58,10 +58,13 @@ def _assume_free_under(
     pose: NDArray[np.float64],
     fp: Footprint,
     extra_m: float = 0.0,
+    blocked: NDArray[np.bool_] | None = None,
 ) -> NDArray[np.bool_]:
     """A copy of `free` with the cells around `pose`'s footprint disks set free, wide enough that
     the pose itself passes `_ok_grid`'s test: the robot stands there, so that space is free even
-    if the lidar (230 deg, blind behind) has not seen it."""
+    if the lidar (230 deg, blind behind) has not seen it. Cells of `blocked` (the map's known
+    obstacles) stay blocked: the freed disks reach ~0.2 m past the body, and a post seen there
+    once became free for every path near the start (a contact on an unseen office map)."""
     out = free.copy()
     ny, nx = free.shape
     reach = _disk_need_m(fp, res, extra_m) + 1.5 * res  # [m] from the centre of the disk's cell
@@ -75,6 +78,8 @@ def _assume_free_under(
         near = (jy - iy) ** 2 + (jx - ix) ** 2 <= (reach / res) ** 2
         near &= (jy >= 0) & (jy < ny) & (jx >= 0) & (jx < nx)
         out[jy[near], jx[near]] = True
+    if blocked is not None:
+        out &= ~blocked
     return out
 
 

@@ -19,7 +19,8 @@ can move in half a step (`Planner.sweep_allowance_m`), so the whole continuous c
 after extraction every edge is re-checked with the plain rule at that step, with its cusps and
 its samples (a vertex that fails is dropped with its subtree; counted in `GrowStats.pruned`).
 The robot's own footprint at the start counts as free when the map has not seen it (the lidar
-is blind behind the car); `is_valid_path` exempts a path's first pose the same way.
+is blind behind the car), cells known occupied excepted; `is_valid_path` exempts a path's first
+pose the same way.
 
 Reproducibility. OMPL seeds every random generator it creates from one global seed generator.
 `ou.RNG.setSeed` reseeds that generator even after generators exist (it logs an error that we
@@ -268,6 +269,18 @@ def _chord_gears(poses: NDArray[np.float64]) -> NDArray[np.int8]:
     return gears
 
 
+def _check_blocked(
+    occupied_mask: NDArray[np.bool_] | None, shape: tuple[int, ...]
+) -> NDArray[np.bool_] | None:
+    if occupied_mask is None:
+        return None
+    m = np.asarray(occupied_mask)
+    if m.shape != shape or m.dtype != np.bool_:
+        raise ValueError(f"occupied_mask: expected a bool array of shape {shape}, got "
+                         f"{m.dtype} {m.shape}")
+    return m
+
+
 # -- the planner --------------------------------------------------------------------------------
 
 
@@ -307,11 +320,14 @@ class Planner:
         *,
         seed: int,
         spacing_m: float = 0.2,
+        occupied_mask: NDArray[np.bool_] | None = None,
     ) -> Tree:
         """Grow an RRT* tree from `start_pose` on `grid_free_mask` (unknown and occupied cells are
         blocked) to `node_limit` vertices, and return it whole with samples every `spacing_m`
-        along each edge (§VI.C evaluates MI at 0.2 m intervals). Same inputs and seed, same tree."""
+        along each edge (§VI.C evaluates MI at 0.2 m intervals). Same inputs and seed, same tree.
+        `occupied_mask`: cells known occupied, never assumed free under the start."""
         free, origin, res = _check_grid(grid_free_mask, origin_xy_m, resolution_m)
+        blocked = _check_blocked(occupied_mask, free.shape)
         start = np.asarray(start_pose, dtype=np.float64).reshape(-1)
         if start.shape != (3,) or not np.all(np.isfinite(start)):
             raise ValueError(f"start_pose: expected finite (x, y, yaw), got {start_pose!r}")
@@ -339,7 +355,7 @@ class Planner:
         g, g_rrt = _ok_grids(free, origin, res, fp, (0.0, sweep))
         assumed = not bool(_poses_valid(start[None, :], g_rrt, fp)[0])
         if assumed:
-            free = _assume_free_under(free, origin, res, start, fp, sweep)
+            free = _assume_free_under(free, origin, res, start, fp, sweep, blocked)
             g, g_rrt = _ok_grids(free, origin, res, fp, (0.0, sweep))
 
         t0 = time.perf_counter()
@@ -407,11 +423,14 @@ class Planner:
         res: float,
         *,
         assume_start_free: bool = True,
+        occupied_mask: NDArray[np.bool_] | None = None,
     ) -> bool:
         """True when every pose's inflated footprint lies on free cells of the current map. The
         first pose is where the robot stood when the path was planned; with assume_start_free
-        its footprint counts as free, as in `grow` (the lidar may never see under the car)."""
+        its footprint counts as free, as in `grow` (the lidar may never see under the car),
+        except cells of `occupied_mask`."""
         free, origin_a, res_f = _check_grid(free_mask, origin, res)
+        blocked = _check_blocked(occupied_mask, free.shape)
         p = _check_poses(poses, "poses")
         if len(p) == 0:
             return True
@@ -419,7 +438,9 @@ class Planner:
         g = _ok_grid(free, origin_a, res_f, fp)
         valid = _poses_valid(p, g, fp)
         if assume_start_free and not valid[0]:
-            assumed = _assume_free_under(free, origin_a, res_f, p[0], fp, self.sweep_allowance_m)
+            assumed = _assume_free_under(
+                free, origin_a, res_f, p[0], fp, self.sweep_allowance_m, blocked
+            )
             g = _ok_grid(assumed, origin_a, res_f, fp)  # the same exemption as grow's
             valid = _poses_valid(p, g, fp)
         return bool(valid.all())
@@ -567,6 +588,9 @@ class Planner:
         owner = np.repeat(np.arange(n), [len(c) for c in checked])
         bad = ~_poses_valid(np.concatenate(checked), g, self.footprint)
         keep = np.bincount(owner[bad], minlength=n) == 0
+        # The root is where the robot is: it stays even when a known obstacle within the margin
+        # makes it invalid (its edges, which start there, are then dropped).
+        keep[0] = True
         for v in range(1, n):  # BFS order: a parent's verdict is final before its children's
             keep[v] &= keep[parent[v]]
         pruned = int(n - keep.sum())
