@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from carexplore.explore.loop import Explorer
-from carexplore.explore.strategies import GlobalReach, routes_for, viewpoints
+from carexplore.explore.strategies import GlobalReach, route_hop, routes_for, viewpoints
 from carexplore.mapping.frame import GridFrame
 from carexplore.plan.frontier import line_of_sight
 from carexplore.plan.routes import GridRoutes, shortcut_route, traversable_cells
@@ -280,6 +280,38 @@ def test_the_path_driven_toward_a_global_goal_is_feasible_and_makes_progress(tmp
         return to_goal.ravel()[ex.frame.flat_of_xy(x, y)]
 
     assert d_at(poses[-1]) < d_at(poses[0]) - 0.2
+
+
+def test_a_route_hop_is_one_checked_reeds_shepp_curve_along_the_route(tmp_path):
+    """When no tree vertex heads for the goal, `route_hop` drives a Reeds-Shepp curve to a pose
+    on the goal's route: valid by the planner's rule, collision-free in the world, continuous,
+    and 0.6-3 m closer to the goal by route."""
+    sc = _scenario(tmp_path, TWO_ROOMS, "two_rooms")
+    ex = Explorer(sc, "approx-fsmi", 0, duration_s=1.0)
+    ex.start()
+    c = ex.frame.centers()
+    _mark_known(ex, c[..., 0] < 8.0)
+    routes = routes_for(ex)
+    goal = GlobalReach().choose(ex, routes, by_mi=False)
+    hop = route_hop(ex, routes, goal)
+    assert hop is not None
+    poses, gears = hop
+    g = ex.grid
+    assert ex.planner.is_valid_path(
+        poses, ex.planner_free(), g.origin_xy_m, g.resolution_m, occupied_mask=g.occupied_mask()
+    )
+    assert not any(ex.world.collides(p) for p in poses)
+    assert np.max(np.hypot(*np.diff(poses[:, :2], axis=0).T)) <= 0.05 + 1e-9
+    assert set(np.unique(gears).tolist()) <= {-1, 1}
+    to_goal = routes.distances_from(goal.flat)
+    off = 0.5 * sc.robot.length_m - sc.robot.rear_overhang_m
+
+    def d_at(p):
+        return to_goal.ravel()[ex.frame.flat_of_xy(p[0] + off * math.cos(p[2]),
+                                                   p[1] + off * math.sin(p[2]))]
+
+    gain = d_at(poses[0]) - d_at(poses[-1])
+    assert 0.5 <= gain <= 3.2
 
 
 def test_two_rooms_end_to_end_needs_global_reach(tmp_path):

@@ -490,11 +490,13 @@ class Explorer:
             self._recover()  # a contact: back out the way the car came
         elif (
             self._path is not None
-            and not self._recovering
+            and not self._blind
             and self.follower.path_error_m > sc.planner.max_path_error_m
         ):
+            # Off the checked path (or off the trajectory a recovery retraces): replan from
+            # where the car is. A retrace that drifted 0.3 m hit a wall on an unseen map.
             self.path_aborts += 1
-            self._path = None  # off the checked path: replan from where the car is
+            self._path = None
 
     def _check_stuck(self) -> None:
         """No motion beyond `stuck_radius_m` for `stuck_s`: a recovery, not a silent livelock."""

@@ -54,7 +54,8 @@ _GOAL_HYSTERESIS = 1.25
 @dataclass(frozen=True)
 class Decision:
     """What a strategy decided: a path (poses (K,3), gears (K,)) or none; `explored` when no
-    reachable frontier remains; `kind` "local" or "global" (for logs and tests)."""
+    reachable frontier remains; `kind` "local", "global" (a tree vertex toward a distant goal)
+    or "hop" (a Reeds-Shepp curve along its route, `route_hop`), for logs and tests."""
 
     poses: NDArray[np.float64] | None = None
     gears: NDArray[np.int8] | None = None
@@ -227,6 +228,56 @@ class GlobalReach:
         return int(np.argmin(total))
 
 
+# [m] route hops: targets this far along the route (farthest first), every _HOP_STEP_M
+_HOP_MIN_M = 0.6
+_HOP_MAX_M = 3.0
+_HOP_STEP_M = 0.3
+# A hop whose Reeds-Shepp length exceeds this x its route distance is a detour: not taken.
+_HOP_DETOUR = 2.5
+
+
+def route_hop(ex: Any, routes: GridRoutes, goal: Goal) -> tuple[NDArray, NDArray] | None:
+    """One checked Reeds-Shepp curve from the car to a pose on the route toward `goal` (the
+    farthest of the route points `_HOP_MIN_M`.. `_HOP_MAX_M` ahead that a valid curve reaches,
+    heading along the route; the goal pose itself when it is that close): (poses, gears) or
+    None. For a doorway or a gap that RRT*'s 200 uniform samples rarely land in: the route runs
+    through its middle, and a curve along it is checked like every tree edge (the validity rule
+    every `check_resolution_m`)."""
+    sc = ex.scenario
+    g = ex.grid
+    route = routes.path_to(goal.flat, shortcut=True)
+    if len(route) < 2:
+        return None
+    xy = route[:, :2]
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+    off = body_center_offset_m(sc.robot)
+    free = ex.planner_free()
+    occupied = g.occupied_mask()
+    pose = ex.world.pose
+    marks = np.arange(_HOP_MAX_M, _HOP_MIN_M - 1e-9, -_HOP_STEP_M)
+    if s[-1] <= _HOP_MAX_M:
+        marks = np.concatenate([[s[-1]], marks[marks < s[-1] - 0.5 * _HOP_STEP_M]])
+    for m in marks:
+        if m == s[-1]:
+            target = goal.pose
+        else:
+            # heading along the route: the chord over +-0.3 m around the point
+            a, c, b = (
+                np.array([np.interp(t, s, xy[:, 0]), np.interp(t, s, xy[:, 1])])
+                for t in (max(m - 0.3, 0.0), m, min(m + 0.3, s[-1]))
+            )
+            yaw = math.atan2(b[1] - a[1], b[0] - a[0])
+            target = np.array([c[0] - off * math.cos(yaw), c[1] - off * math.sin(yaw), yaw])
+        if ex.planner.rs_distance(pose, target) > _HOP_DETOUR * max(m, _HOP_MIN_M):
+            continue
+        poses, gears = ex.planner.rs_path(pose, target, step_m=sc.planner.check_resolution_m)
+        if ex.planner.is_valid_path(
+            poses, free, g.origin_xy_m, g.resolution_m, occupied_mask=occupied
+        ):
+            return poses, gears
+    return None
+
+
 def _better(a: float, b: float) -> bool:
     """Whether rate a beats rate b by the hysteresis factor (rates may be negative distances)."""
     if b >= 0:
@@ -258,9 +309,16 @@ class _TreeBase:
             return Decision(explored=True)
         v = self.reach.toward(ex, tree, routes, goal)
         if v <= 0:
-            return Decision(kind="global")
+            return _hop_or_wait(ex, routes, goal)
         poses, gears = ex.planner.path_to(tree, v)
         return Decision(poses, gears, kind="global")
+
+
+def _hop_or_wait(ex: Any, routes: GridRoutes, goal: Goal) -> Decision:
+    hop = route_hop(ex, routes, goal)
+    if hop is None:
+        return Decision(kind="global")
+    return Decision(hop[0], hop[1], kind="hop")
 
 
 class TreeMI(_TreeBase):
@@ -284,10 +342,10 @@ class TreeMI(_TreeBase):
             if u > 0:
                 poses, gears = ex.planner.path_to(tree, u)
                 return Decision(poses, gears, kind="global")
-            # No vertex heads for the better goal: wait for a new tree rather than drive the
-            # weaker local path (measured, hall seed 0: 88.1% vs 80.3% at 279 s; the same
-            # elsewhere).
-            return Decision(kind="global")
+            # No vertex heads for the better goal: a hop along its route, or wait for a new
+            # tree rather than drive the weaker local path (measured, hall seed 0: 88.1% vs
+            # 80.3% at 279 s; the same elsewhere).
+            return _hop_or_wait(ex, routes, goal)
         return self._global(ex, tree)
 
 
