@@ -12,6 +12,8 @@ For the planner only, the cells the car's own body has covered count as known fr
 there), so it can back out along its trajectory; the map and `explored_fraction` count only
 what the lidar saw. A contact with a wall, or no motion for `planner.stuck_s` seconds, triggers
 a recovery: the car retraces its trajectory in the opposite gear (`recoveries` counts them).
+A car farther than `planner.max_path_error_m` from the path it follows stops and replans
+(`path_aborts`).
 
 A run ends at the time budget, when the map's entropy falls below `stop_entropy_fraction` x its
 initial value, or as "explored" when no reachable frontier remains (`stop_reason` says which).

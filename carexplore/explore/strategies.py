@@ -15,6 +15,9 @@ lies within `frontier_reach_m` in sight, faced by the lidar. MI methods rank vie
 the MI of a scan there per metre of grid-Dijkstra route (§VI.B's rule); the frontier baseline
 takes the nearest. The car then drives the RRT* vertex that brings it closest to the goal along
 the route (tree cost + route distance left): every driven edge is a checked Reeds-Shepp curve.
+When no vertex makes progress (a doorway that the tree's uniform samples rarely land in), the
+car drives a route hop instead: one Reeds-Shepp curve to a pose 0.6-3 m along the goal's route,
+checked by the planner's validity rule (`route_hop`).
 Each replan scores the local tree again, so the car returns to local MI as soon as it is better.
 
 "Explored": no viewpoint is reachable (every frontier cell is unreachable for the footprint, or
