@@ -129,6 +129,30 @@ def _mark_known(ex: Explorer, region: np.ndarray) -> None:
     g.logodds[walls] = g.map_cfg.logodds_max
 
 
+def _corridor_known(tmp_path: Path, method: str):
+    """TWO_ROOMS with the left room and the corridor up to x = 8 m known; beyond is unknown.
+    Returns (scenario, explorer, its routes)."""
+    sc = _scenario(tmp_path, TWO_ROOMS, "two_rooms")
+    ex = Explorer(sc, method, 0, duration_s=1.0)
+    ex.start()
+    _mark_known(ex, ex.frame.centers()[..., 0] < 8.0)
+    return sc, ex, routes_for(ex)
+
+
+def _route_to(ex: Explorer, routes: GridRoutes, goal_flat: int):
+    """d(pose): the route distance [m] from the body centre of a car pose to the goal cell."""
+    to_goal = routes.distances_from(goal_flat).ravel()
+    r = ex.scenario.robot
+    off = 0.5 * r.length_m - r.rear_overhang_m
+
+    def d_at(p):
+        x = p[0] + off * math.cos(p[2])
+        y = p[1] + off * math.sin(p[2])
+        return to_goal[ex.frame.flat_of_xy(x, y)]
+
+    return d_at
+
+
 # -- routes and the grid frame -------------------------------------------------------------------
 
 
@@ -226,13 +250,7 @@ def test_line_of_sight_is_blocked_by_a_wall():
 
 
 def test_global_goal_is_the_far_frontier_and_its_route_fits_the_car(tmp_path):
-    sc = _scenario(tmp_path, TWO_ROOMS, "two_rooms")
-    ex = Explorer(sc, "approx-fsmi", 0, duration_s=1.0)
-    ex.start()
-    # The map knows the left room and the corridor up to x = 8 m; beyond is unknown.
-    c = ex.frame.centers()
-    _mark_known(ex, c[..., 0] < 8.0)
-    routes = routes_for(ex)
+    sc, ex, routes = _corridor_known(tmp_path, "approx-fsmi")
     reach = GlobalReach()
     goal = reach.choose(ex, routes, by_mi=True)
     assert goal is not None
@@ -252,12 +270,7 @@ def test_global_goal_is_the_far_frontier_and_its_route_fits_the_car(tmp_path):
 
 
 def test_the_path_driven_toward_a_global_goal_is_feasible_and_makes_progress(tmp_path):
-    sc = _scenario(tmp_path, TWO_ROOMS, "two_rooms")
-    ex = Explorer(sc, "frontier", 0, duration_s=1.0)
-    ex.start()
-    c = ex.frame.centers()
-    _mark_known(ex, c[..., 0] < 8.0)
-    routes = routes_for(ex)
+    sc, ex, routes = _corridor_known(tmp_path, "frontier")
     reach = GlobalReach()
     goal = reach.choose(ex, routes, by_mi=False)
     tree = ex.grow_tree()
@@ -271,14 +284,7 @@ def test_the_path_driven_toward_a_global_goal_is_feasible_and_makes_progress(tmp
     assert np.max(np.hypot(*np.diff(poses[:, :2], axis=0).T)) <= 0.05 + 1e-9
     assert set(np.unique(gears).tolist()) <= {-1, 1}
     # Progress: the end is closer to the goal by route than the start.
-    to_goal = routes.distances_from(goal.flat)
-    off = 0.5 * sc.robot.length_m - sc.robot.rear_overhang_m
-
-    def d_at(p):
-        x = p[0] + off * math.cos(p[2])
-        y = p[1] + off * math.sin(p[2])
-        return to_goal.ravel()[ex.frame.flat_of_xy(x, y)]
-
+    d_at = _route_to(ex, routes, goal.flat)
     assert d_at(poses[-1]) < d_at(poses[0]) - 0.2
 
 
@@ -286,12 +292,7 @@ def test_a_route_hop_is_one_checked_reeds_shepp_curve_along_the_route(tmp_path):
     """When no tree vertex heads for the goal, `route_hop` drives a Reeds-Shepp curve to a pose
     on the goal's route: valid by the planner's rule, collision-free in the world, continuous,
     and 0.6-3 m closer to the goal by route."""
-    sc = _scenario(tmp_path, TWO_ROOMS, "two_rooms")
-    ex = Explorer(sc, "approx-fsmi", 0, duration_s=1.0)
-    ex.start()
-    c = ex.frame.centers()
-    _mark_known(ex, c[..., 0] < 8.0)
-    routes = routes_for(ex)
+    sc, ex, routes = _corridor_known(tmp_path, "approx-fsmi")
     goal = GlobalReach().choose(ex, routes, by_mi=False)
     hop = route_hop(ex, routes, goal)
     assert hop is not None
@@ -303,13 +304,7 @@ def test_a_route_hop_is_one_checked_reeds_shepp_curve_along_the_route(tmp_path):
     assert not any(ex.world.collides(p) for p in poses)
     assert np.max(np.hypot(*np.diff(poses[:, :2], axis=0).T)) <= 0.05 + 1e-9
     assert set(np.unique(gears).tolist()) <= {-1, 1}
-    to_goal = routes.distances_from(goal.flat)
-    off = 0.5 * sc.robot.length_m - sc.robot.rear_overhang_m
-
-    def d_at(p):
-        return to_goal.ravel()[ex.frame.flat_of_xy(p[0] + off * math.cos(p[2]),
-                                                   p[1] + off * math.sin(p[2]))]
-
+    d_at = _route_to(ex, routes, goal.flat)
     gain = d_at(poses[0]) - d_at(poses[-1])
     assert 0.5 <= gain <= 3.2
 
