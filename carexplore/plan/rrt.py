@@ -246,9 +246,13 @@ class _Curves:
                     hi = mid
             if all(abs(hi - t) > 1e-9 for t in ts) and all(abs(hi - t) > 1e-9 for t in cusp_t):
                 cusp_t.append(hi)
-        all_t = np.asarray(sorted(ts + cusp_t))
-        pts = [tuple(a)] + [self._at(float(t)) for t in all_t[1:-1]] + [tuple(b)]
-        poses = np.asarray(pts, dtype=np.float64)
+        if not cusp_t:
+            return poses, gears
+        # Only the cusp poses are new: interpolating every pose again gave the same values at
+        # twice the cost (OMPL's interpolate through Python is most of `_assemble`).
+        cusps = np.asarray([self._at(t) for t in cusp_t], dtype=np.float64)
+        order = np.argsort(np.concatenate([ts, cusp_t]), kind="stable")
+        poses = np.concatenate([poses, cusps])[order]
         return poses, _chord_gears(poses)
 
 
