@@ -438,6 +438,57 @@ def test_a_car_pushed_off_its_path_stops_and_replans(tmp_path):
     assert ex.summary()["path_aborts"] == 1
 
 
+def _boxed_start_map(folder: Path) -> Path:
+    """A 6 m x 5 m room as a map_server map, a 1.6 m x 1 m desk whose interior is unknown
+    inside a one-pixel occupied rim, and a companion TOML that starts the car 0.3 m from the
+    desk, facing it (the office-like map where the car stopped at 0.2 s)."""
+    from carexplore.sim.rosmap import write_ros_map
+
+    res = 0.05
+    x = (np.arange(140) + 0.5) * res - 0.5
+    X, Y = np.meshgrid(x, (np.arange(120) + 0.5) * res - 0.5)
+    room = (X > 0) & (X < 6) & (Y > 0) & (Y < 5)
+    desk = (X > 2.2) & (X < 3.8) & (Y > 2.0) & (Y < 3.0)
+    img = np.full(X.shape, 205, np.uint8)  # unknown
+    img[room] = 254
+    img[desk] = 205
+    rim = desk & ~((X > 2.25) & (X < 3.75) & (Y > 2.05) & (Y < 2.95))
+    img[rim] = 0
+    wall = room & ~((X > 0.05) & (X < 5.95) & (Y > 0.05) & (Y < 4.95))
+    img[wall] = 0
+    write_ros_map(folder, "boxed", img, res, (-0.5, -0.5), "test map", "tests/test_reach.py")
+    toml = folder / "boxed_start.toml"
+    toml.write_text(textwrap.dedent("""
+        name = "boxed_start"
+        duration_s = 60.0
+        [world]
+        map = "boxed.yaml"
+        [start]
+        x = 1.36
+        y = 2.5
+        yaw_deg = 0.0
+        [robot]
+        kind = "car"
+        [map]
+        logodds_min = -12.0
+        [planner]
+        node_limit = 100
+    """))
+    return toml
+
+
+def test_a_car_boxed_in_at_its_start_backs_out_instead_of_stopping(tmp_path):
+    """Regression: facing a desk 0.3 m ahead with its back unseen, no route led out and the run
+    stopped as "explored" at 0.2 s with a third known. It must not stop before it has driven
+    a retrace; the stuck rule backs it off and it explores the room."""
+    sc = load_scenario(_boxed_start_map(tmp_path))
+    ex = _run(Explorer(sc, "frontier", 0))
+    s = ex.summary()
+    assert s["collisions"] == 0
+    assert s["path_length_m"] >= sc.planner.retrace_m
+    assert s["explored_fraction"] > 0.9
+
+
 # -- determinism under load ----------------------------------------------------------------------
 
 

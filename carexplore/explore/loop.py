@@ -473,7 +473,11 @@ class Explorer:
                 self._give_up_seen()
             d = self._plan()
             self._explored_count = self._explored_count + 1 if d.explored else 0
-            if self._explored_count >= _EXPLORED_CONFIRMATIONS:
+            # A car that has driven less than one retrace is not done: boxed in at its start
+            # (0.3 m from a desk, its back unseen) it found no route out and stopped at 0.2 s
+            # with 35% known. Its empty replans run into the stuck rule's back-offs instead.
+            moved = self.path_length_m >= sc.planner.retrace_m
+            if self._explored_count >= _EXPLORED_CONFIRMATIONS and moved:
                 self._stop("explored")
                 return
             if d.poses is None:
