@@ -113,6 +113,19 @@ def test_field_of_view_and_root_are_respected() -> None:
     assert v == -1  # the only cluster is too small
 
 
+def test_preferred_cost_puts_farther_vertices_first_and_falls_back_to_cheaper_ones() -> None:
+    mask = np.zeros((60, 60), dtype=bool)
+    mask[20, 5] = mask[20, 6] = True  # centres (-0.45 .. -0.35, 0.05)
+    tree = hand_tree([(0, 0, 0), (0.5, 0, 0), (1.2, 0, 0)], [-1, 0, 1], [0.0, 0.5, 1.2])
+    kw = dict(reach_m=1.7, min_cluster_cells=2)
+    assert choose_frontier_vertex(tree, mask, ORIGIN, RES, **kw)[0] == 1  # the cheapest
+    assert choose_frontier_vertex(tree, mask, ORIGIN, RES, preferred_cost_m=1.0, **kw)[0] == 2
+    # Only vertex 1 in reach: it is still chosen (min_cost_m would drop it).
+    kw["reach_m"] = 1.2
+    assert choose_frontier_vertex(tree, mask, ORIGIN, RES, preferred_cost_m=1.0, **kw)[0] == 1
+    assert choose_frontier_vertex(tree, mask, ORIGIN, RES, min_cost_m=1.0, **kw)[0] == -1
+
+
 def test_sensor_offset_and_line_of_sight_decide_what_a_vertex_sees() -> None:
     # A cluster 1.6 m ahead of vertex 1: out of reach from the pose, in reach from a lidar
     # 0.15 m ahead of it.

@@ -362,22 +362,20 @@ class TreeFrontier(_TreeBase):
         ex.time_methods_on(tree)
         sc = ex.scenario
         g = ex.grid
-        args = dict(
+        # The shortest path worth following is the MI rule's too (`choose_vertex`); a frontier
+        # seen only from closer is still driven to (as GridFrontier does).
+        v, _ = choose_frontier_vertex(
+            tree,
+            ex.frontier_targets(),
+            g.origin_xy_m,
+            g.resolution_m,
             reach_m=sc.planner.frontier_reach_m,
             min_cluster_cells=sc.planner.frontier_min_cluster_cells,
             fov_rad=sc.sensor.fov_rad,
             sensor_offset_m=sc.sensor.mount_x_m,
+            preferred_cost_m=sc.planner.min_path_m,
             sight_mask=ex.planner_free(),
         )
-        targets = ex.frontier_targets()
-        # The shortest path worth following is the MI rule's too (`choose_vertex`); a frontier
-        # seen only from closer is still driven to (as GridFrontier does).
-        v, _ = choose_frontier_vertex(
-            tree, targets, g.origin_xy_m, g.resolution_m, min_cost_m=sc.planner.min_path_m,
-            **args,
-        )
-        if v <= 0:
-            v, _ = choose_frontier_vertex(tree, targets, g.origin_xy_m, g.resolution_m, **args)
         if v > 0:
             poses, gears = ex.planner.path_to(tree, v)
             return Decision(poses, gears, kind="local")

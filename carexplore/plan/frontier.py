@@ -166,6 +166,7 @@ def choose_frontier_vertex(
     fov_rad: float | None = None,
     sensor_offset_m: float = 0.0,
     min_cost_m: float = 0.0,
+    preferred_cost_m: float = 0.0,
     sight_mask: NDArray[np.bool_] | None = None,
 ) -> tuple[int, FrontierChoice]:
     """The tree vertex with the smallest cost_m (path length from the root; ties: lowest index)
@@ -174,7 +175,9 @@ def choose_frontier_vertex(
     In view: some cell of a cluster lies within `reach_m` of the sensor, at `sensor_offset_m`
     ahead of the vertex pose along its heading, and, if `fov_rad` is given, within +-fov/2 of
     the heading. The root (the robot itself) and vertices cheaper than `min_cost_m` are not
-    candidates: the robot is to go somewhere. The chosen cluster is the nearest one in view.
+    candidates: the robot is to go somewhere. Vertices at least `preferred_cost_m` along come
+    first (cheapest first), the cheaper ones only when none of those sees a frontier. The
+    chosen cluster is the nearest one in view.
     With `sight_mask` ((ny, nx) bool, e.g. the known-free cells), a cell is in view only with
     a `line_of_sight` over it: a frontier behind a wall (range noise can free cells past a
     wall's face) is not seen.
@@ -196,7 +199,9 @@ def choose_frontier_vertex(
         [np.cos(poses[:, 2]), np.sin(poses[:, 2])]
     )
     candidates = np.flatnonzero((np.arange(len(poses)) > 0) & (cost >= min_cost_m))
-    candidates = candidates[np.argsort(cost[candidates], kind="stable")]  # cheapest first
+    # cheapest first, those at least preferred_cost_m along before the others
+    order = np.lexsort((cost[candidates], cost[candidates] < preferred_cost_m))
+    candidates = candidates[order]
     for v in candidates:
         near = kd.query_ball_point(sensor[v], reach_m)
         if not near:
