@@ -236,8 +236,15 @@ class PlannerConfig:
         "view and line of sight (frontier goals; cells still unknown after that are given up)",
         _gt(0.0),
     )
+    # About the car's width (0.30 m) in 0.05 m cells: Yamauchi (1997) counts frontier regions
+    # "larger than a certain minimum size (roughly the size of the robot)". Measured with
+    # frontier on hall, seeds 0 / 1 / 2, area budget: 3 cells -> 91.4 / 97.0 / 75.5% known,
+    # 6 cells -> 98.4 / 97.4 / 92.0% (the car kept coming back for slivers of an aisle).
     frontier_min_cluster_cells: int = _f(
-        3, "smallest frontier cluster that counts (smaller ones flicker with range noise)", _ge(1),
+        6,
+        "smallest frontier cluster that counts (about the robot's size; smaller ones flicker "
+        "with range noise)",
+        _ge(1),
         "cells",
     )
     goal_spacing_m: float = _f(0.25, "lattice spacing of the global goal candidates", _gt(0.0))

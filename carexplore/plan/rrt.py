@@ -65,7 +65,10 @@ ou.setLogLevel(ou.LOG_WARN)
 
 _OMPL_SEED_MOD = 2**32 - 1  # OMPL seeds are uint32 and 0 is refused: seed -> seed % MOD + 1
 _STALL_ITERATIONS = 2000  # RRT* iterations without a new vertex before growth gives up
-_CUSP_BISECTIONS = 24  # halvings of the interval holding a gear change (~1e-7 of an edge)
+# Halvings of the two-step bracket holding a gear change: the cusp is located to 1/1000 of a
+# step (0.05 mm at the 0.05 m check step, on 0.05 m cells). 24 halvings (~1e-7 of an edge) were
+# 60% of the tree assembly's OMPL calls.
+_CUSP_BISECTIONS = 11
 
 
 @dataclass(frozen=True)
@@ -235,6 +238,7 @@ class _Curves:
             return poses, gears
         dt = 1e-7 / max(length_m, 1e-3)
         cusp_t: list[float] = []
+        tol_t = 2.0 / n / 2.0**_CUSP_BISECTIONS  # the final bracket's width in t
         for j in flips:  # the cusp lies in segment j or j + 1, so between ts[j] and ts[j+2]
             lo, hi = ts[j], ts[j + 2]
             g_lo = int(gears[j])
@@ -244,7 +248,8 @@ class _Curves:
                     lo = mid
                 else:
                     hi = mid
-            if all(abs(hi - t) > 1e-9 for t in ts) and all(abs(hi - t) > 1e-9 for t in cusp_t):
+            # a cusp within the bracket's precision of a pose already there adds nothing
+            if all(abs(hi - t) > tol_t for t in ts) and all(abs(hi - t) > tol_t for t in cusp_t):
                 cusp_t.append(hi)
         if not cusp_t:
             return poses, gears
