@@ -269,6 +269,31 @@ def test_global_goal_is_the_far_frontier_and_its_route_fits_the_car(tmp_path):
     assert flat.size > 0 and goal.flat in flat.tolist()
 
 
+def test_clusters_smaller_than_the_robot_are_goals_last_not_never(tmp_path):
+    """With only a 3-cell cluster left (under frontier_min_cluster_cells), there are still
+    viewpoints, each with a cell of that cluster within reach of its lidar; once those cells are
+    given up too there are none (the run may stop as "explored")."""
+    sc, ex, routes = _corridor_known(tmp_path, "approx-fsmi")
+    assert sc.planner.frontier_min_cluster_cells > 3
+    targets = ex.frontier_targets()
+    iy, ix = np.nonzero(targets)
+    col = ix == ix.min()  # the corridor's end: one column of cells at x ~ 8 m
+    rows = np.sort(iy[col])
+    keep = np.zeros_like(targets)
+    keep[rows[len(rows) // 2 : len(rows) // 2 + 3], ix.min()] = True
+    ex._given_up |= targets & ~keep
+    assert ex.frontier_targets().sum() == 3
+    flat, poses = viewpoints(ex, routes, sc.planner.goal_spacing_m)
+    assert flat.size > 0
+    cells = ex.frame.cell_to_world(*np.nonzero(keep))
+    ahead = sc.sensor.mount_x_m
+    lidar = poses[:, :2] + ahead * np.column_stack([np.cos(poses[:, 2]), np.sin(poses[:, 2])])
+    d = np.hypot(*(lidar[:, None, :] - cells[None, :, :]).transpose(2, 0, 1)).min(axis=1)
+    assert np.all(d <= sc.planner.frontier_reach_m + 0.5 * ex.frame.resolution_m + 1e-9)
+    ex._given_up |= keep
+    assert viewpoints(ex, routes, sc.planner.goal_spacing_m)[0].size == 0
+
+
 def test_the_path_driven_toward_a_global_goal_is_feasible_and_makes_progress(tmp_path):
     sc, ex, routes = _corridor_known(tmp_path, "frontier")
     reach = GlobalReach()

@@ -117,9 +117,22 @@ def routes_for(ex: Any) -> GridRoutes:
 def viewpoints(ex: Any, routes: GridRoutes, spacing_m: float) -> tuple[NDArray, NDArray]:
     """Reachable viewpoint cells on a lattice of `spacing_m` (0: every cell) and the robot pose
     at each, heading its lidar at the nearest live frontier cell: (flat (C,), poses (C,3))."""
+    targets = ex.frontier_targets()
+    big = clustered_frontier(targets, ex.scenario.planner.frontier_min_cluster_cells)
+    flat, poses = _viewpoints_of(ex, routes, spacing_m, big)
+    if flat.size == 0 and (targets & ~big).any():
+        # Clusters smaller than the robot still count before a run may stop as "explored"
+        # (every frontier cell looked at or out of reach): they come last, not never (without
+        # this, office, frontier, seed 8 stopped as "explored" with 92.9% known).
+        flat, poses = _viewpoints_of(ex, routes, spacing_m, targets)
+    return flat, poses
+
+
+def _viewpoints_of(
+    ex: Any, routes: GridRoutes, spacing_m: float, live: NDArray[np.bool_]
+) -> tuple[NDArray, NDArray]:
     sc = ex.scenario
     frame = ex.frame
-    live = clustered_frontier(ex.frontier_targets(), sc.planner.frontier_min_cluster_cells)
     if not live.any():
         return np.empty(0, np.int64), np.empty((0, 3))
     dist, (ny_i, nx_i) = ndi.distance_transform_edt(~live, return_indices=True)
