@@ -313,6 +313,57 @@ def test_the_path_driven_toward_a_global_goal_is_feasible_and_makes_progress(tmp
     assert d_at(poses[-1]) < d_at(poses[0]) - 0.2
 
 
+def test_a_tree_path_far_longer_than_its_route_progress_is_not_driven_for_a_goal(tmp_path):
+    """`toward` never picks a vertex whose tree cost exceeds _TREE_DETOUR x the route progress
+    it makes (at least min_path_m): on the real tree and on the same tree with every cost made
+    ten times longer (a winding tree), where the cheapest-total rule alone would pick one."""
+    from carexplore.explore import strategies
+
+    sc, ex, routes = _corridor_known(tmp_path, "frontier")
+    reach = GlobalReach()
+    goal = reach.choose(ex, routes, by_mi=False)
+    tree = ex.grow_tree()
+    d_at = _route_to(ex, routes, goal.flat)
+    d = np.array([d_at(p) for p in tree.poses])
+    winding = dataclasses.replace(tree, cost_m=tree.cost_m * 10.0)
+    picked = []
+    for t in (tree, winding):
+        v = reach.toward(ex, t, routes, goal)
+        picked.append(v)
+        if v > 0:
+            gain = max(d[0] - d[v], sc.planner.min_path_m)
+            assert t.cost_m[v] <= strategies._TREE_DETOUR * gain + 1e-9
+    assert picked[0] > 0  # the straight corridor: the real tree has a vertex worth driving
+    # without the rule the winding tree's cheapest total would have been driven
+    ok = np.isfinite(d) & (d <= d[0] - 0.2)
+    ok[0] = False
+    v_plain = int(np.argmin(np.where(ok, winding.cost_m + d, np.inf)))
+    gain = max(d[0] - d[v_plain], sc.planner.min_path_m)
+    assert winding.cost_m[v_plain] > strategies._TREE_DETOUR * gain
+
+
+def test_toward_prefers_facing_the_goal_over_backing_toward_it(tmp_path):
+    """Two candidate vertices with the same body centre in the corridor, one facing the goal
+    along the route and one facing back (and 0.1 m cheaper): `toward` picks the one facing the
+    goal, since the other must turn round later (about pi r)."""
+    sc, ex, routes = _corridor_known(tmp_path, "frontier")
+    reach = GlobalReach()
+    goal = reach.choose(ex, routes, by_mi=False)
+    tree = ex.grow_tree()
+    r = sc.robot
+    off = 0.5 * r.length_m - r.rear_overhang_m
+    poses = np.repeat(tree.poses[:1], len(tree.poses), axis=0)  # all others at the root
+    y = 1.75
+    poses[1] = [6.0 + 2 * off, y, math.pi]  # facing back, body centre at x = 6 + off
+    poses[2] = [6.0, y, 0.0]  # facing the corridor's end, same body centre
+    cost = np.zeros(len(poses))
+    cost[1], cost[2] = 1.9, 2.0
+    fake = dataclasses.replace(tree, poses=poses, cost_m=cost)
+    d_at = _route_to(ex, routes, goal.flat)
+    assert d_at(poses[1]) == d_at(poses[2]) < d_at(poses[0]) - 1.0
+    assert reach.toward(ex, fake, routes, goal) == 2
+
+
 def test_a_route_hop_is_one_checked_reeds_shepp_curve_along_the_route(tmp_path):
     """When no tree vertex heads for the goal, `route_hop` drives a Reeds-Shepp curve to a pose
     on the goal's route: valid by the planner's rule, collision-free in the world, continuous,

@@ -48,6 +48,10 @@ MIN_INFO_PER_M = 1e-3
 _PROGRESS_M = 0.2
 # [m] a global goal is reached when the body centre is within this route distance of it
 _ARRIVE_M = 0.3
+# A tree path to a global goal longer than this x the route progress it makes is not taken.
+_TREE_DETOUR = 4.0
+# [m] half the baseline over which `toward` measures the route's slope along a heading
+_SLOPE_M = 0.2
 # [m] a new goal within this of the last one continues its patience count
 _SAME_GOAL_M = 0.5
 # The current goal is kept unless another is better by this factor (no dithering between two).
@@ -214,11 +218,14 @@ class GlobalReach:
             self._since_t = ex.t_s
         self.goal = goal
         if ex.t_s - self._since_t > ex.scenario.planner.goal_patience_s:
-            c = ex.frame.flat_to_world(goal.flat)
-            ex.bad_goal |= ex.frame.disk_mask(c[0], c[1], _SAME_GOAL_M)
-            self.unreachable += 1
-            self.goal = None
-            self._best_d = math.inf
+            self._give_up(ex, goal)
+
+    def _give_up(self, ex: Any, goal: Goal) -> None:
+        c = ex.frame.flat_to_world(goal.flat)
+        ex.bad_goal |= ex.frame.disk_mask(c[0], c[1], _SAME_GOAL_M)
+        self.unreachable += 1
+        self.goal = None
+        self._best_d = math.inf
 
     def toward(self, ex: Any, tree: Tree, routes: GridRoutes, goal: Goal) -> int:
         """The vertex to drive for `goal`: among vertices whose body centre is at least
@@ -233,10 +240,27 @@ class GlobalReach:
         d = to_goal[frame.flat_of_xy(centre[:, 0], centre[:, 1])]
         d_root = d[0] if math.isfinite(d[0]) else goal.dist_m
         ok = np.isfinite(d) & (d <= d_root - _PROGRESS_M)
+        # A tree path much longer than the route progress it buys is a detour (hall28, seed 0:
+        # a 33 m winding tree path toward a goal 3 m away by route took 38 s).
+        gain = np.maximum(d_root - d, sc.planner.min_path_m)
+        ok &= tree.cost_m <= _TREE_DETOUR * gain
         ok[0] = False
         if not ok.any():
             return -1
-        total = np.where(ok, tree.cost_m + d, np.inf)
+        # Facing away from the goal along its route costs a turn later, about pi r when facing
+        # straight back: Reeds-Shepp curves reverse as cheaply as they go forward, and a car
+        # that backed down a corridor arrived facing away from the frontier it came for (two
+        # rooms test, hall28) and waited there. The slope of the route distance along the
+        # heading, over +-_SLOPE_M, is about cos(heading - route direction).
+        h = np.column_stack([np.cos(p[:, 2]), np.sin(p[:, 2])])
+        ahead = centre + _SLOPE_M * h
+        behind = centre - _SLOPE_M * h
+        d_a = to_goal[frame.flat_of_xy(ahead[:, 0], ahead[:, 1])]
+        d_b = to_goal[frame.flat_of_xy(behind[:, 0], behind[:, 1])]
+        known = np.isfinite(d_a) & np.isfinite(d_b)
+        slope = np.where(known, np.clip((d_b - d_a) / (2 * _SLOPE_M), -1.0, 1.0), 0.0)
+        turn = 0.5 * (1.0 - slope) * math.pi * ex.planner.turning_radius_m
+        total = np.where(ok, tree.cost_m + d + turn, np.inf)
         arrive = ok & (d <= _ARRIVE_M)
         if arrive.any():
             yaw_err = np.abs(np.angle(np.exp(1j * (p[:, 2] - goal.pose[2]))))
