@@ -258,7 +258,8 @@ class GlobalReach:
         d_a = to_goal[frame.flat_of_xy(ahead[:, 0], ahead[:, 1])]
         d_b = to_goal[frame.flat_of_xy(behind[:, 0], behind[:, 1])]
         known = np.isfinite(d_a) & np.isfinite(d_b)
-        slope = np.where(known, np.clip((d_b - d_a) / (2 * _SLOPE_M), -1.0, 1.0), 0.0)
+        rise = np.subtract(d_b, d_a, out=np.zeros_like(d_a), where=known)
+        slope = np.clip(rise / (2 * _SLOPE_M), -1.0, 1.0)
         turn = 0.5 * (1.0 - slope) * math.pi * ex.planner.turning_radius_m
         total = np.where(ok, tree.cost_m + d + turn, np.inf)
         arrive = ok & (d <= _ARRIVE_M)
