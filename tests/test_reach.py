@@ -364,6 +364,30 @@ def test_toward_prefers_facing_the_goal_over_backing_toward_it(tmp_path):
     assert reach.toward(ex, fake, routes, goal) == 2
 
 
+def test_a_nearby_goal_with_no_way_toward_it_is_given_up_after_a_few_replans(tmp_path):
+    """Each replan with neither a vertex nor a hop counts; after _MAX_WAITS a goal within a
+    hop's reach is given up (marked a bad goal, counted unreachable); a farther one is not (it
+    may be beyond a small tree for a while: patience applies to it)."""
+    from carexplore.explore import strategies
+
+    sc, ex, routes = _corridor_known(tmp_path, "frontier")
+    reach = GlobalReach()
+    goal = reach.choose(ex, routes, by_mi=False)
+    assert goal.dist_m > strategies._HOP_MAX_M  # the corridor's end, far from the left room
+    for _ in range(2 * strategies._MAX_WAITS):
+        reach.waited(ex)
+    assert reach.goal is not None and reach.unreachable == 0
+    near = dataclasses.replace(goal, dist_m=0.5)
+    reach.goal = near
+    reach._waits = 0
+    for _ in range(strategies._MAX_WAITS - 1):
+        reach.waited(ex)
+        assert reach.goal is near and reach.unreachable == 0
+    reach.waited(ex)
+    assert reach.goal is None and reach.unreachable == 1
+    assert ex.bad_goal.ravel()[goal.flat]
+
+
 def test_a_route_hop_is_one_checked_reeds_shepp_curve_along_the_route(tmp_path):
     """When no tree vertex heads for the goal, `route_hop` drives a Reeds-Shepp curve to a pose
     on the goal's route: valid by the planner's rule, collision-free in the world, continuous,

@@ -52,6 +52,8 @@ _ARRIVE_M = 0.3
 _TREE_DETOUR = 4.0
 # [m] half the baseline over which `toward` measures the route's slope along a heading
 _SLOPE_M = 0.2
+# replans without a way toward a nearby global goal before it is given up
+_MAX_WAITS = 5
 # [m] a new goal within this of the last one continues its patience count
 _SAME_GOAL_M = 0.5
 # The current goal is kept unless another is better by this factor (no dithering between two).
@@ -174,6 +176,7 @@ class GlobalReach:
         self.goal: Goal | None = None
         self._best_d = math.inf
         self._since_t = 0.0
+        self._waits = 0  # replans in a row with neither a vertex nor a hop for this goal
         self.unreachable = 0  # goals given up for lack of progress
 
     def choose(self, ex: Any, routes: GridRoutes, by_mi: bool) -> Goal | None:
@@ -213,6 +216,8 @@ class GlobalReach:
             )
             <= _SAME_GOAL_M
         )
+        if not same:
+            self._waits = 0
         if not same or goal.dist_m < self._best_d - _PROGRESS_M:
             self._best_d = goal.dist_m
             self._since_t = ex.t_s
@@ -220,12 +225,24 @@ class GlobalReach:
         if ex.t_s - self._since_t > ex.scenario.planner.goal_patience_s:
             self._give_up(ex, goal)
 
+    def waited(self, ex: Any) -> None:
+        """No tree vertex and no route hop led toward the goal this replan. After `_MAX_WAITS`
+        such replans (each a fresh tree) a goal within `_HOP_MAX_M` by route, where the hop
+        tried the goal pose itself, is given up like one that made no progress (an unseen 28 m
+        hall with 5 cm posts: the car waited up to 20 s at a time, facing away from a viewpoint
+        0.1-0.6 m off). A farther goal may just be beyond a small tree for a while."""
+        self._waits += 1
+        g = self.goal
+        if g is not None and g.dist_m <= _HOP_MAX_M and self._waits >= _MAX_WAITS:
+            self._give_up(ex, g)
+
     def _give_up(self, ex: Any, goal: Goal) -> None:
         c = ex.frame.flat_to_world(goal.flat)
         ex.bad_goal |= ex.frame.disk_mask(c[0], c[1], _SAME_GOAL_M)
         self.unreachable += 1
         self.goal = None
         self._best_d = math.inf
+        self._waits = 0
 
     def toward(self, ex: Any, tree: Tree, routes: GridRoutes, goal: Goal) -> int:
         """The vertex to drive for `goal`: among vertices whose body centre is at least
@@ -350,14 +367,15 @@ class _TreeBase:
             return Decision(explored=True)
         v = self.reach.toward(ex, tree, routes, goal)
         if v <= 0:
-            return _hop_or_wait(ex, routes, goal)
+            return _hop_or_wait(ex, self.reach, routes, goal)
         poses, gears = ex.planner.path_to(tree, v)
         return Decision(poses, gears, kind="global")
 
 
-def _hop_or_wait(ex: Any, routes: GridRoutes, goal: Goal) -> Decision:
+def _hop_or_wait(ex: Any, reach: GlobalReach, routes: GridRoutes, goal: Goal) -> Decision:
     hop = route_hop(ex, routes, goal)
     if hop is None:
+        reach.waited(ex)
         return Decision(kind="global")
     return Decision(hop[0], hop[1], kind="hop")
 
@@ -386,7 +404,7 @@ class TreeMI(_TreeBase):
             # No vertex heads for the better goal: a hop along its route, or wait for a new
             # tree rather than drive the weaker local path (measured, hall seed 0: 88.1% vs
             # 80.3% at 279 s; the same elsewhere).
-            return _hop_or_wait(ex, routes, goal)
+            return _hop_or_wait(ex, self.reach, routes, goal)
         return self._global(ex, tree)
 
 
