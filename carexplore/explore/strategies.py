@@ -176,7 +176,9 @@ class GlobalReach:
         self.goal: Goal | None = None
         self._best_d = math.inf
         self._since_t = 0.0
-        self._waits = 0  # replans in a row with neither a vertex nor a hop for this goal
+        # replans with neither a vertex nor a hop since this goal was chosen (a drive toward it
+        # in between does not reset the count; a new goal does)
+        self._waits = 0
         self.unreachable = 0  # goals given up for lack of progress
 
     def choose(self, ex: Any, routes: GridRoutes, by_mi: bool) -> Goal | None:
