@@ -167,6 +167,69 @@ def test_validity_rule_implies_every_touched_cell_is_free() -> None:
     assert n_valid > 2000
 
 
+def _disk_clearance_m(free: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """Brute force: distance [m] from each (x, y) to the nearest blocked cell's square, the
+    outside of the grid counting as blocked."""
+    ny, nx = free.shape
+    by, bx = np.nonzero(~free)
+    out = np.empty(len(centres))
+    for k, (x, y) in enumerate(centres):
+        edge = min(x, y, nx * RES - x, ny * RES - y)
+        dx = np.maximum.reduce([bx * RES - x, np.zeros(len(bx)), x - (bx + 1) * RES])
+        dy = np.maximum.reduce([by * RES - y, np.zeros(len(by)), y - (by + 1) * RES])
+        out[k] = min(edge, float(np.min(np.hypot(dx, dy)))) if len(bx) else edge
+    return out
+
+
+def test_validity_rule_is_tight_to_a_fraction_of_a_cell() -> None:
+    """Random maps and poses: a pose whose covering disks clear every blocked cell by their
+    radius plus 1.5 sub-cell diagonals (`_SUBCELLS` per cell: 0.053 m at 0.05 m cells) is valid,
+    so the rule gives away no more than that to the map's discretisation."""
+    from carexplore.plan.rrt import _SUBCELLS
+
+    rng = np.random.default_rng(3)
+    planner = Planner(scenario())
+    fp = planner.footprint
+    slack = 1.5 * math.sqrt(2.0) * RES / _SUBCELLS
+    n_clear = 0
+    for _ in range(3):
+        free = open_grid(4.0)
+        for _ in range(10):
+            x, y = rng.integers(0, 80, 2)
+            w, h = rng.integers(1, 6, 2)
+            free[y : y + h, x : x + w] = False
+        poses = np.column_stack(
+            [rng.uniform(0.3, 3.7, 600), rng.uniform(0.3, 3.7, 600), rng.uniform(-4, 4, 600)]
+        )
+        valid = planner.poses_valid(poses, free, ORIGIN, RES)
+        c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+        clear = np.ones(len(poses), dtype=bool)
+        for off in fp.offsets_m:
+            centres = poses[:, :2] + off * np.column_stack([c, s])
+            clear &= _disk_clearance_m(free, centres) >= fp.radius_m + slack
+        n_clear += int(clear.sum())
+        assert np.all(valid[clear])
+    assert n_clear > 300
+
+
+def test_the_car_passes_between_two_posts_with_a_tenth_of_a_metre_either_side() -> None:
+    """Two 5 cm posts 0.50 m apart (edge to edge): the car's 0.30 m body, centred between them
+    and heading through, has 0.10 m either side, twice its 0.05 m margin; the rule lets it
+    through (with 3 disks and one whole cell diagonal of slack it needed 0.55 m). A gap of
+    0.40 m, the inflated body's width, is refused."""
+    planner = Planner(scenario())
+    for gap_cells, ok in ((10, True), (8, False)):
+        free = open_grid(4.0)
+        iy = 40
+        free[iy - 1 - gap_cells // 2, 40] = False  # posts either side of row iy's centre line
+        free[iy + gap_cells - gap_cells // 2, 40] = False
+        y_mid = (iy - gap_cells // 2 + 0.5 * gap_cells) * RES
+        xs = np.linspace(1.0, 3.0, 81)  # rear axle from well before to well past the posts
+        poses = np.column_stack([xs, np.full_like(xs, y_mid), np.zeros_like(xs)])
+        valid = planner.poses_valid(poses, free, ORIGIN, RES)
+        assert bool(valid.all()) is ok, gap_cells
+
+
 def test_ompl_callback_matches_vectorised_rule() -> None:
     """The Python callback OMPL calls and the numpy rule used for re-checks agree."""
 
@@ -493,7 +556,8 @@ def test_the_start_exemption_never_frees_a_known_obstacle() -> None:
     free[post] = False
     assert not planner.poses_valid(start[None], free, ORIGIN, RES)[0]  # exempt only
     assert planner.poses_valid(start[None], free | (~free & ~occupied), ORIGIN, RES)[0]
-    path = np.array([start, [4.0, 4.06, 0.0], [4.0, 4.12, 0.0]])  # 0.12 m toward the post
+    # 0.18 m toward the post: the inflated box (half-width 0.2 m) then reaches y = 4.38, into it
+    path = np.array([start, [4.0, 4.09, 0.0], [4.0, 4.18, 0.0]])
     assert planner.is_valid_path(path, free, ORIGIN, RES)  # without the mask: post freed
     assert not planner.is_valid_path(path, free, ORIGIN, RES, occupied_mask=occupied)
     tree = planner.grow(free, ORIGIN, RES, start, seed=3, occupied_mask=occupied)

@@ -365,25 +365,40 @@ def test_toward_prefers_facing_the_goal_over_backing_toward_it(tmp_path):
 
 
 def test_a_nearby_goal_with_no_way_toward_it_is_given_up_after_a_few_replans(tmp_path):
-    """Each replan with neither a vertex nor a hop counts; after _MAX_WAITS a goal within a
-    hop's reach is given up (marked a bad goal, counted unreachable); a farther one is not (it
-    may be beyond a small tree for a while: patience applies to it)."""
+    """Each replan with neither a vertex nor a hop counts; after _MAX_WAITS of them spread over
+    at least `stuck_s`, a goal within a hop's reach is given up (marked a bad goal, counted
+    unreachable); a farther one is not (it may be beyond a small tree for a while: patience
+    applies to it). Replans a tenth of a second apart, or from a tree of the root alone (the car
+    boxed in: recovery's job), say nothing about the goal."""
     from carexplore.explore import strategies
-
     sc, ex, routes = _corridor_known(tmp_path, "frontier")
     reach = GlobalReach()
     goal = reach.choose(ex, routes, by_mi=False)
+    tree = ex.grow_tree()
+    assert len(tree.poses) > 1
+    root_only = dataclasses.replace(tree, poses=tree.poses[:1], cost_m=tree.cost_m[:1])
+    stuck_s = sc.planner.stuck_s
+
+    def wait(n: int, dt_s: float, t=tree) -> None:
+        for _ in range(n):
+            reach.waited(ex, t)
+            ex.t_s += dt_s
+
     assert goal.dist_m > strategies._HOP_MAX_M  # the corridor's end, far from the left room
-    for _ in range(2 * strategies._MAX_WAITS):
-        reach.waited(ex)
+    wait(2 * strategies._MAX_WAITS, stuck_s)
     assert reach.goal is not None and reach.unreachable == 0
+
     near = dataclasses.replace(goal, dist_m=0.5)
     reach.goal = near
     reach._waits = 0
-    for _ in range(strategies._MAX_WAITS - 1):
-        reach.waited(ex)
-        assert reach.goal is near and reach.unreachable == 0
-    reach.waited(ex)
+    wait(10 * strategies._MAX_WAITS, stuck_s, root_only)  # boxed in: no count
+    assert reach.goal is near and reach._waits == 0
+    n_fast = int(stuck_s / 0.1) - 1  # more than _MAX_WAITS, but within stuck_s
+    assert n_fast > strategies._MAX_WAITS
+    wait(n_fast, 0.1)
+    assert reach.goal is near and reach.unreachable == 0
+    ex.t_s += stuck_s
+    wait(1, 0.1)
     assert reach.goal is None and reach.unreachable == 1
     assert ex.bad_goal.ravel()[goal.flat]
 

@@ -177,8 +177,9 @@ class GlobalReach:
         self._best_d = math.inf
         self._since_t = 0.0
         # replans with neither a vertex nor a hop since this goal was chosen (a drive toward it
-        # in between does not reset the count; a new goal does)
+        # in between does not reset the count; a new goal does), and when the first was [s]
         self._waits = 0
+        self._first_wait_t = 0.0
         self.unreachable = 0  # goals given up for lack of progress
 
     def choose(self, ex: Any, routes: GridRoutes, by_mi: bool) -> Goal | None:
@@ -227,15 +228,31 @@ class GlobalReach:
         if ex.t_s - self._since_t > ex.scenario.planner.goal_patience_s:
             self._give_up(ex, goal)
 
-    def waited(self, ex: Any) -> None:
+    def waited(self, ex: Any, tree: Tree) -> None:
         """No tree vertex and no route hop led toward the goal this replan. After `_MAX_WAITS`
-        such replans (each a fresh tree) a goal within `_HOP_MAX_M` by route, where the hop
-        tried the goal pose itself, is given up like one that made no progress (an unseen 28 m
-        hall with 5 cm posts: the car waited up to 20 s at a time, facing away from a viewpoint
-        0.1-0.6 m off). A farther goal may just be beyond a small tree for a while."""
+        such replans (each a fresh tree), spread over at least `stuck_s`, a goal within
+        `_HOP_MAX_M` by route, where the hop tried the goal pose itself, is given up like one
+        that made no progress (an unseen 28 m hall with 5 cm posts: the car waited up to 20 s
+        at a time, facing away from a viewpoint 0.1-0.6 m off). A farther goal may just be
+        beyond a small tree for a while.
+
+        A tree of the root alone says nothing about the goal: the car is boxed in, which the
+        stuck rule's recovery is for. Nor do five replans a tenth of a second apart (a replan
+        that drives nothing is followed by another the next step): on an unseen apartment
+        with 5 cm posts the car, boxed in by posts at a doorway, gave up all five viewpoints of
+        the room behind it in 6 s, and a fifth of the map was never seen."""
+        if len(tree.poses) <= 1:
+            return
+        if self._waits == 0:
+            self._first_wait_t = ex.t_s
         self._waits += 1
         g = self.goal
-        if g is not None and g.dist_m <= _HOP_MAX_M and self._waits >= _MAX_WAITS:
+        if (
+            g is not None
+            and g.dist_m <= _HOP_MAX_M
+            and self._waits >= _MAX_WAITS
+            and ex.t_s - self._first_wait_t >= ex.scenario.planner.stuck_s
+        ):
             self._give_up(ex, g)
 
     def _give_up(self, ex: Any, goal: Goal) -> None:
@@ -369,15 +386,17 @@ class _TreeBase:
             return Decision(explored=True)
         v = self.reach.toward(ex, tree, routes, goal)
         if v <= 0:
-            return _hop_or_wait(ex, self.reach, routes, goal)
+            return _hop_or_wait(ex, self.reach, routes, goal, tree)
         poses, gears = ex.planner.path_to(tree, v)
         return Decision(poses, gears, kind="global")
 
 
-def _hop_or_wait(ex: Any, reach: GlobalReach, routes: GridRoutes, goal: Goal) -> Decision:
+def _hop_or_wait(
+    ex: Any, reach: GlobalReach, routes: GridRoutes, goal: Goal, tree: Tree
+) -> Decision:
     hop = route_hop(ex, routes, goal)
     if hop is None:
-        reach.waited(ex)
+        reach.waited(ex, tree)
         return Decision(kind="global")
     return Decision(hop[0], hop[1], kind="hop")
 
@@ -406,7 +425,7 @@ class TreeMI(_TreeBase):
             # No vertex heads for the better goal: a hop along its route, or wait for a new
             # tree rather than drive the weaker local path (measured, hall seed 0: 88.1% vs
             # 80.3% at 279 s; the same elsewhere).
-            return _hop_or_wait(ex, self.reach, routes, goal)
+            return _hop_or_wait(ex, self.reach, routes, goal, tree)
         return self._global(ex, tree)
 
 

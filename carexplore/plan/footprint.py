@@ -15,7 +15,7 @@ from carexplore.config import RobotConfig
 from carexplore.mapping.frame import GridFrame
 from carexplore.mapping.grid import check_mask_args
 
-_N_CIRCLES = 3  # disks covering the car's inflated box along its axis (3: radius 1.14 x half-width)
+_N_CIRCLES = 5  # disks covering the car's inflated box along its axis (5: radius 1.05 x half-width)
 _SQRT2 = math.sqrt(2.0)
 
 

@@ -11,13 +11,15 @@ Validity. A pose is valid when the car's body box inflated by `PlannerConfig.mar
 `radius_m + margin_m` for the ground robot) lies on known-free cells; unknown space is not free,
 so the car never plans into a wall it has not seen. The box is covered by `_N_CIRCLES` disks along
 the body axis and each disk is tested on a clearance map (Euclidean distance transform of the free
-mask) computed once per `grow` call. The test is conservative by one cell diagonal (half a
-diagonal for looking up the cell that holds the disk centre, half for the extent of the nearest
-blocked cell), so a valid pose has every cell that its inflated box touches free. RRT* checks
-its motions every `check_resolution_m` of arc length with disks widened by the distance a disk
-can move in half a step (`Planner.sweep_allowance_m`), so the whole continuous curve is clear;
-after extraction every edge is re-checked with the plain rule at that step, with its cusps and
-its samples (a vertex that fails is dropped with its subtree; counted in `GrowStats.pruned`).
+mask, split into `_SUBCELLS` x `_SUBCELLS` sub-cells per cell) computed once per `grow` call. The
+test is conservative by one sub-cell diagonal (half a diagonal for looking up the sub-cell that
+holds the disk centre, half for the extent of the nearest blocked sub-cell; blocked sub-cells
+tile the blocked cells exactly), so a valid pose has every cell that its inflated box touches
+free. RRT* checks its motions every `check_resolution_m` of arc length with disks widened by the
+distance a disk can move in half a step (`Planner.sweep_allowance_m`), so the whole continuous
+curve is clear; after extraction every edge is re-checked with the plain rule at that step,
+with its cusps and its samples (a vertex that fails is dropped with its subtree; counted in
+`GrowStats.pruned`).
 The robot's own footprint at the start counts as free when the map has not seen it (the lidar
 is blind behind the car), cells known occupied excepted; `is_valid_path` exempts a path's first
 pose the same way.
@@ -90,6 +92,16 @@ class GrowStats:
 # -- clearance grids and the validity callback (footprint geometry: plan.footprint) ------------
 
 
+# Each map cell is split into this many sub-cells per axis for the clearance test: the test's
+# slack (one diagonal of the cells it looks up) shrinks from 0.071 to 0.035 m at 0.05 m cells.
+# With `footprint._N_CIRCLES` = 5 (disk radius 0.210 m, was 0.227 m with 3) a disk centre needs
+# 0.246 m of clearance instead of 0.298 m (the car's half-width is 0.15 m, 0.20 m with the
+# margin). At 0.298 m a 1.1 m doorway with 5 cm posts 0.6 m before it left a disk-centre channel
+# about one cell wide: on an unseen apartment map no tree entered it, and the fifth of the map
+# behind it stayed unseen (approx-fsmi 79.8% at 180 s; 99.9%, "explored" at 133 s, with both).
+_SUBCELLS = 2
+
+
 @dataclass(frozen=True)
 class _OkGrid:
     """Cells where a footprint disk may be centred, on the free mask padded by blocked cells so
@@ -108,17 +120,21 @@ def _ok_grids(
     fp: Footprint,
     extras_m: tuple[float, ...],
 ) -> list[_OkGrid]:
-    """One `_OkGrid` per extra clearance in `extras_m`, from one distance transform:
-    ok[cell] = clearance(cell centre) >= `_disk_need_m`, clearance = distance to the nearest
-    not-free cell centre [m] (scipy's exact Euclidean distance transform)."""
-    needs = [_disk_need_m(fp, res, e) for e in extras_m]
+    """One `_OkGrid` per extra clearance in `extras_m`, from one distance transform on the
+    mask split into `_SUBCELLS` x `_SUBCELLS` sub-cells per cell: ok[sub-cell] =
+    clearance(sub-cell centre) >= `_disk_need_m` at the sub-cell size, clearance = distance to
+    the nearest not-free sub-cell centre [m] (scipy's exact Euclidean distance transform)."""
+    sub = res / _SUBCELLS  # [m]
+    needs = [_disk_need_m(fp, sub, e) for e in extras_m]
     pad = int(math.ceil(max(needs) / res)) + 1
     padded = np.zeros((free.shape[0] + 2 * pad, free.shape[1] + 2 * pad), dtype=bool)
     padded[pad:-pad, pad:-pad] = free
-    clearance = ndi.distance_transform_edt(padded) * res  # [m], 0 on blocked cells
+    # Sub-cells tile each map cell exactly, so the test's slack is one *sub*-cell diagonal.
+    fine = padded.repeat(_SUBCELLS, axis=0).repeat(_SUBCELLS, axis=1)
+    clearance = ndi.distance_transform_edt(fine) * sub  # [m], 0 on blocked sub-cells
     x0 = float(origin[0]) - pad * res
     y0 = float(origin[1]) - pad * res
-    return [_OkGrid(clearance >= need, x0, y0, float(res)) for need in needs]
+    return [_OkGrid(clearance >= need, x0, y0, float(sub)) for need in needs]
 
 
 def _ok_grid(
