@@ -274,7 +274,7 @@ def _check_walls_on_pixel_edges(ros):
     segs = np.array(ros_map_walls(ros))
     res = ros.resolution_m
     x0, y0 = ros.origin_xy_m
-    fp = np.pad(ros.free, 1, constant_values=False)
+    fp = np.pad(ros.floor, 1, constant_values=False)
 
     def free_at(x, y):
         return fp[int(math.floor((y - y0) / res)) + 1, int(math.floor((x - x0) / res)) + 1]
@@ -288,7 +288,7 @@ def _check_walls_on_pixel_edges(ros):
         for k in range(round(length / res)):
             mid = a + (k + 0.5) * res * d
             assert free_at(*(mid + 0.5 * res * normal)) != free_at(*(mid - 0.5 * res * normal))
-    assert total == pytest.approx(free_pixel_edge_count(ros.free) * res)
+    assert total == pytest.approx(free_pixel_edge_count(ros.floor) * res)
     return segs
 
 
@@ -319,6 +319,46 @@ def test_ros_map_scenario_loads_its_walls_and_start(tmp_path):
     m = w.truth_free_mask(ros.bounds_m, ros.resolution_m)
     assert m.shape == ros.free.shape
     assert not (m & ~ros.free).any()
+
+
+def test_unknown_specks_with_only_free_neighbours_are_floor_obstacles_stay_solid(tmp_path):
+    """A 1-pixel and a 2x2 unknown speck in open floor are unobserved floor: no wall around
+    them, the lidar sees through them, and they count as free ground truth. Unknown pixels that
+    touch an occupied one (an obstacle's interior behind a broken rim), a 3x3 unknown patch
+    (0.0225 m^2, more than a speck) and a speck on the image border stay solid. The map's own
+    free pixels are unchanged."""
+    from carexplore.sim.rosmap import SPECK_MAX_M2, unobserved_floor, write_ros_map
+
+    res = 0.05
+    assert SPECK_MAX_M2 == pytest.approx(4 * res**2)
+    img = np.full((60, 80), 254, np.uint8)  # row iy along +y
+    img[[0, -1], :] = 0
+    img[:, [0, -1]] = 0
+    img[30, 20] = 205  # a 1-pixel speck
+    img[30:32, 40:42] = 205  # a 2x2 speck
+    img[10:13, 60:63] = 205  # a 3x3 unknown patch
+    img[44:49, 20:25] = 0  # a pillar: occupied rim 5x5 ...
+    img[45:48, 21:24] = 205  # ... unknown interior
+    img[46, 20] = 254  # ... a gap in the rim (interior seen through it)
+    img[50, 50], img[50, 51] = 0, 205  # unknown beside an occupied pixel
+    img[0, 70] = 205  # in the border wall row, off-image on one side
+    write_ros_map(tmp_path, "m", img, res, (0.0, 0.0), "test", "test")
+    ros = load_ros_map(tmp_path / "m.yaml")
+    floor = ros.floor & ~ros.free
+    assert np.array_equal(np.argwhere(floor), [[30, 20], [30, 40], [30, 41], [31, 40], [31, 41]])
+    assert np.array_equal(ros.free, img == 254)
+    assert np.array_equal(unobserved_floor(ros.free, ros.occupied, res), floor)
+    _check_walls_on_pixel_edges(ros)
+    sc = load_scenario(tmp_path / "m.yaml")
+    w = World(sc)
+    truth = w.truth_free_mask(ros.bounds_m, res)
+    assert truth[30, 20] and truth[31, 41]  # floor, and so are the cells around it
+    assert not truth[11, 61] and not truth[46, 22] and not truth[50, 51]
+    # a ray along row 30 (y = 1.525 m) from x = 0.3 m passes both specks, ends at the wall
+    from carexplore.sim.lidar import cast_rays
+
+    hit = cast_rays(np.array([0.3, 1.525]), np.array([0.0]), 10.0, w.wall_segments())
+    assert hit[0] == pytest.approx(3.95 - 0.3, abs=1e-6)
 
 
 def test_ros_map_png_and_ascii_pgm_give_the_same_walls(tmp_path):

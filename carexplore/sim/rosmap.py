@@ -5,10 +5,17 @@ channels), p = (255 - x) / 255 (or x / 255 with `negate: 1`); p > occupied_thres
 p < free_thresh is free, anything else unknown. The image's top row is the map's largest y; `origin`
 is the pose of the lower-left pixel's corner.
 
-The simulator needs a closed world, so every pixel that is not free (occupied or unknown) is solid:
-the walls are the pixel edges between a free pixel and a non-free one (or the image border),
-merged along each pixel row/column into maximal straight segments. That keeps the segment count to
-the number of straight runs of the free space's boundary (a few hundred for an office map).
+The simulator needs a closed world, so every pixel that is not free (occupied or unknown) is solid,
+with one exception: unobserved floor (`unobserved_floor`), a speck of unknown pixels (at most
+`SPECK_MAX_M2`) whose every neighbour is free. A lidar SLAM map marks the surfaces its rays end on
+as occupied, so an obstacle shows an occupied face; a speck that rays passed on every side without
+ending in is floor that no ray happened to cross (ray gaps at range), not a post. Unknown obstacle
+interiors (behind an occupied rim, even a broken one) and unknown areas larger than a speck stay
+solid. The map's free pixels are unchanged (`RosMap.free`); the simulator's floor is
+`RosMap.floor`. The walls are the pixel edges between a floor pixel and any other (or the image
+border), merged along each pixel row/column into maximal straight segments. That keeps the
+segment count to the number of straight runs of the floor's boundary (a few hundred for an
+office map).
 """
 
 from __future__ import annotations
@@ -27,13 +34,22 @@ _YAML_KEYS = ("image", "resolution", "origin", "negate", "occupied_thresh", "fre
 _REQUIRED = ("image", "resolution", "origin", "occupied_thresh", "free_thresh")
 
 
+# [m^2] the largest unknown speck with only free neighbours that counts as unobserved floor: a
+# 10 cm square (4 pixels at 0.05 m), about a ray gap at range, far smaller than any obstacle the
+# car could meet (a chair leg shows an occupied face).
+SPECK_MAX_M2 = 0.01
+
+
 @dataclass(frozen=True)
 class RosMap:
-    """A loaded map. `free (ny, nx)` bool with row iy along +y (flipped from the image's rows)."""
+    """A loaded map. `free (ny, nx)` bool with row iy along +y (flipped from the image's rows);
+    `floor` = `free` plus the unobserved-floor specks (`unobserved_floor`): what the simulator
+    drives on."""
 
     source: Path
     free: NDArray[np.bool_]
     occupied: NDArray[np.bool_]
+    floor: NDArray[np.bool_]
     resolution_m: float  # [m] pixel size
     origin_xy_m: tuple[float, float]  # [m] lower-left corner of pixel (0, 0)
 
@@ -191,9 +207,34 @@ def load_ros_map(path: str | Path) -> RosMap:
     free = p < free_th
     if not free.any():
         raise ScenarioError(f"{path}: image: no free pixel (p < free_thresh {free_th:g})")
+    occupied = p > occ_th
+    floor = free | unobserved_floor(free, occupied, res)
     return RosMap(source=path, free=np.ascontiguousarray(free),
-                  occupied=np.ascontiguousarray(p > occ_th), resolution_m=res,
-                  origin_xy_m=(float(origin[0]), float(origin[1])))
+                  occupied=np.ascontiguousarray(occupied), floor=np.ascontiguousarray(floor),
+                  resolution_m=res, origin_xy_m=(float(origin[0]), float(origin[1])))
+
+
+def unobserved_floor(
+    free: NDArray[np.bool_], occupied: NDArray[np.bool_], resolution_m: float
+) -> NDArray[np.bool_]:
+    """(ny, nx) bool: the unknown pixels of specks (8-connected unknown components of at most
+    `SPECK_MAX_M2`) whose 8-neighbours are all free pixels (none occupied, none off the image)."""
+    unknown = ~free & ~occupied
+    eight = np.ones((3, 3), dtype=bool)
+    labels, n = ndimage.label(unknown, structure=eight)
+    if n == 0:
+        return np.zeros_like(free)
+    idx = np.arange(1, n + 1)
+    size = ndimage.sum(unknown, labels, idx)
+    # a component's rim is its 8-neighbourhood; off the image counts as not free
+    not_free = np.pad(~free, 1, constant_values=True)
+    labels_p = np.pad(labels, 1)
+    rim_bad = ndimage.maximum(ndimage.binary_dilation(not_free & (labels_p == 0), eight),
+                              labels_p, idx)
+    max_px = max(1, int(math.floor(SPECK_MAX_M2 / resolution_m**2 + 1e-9)))
+    keep = np.zeros(n + 1, dtype=bool)
+    keep[1:] = (size <= max_px) & (rim_bad == 0)
+    return keep[labels]
 
 
 def _runs(mask: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
@@ -225,7 +266,7 @@ def free_boundary_segments(free: NDArray[np.bool_], origin_xy_m: tuple[float, fl
 
 def ros_map_walls(ros: RosMap) -> list[NDArray[np.float64]]:
     """The map's walls as (2, 2) polylines, one per merged boundary segment."""
-    return list(free_boundary_segments(ros.free, ros.origin_xy_m, ros.resolution_m))
+    return list(free_boundary_segments(ros.floor, ros.origin_xy_m, ros.resolution_m))
 
 
 def ros_map_start(ros: RosMap) -> tuple[float, float, float]:
