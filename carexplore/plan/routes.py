@@ -48,8 +48,11 @@ def traversable_cells(
     free: NDArray[np.bool_], frame: GridFrame, radius_m: float
 ) -> NDArray[np.bool_]:
     """(ny, nx) bool: free cells whose centre clears every non-free cell centre by `radius_m`
-    plus one cell diagonal (as the car planner's validity rule does: a cell the map calls free
-    may still hold the tip of a wall that grazing beams saw past). Outside the grid is blocked."""
+    plus one cell diagonal (a body centre anywhere in the cell then clears every non-free
+    cell's square; a cell the map calls free may still hold the tip of a wall that grazing
+    beams saw past). Routes are over whole cells, so the slack is a whole cell's diagonal; the
+    car planner's validity rule looks up sub-cells and needs half that. Outside the grid is
+    blocked."""
     padded = np.pad(free, 1, constant_values=False)
     clearance = ndi.distance_transform_edt(padded)[1:-1, 1:-1] * frame.resolution_m
     return free & (clearance >= radius_m + _SQRT2 * frame.resolution_m)
