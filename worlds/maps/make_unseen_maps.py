@@ -1,0 +1,182 @@
+"""Writes the test maps that are *not* shipped worlds (the README's "Maps not in the repository"
+table): `uv run python worlds/maps/make_unseen_maps.py OUT_DIR`, then e.g.
+`uv run run.py OUT_DIR/hall28.yaml --method approx-fsmi,frontier --no-record`.
+
+Nothing in `worlds/` or the tests uses them: they stand for the real ROS map_server maps the
+project is tried on. Like `make_slam_map.py`: 0.05 m pixels, map_server's trinary convention,
+a plan rotated by a few degrees (staircase walls), wall faces jittered by up to 3 pixels,
+obstacles seen only from outside (a 2-pixel occupied rim, 15% of it missing, around an unknown
+interior). "specks": 0.2% of the free pixels turned unknown (`sim.rosmap.unobserved_floor` takes
+most of them as floor). Seeded: the same bytes every run.
+
+The two tight starts of the table are TOMLs beside the maps, with `[robot] kind = "car"`,
+`[sensor] noise_std_m = 0.03`, `[map] logodds_min = -12.0` and the area budget
+(`sim.scenario.area_budget_s`): `office6_clean.yaml` with `[start] x = 1.40, y = 2.5,
+yaw_deg = 0` (0.3 m from the desk, facing it), and `worlds/maps/slam_room.yaml` with
+`x = 3.96, y = 2.0, yaw_deg = 0` (0.3 m from a pillar).
+
+| file | what |
+| --- | --- |
+| hall20 | a 20 m x 12 m hall, two partitions, six pillars, three shelves; specks |
+| apt12, apt12_clean | a 12 m x 9 m apartment rotated 7 deg: four rooms off a hall, 1.2 m doors |
+| hall28, hall28_clean | a 28 m x 14 m hall rotated 3 deg: nine shelf rows, four pillars, a bay |
+| office6, office6_clean | a 6 m x 5 m office with a desk island and a post |
+| floor16, floor16_specks | a 16 m x 10 m office floor rotated 2 deg: a 1.5 m corridor, six rooms |
+|  | with 0.8 m doors (about 0.7 m after the jitter), desks, a 0.2 m post |
+"""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+from scipy import ndimage
+
+RES = 0.05  # [m] per pixel
+FREE, OCC, UNK = 254, 0, 205
+SPECKS = 0.002  # fraction of the free pixels turned unknown
+
+
+def _write(out: Path, name: str, img: np.ndarray, origin: tuple[float, float]) -> None:
+    """`img` (ny, nx) with row iy along +y."""
+    h, w = img.shape
+    with open(out / f"{name}.pgm", "wb") as f:
+        f.write(f"P5\n{w} {h}\n255\n".encode())
+        f.write(img[::-1].tobytes())
+    (out / f"{name}.yaml").write_text(
+        f"image: {name}.pgm\nresolution: 0.05\norigin: [{origin[0]}, {origin[1]}, 0.0]\n"
+        "negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n"
+    )
+
+
+def hall20(out: Path) -> None:
+    rng = np.random.default_rng(3)
+    w, h = 420, 260
+    img = np.full((h, w), UNK, np.uint8)
+    x = (np.arange(w) + 0.5) * RES - 0.5
+    y = (np.arange(h) + 0.5) * RES - 0.5
+    X, Y = np.meshgrid(x, y)
+    room = (X > 0) & (X < 20) & (Y > 0) & (Y < 12)
+    room &= ~((X > 8) & (X < 8.2) & (Y > 0) & (Y < 8))  # a partition, a 4 m opening at the top
+    room &= ~((X > 14) & (X < 14.2) & (Y > 4) & (Y < 12))  # another, open at the bottom
+    dist = ndimage.distance_transform_edt(room)
+    jit = ndimage.uniform_filter(rng.random((h, w)), size=5) * 3.0
+    free = room & (dist > jit)
+    solid = np.zeros_like(room)
+    for cx, cy in [(3, 3), (3, 9), (11, 3), (11, 8), (17, 2), (17, 7)]:
+        solid |= (X - cx) ** 2 + (Y - cy) ** 2 < 0.35**2  # pillars
+    for x0, y0, bw, bh in [(4.5, 5.5, 2.0, 0.6), (15.5, 9.5, 2.5, 0.6), (9.5, 10.0, 2.0, 0.5)]:
+        solid |= (X > x0) & (X < x0 + bw) & (Y > y0) & (Y < y0 + bh)  # shelves
+    rim = ndimage.binary_dilation(solid, iterations=2) & ~solid
+    free &= ~solid & ~rim
+    img[free] = FREE
+    wall = ndimage.binary_dilation(free, iterations=2) & ~free
+    img[wall & ~solid] = OCC
+    img[rim & (rng.random((h, w)) > 0.15)] = OCC  # broken rims
+    img[solid] = UNK
+    img[free & (rng.random((h, w)) < SPECKS)] = UNK
+    _write(out, "hall20", img, (-0.5, -0.5))
+
+
+def _render(out, name, size_m, solid_fn, rooms_fn, rot_deg, seed, speck):
+    rng = np.random.default_rng(seed)
+    w, h = int(size_m[0] / RES) + 40, int(size_m[1] / RES) + 40
+    x = (np.arange(w) + 0.5) * RES - 1.0
+    y = (np.arange(h) + 0.5) * RES - 1.0
+    X, Y = np.meshgrid(x, y)
+    c = np.radians(rot_deg)
+    cx, cy = size_m[0] / 2, size_m[1] / 2
+    U = (X - cx) * np.cos(c) + (Y - cy) * np.sin(c) + cx  # plan coordinates
+    V = -(X - cx) * np.sin(c) + (Y - cy) * np.cos(c) + cy
+    room = rooms_fn(U, V)
+    solid = solid_fn(U, V)
+    dist = ndimage.distance_transform_edt(room)
+    jit = ndimage.uniform_filter(rng.random((h, w)), size=5) * 3.0
+    free = room & (dist > jit) & ~solid
+    rim = ndimage.binary_dilation(solid, iterations=2) & ~solid & room
+    free &= ~rim
+    img = np.full((h, w), UNK, np.uint8)
+    img[free] = FREE
+    wall = ndimage.binary_dilation(free, iterations=2) & ~free
+    img[wall] = OCC
+    img[rim & (rng.random((h, w)) > 0.15)] = OCC
+    img[solid] = UNK
+    img[free & (rng.random((h, w)) < speck)] = UNK
+    _write(out, name, img, (-1.0, -1.0))
+
+
+def _box(U, V, x0, y0, x1, y1):
+    return (U > x0) & (U < x1) & (V > y0) & (V < y1)
+
+
+def _apt_rooms(U, V):
+    r = _box(U, V, 0, 0, 12, 9)
+    for wl in [_box(U, V, 0, 3.9, 4.0, 4.1), _box(U, V, 5.2, 3.9, 12, 4.1),  # hall wall, door
+               _box(U, V, 5.9, 0, 6.1, 2.0), _box(U, V, 5.9, 3.2, 6.1, 4.1),
+               _box(U, V, 6.9, 4.0, 7.1, 6.0), _box(U, V, 6.9, 7.2, 7.1, 9)]:
+        r &= ~wl
+    return r
+
+
+def _apt_solid(U, V):
+    s = _box(U, V, 1.0, 0.8, 2.6, 1.6) | _box(U, V, 9.0, 1.0, 10.5, 2.2)
+    s |= _box(U, V, 2.0, 6.5, 3.5, 7.5)
+    s |= (U - 9.5) ** 2 + (V - 7.0) ** 2 < 0.3**2
+    return s
+
+
+def _hall_rooms(U, V):
+    return _box(U, V, 0, 0, 28, 14) & ~_box(U, V, 22, 10, 28, 14) | _box(U, V, 22, 10, 24.5, 14)
+
+
+def _hall_solid(U, V):
+    s = np.zeros_like(U, dtype=bool)
+    for x0 in (3.0, 10.0, 17.0):
+        for y0 in (2.0, 4.4, 6.8):
+            s |= _box(U, V, x0, y0, x0 + 5.0, y0 + 0.7)
+    for px in (4.0, 9.0, 14.0, 19.0):
+        s |= (U - px) ** 2 + (V - 11.0) ** 2 < 0.25**2
+    return s
+
+
+def _off_rooms(U, V):
+    return _box(U, V, 0, 0, 6, 5)
+
+
+def _off_solid(U, V):
+    return _box(U, V, 2.2, 2.0, 3.8, 3.0) | ((U - 1.0) ** 2 + (V - 4.0) ** 2 < 0.2**2)
+
+
+def _floor_rooms(U, V):
+    r = _box(U, V, 0, 0, 16, 10)
+    walls = [_box(U, V, 0, 4.15, 16, 4.25), _box(U, V, 0, 5.75, 16, 5.85)]  # corridor
+    for x in (5.3, 10.6):
+        walls += [_box(U, V, x - 0.05, 0, x + 0.05, 4.25), _box(U, V, x - 0.05, 5.75, x + 0.05, 10)]
+    for wl in walls:
+        r &= ~wl
+    for x0 in (1.5, 7.0, 12.3):  # 0.8 m doors, bottom and top rooms
+        r |= _box(U, V, x0, 4.1, x0 + 0.8, 4.3) | _box(U, V, x0 + 1.0, 5.7, x0 + 1.8, 5.9)
+    return r & _box(U, V, 0, 0, 16, 10)
+
+
+def _floor_solid(U, V):
+    s = np.zeros_like(U, dtype=bool)
+    for x0 in (0.8, 6.2, 11.5):
+        s |= _box(U, V, x0, 1.0, x0 + 1.6, 1.8) | _box(U, V, x0 + 1.8, 7.6, x0 + 3.2, 8.4)
+    s |= (U - 8.0) ** 2 + (V - 4.5) ** 2 < 0.1**2  # a 0.2 m post 0.25 m off the corridor wall
+    return s
+
+
+def main(out: Path) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    hall20(out)
+    for speck, suffix in ((SPECKS, ""), (0.0, "_clean")):
+        _render(out, f"apt12{suffix}", (12, 9), _apt_solid, _apt_rooms, 7.0, 11, speck)
+        _render(out, f"hall28{suffix}", (28, 14), _hall_solid, _hall_rooms, 3.0, 12, speck)
+        _render(out, f"office6{suffix}", (6, 5), _off_solid, _off_rooms, 0.0, 13, speck)
+    for speck, suffix in ((0.0, ""), (SPECKS, "_specks")):
+        _render(out, f"floor16{suffix}", (16, 10), _floor_solid, _floor_rooms, 2.0, 21, speck)
+    print(f"wrote {len(list(out.glob('*.yaml')))} maps to {out}")
+
+
+if __name__ == "__main__":
+    main(Path(sys.argv[1] if len(sys.argv) > 1 else "unseen_maps"))
