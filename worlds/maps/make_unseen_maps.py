@@ -7,7 +7,7 @@ project is tried on. Like `make_slam_map.py`: 0.05 m pixels, map_server's trinar
 a plan rotated by a few degrees (staircase walls), wall faces jittered by up to 3 pixels,
 obstacles seen only from outside (a 2-pixel occupied rim, 15% of it missing, around an unknown
 interior). "specks": 0.2% of the free pixels turned unknown (`sim.rosmap.unobserved_floor` takes
-most of them as floor). Seeded: the same bytes every run.
+most of them as floor). Seeded: the same pixels every run.
 
 The two tight starts of the table are TOMLs beside the maps, with `[robot] kind = "car"`,
 `[sensor] noise_std_m = 0.03`, `[map] logodds_min = -12.0` and the area budget
@@ -31,6 +31,8 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
+from carexplore.sim.rosmap import write_ros_map
+
 RES = 0.05  # [m] per pixel
 FREE, OCC, UNK = 254, 0, 205
 SPECKS = 0.002  # fraction of the free pixels turned unknown
@@ -38,14 +40,8 @@ SPECKS = 0.002  # fraction of the free pixels turned unknown
 
 def _write(out: Path, name: str, img: np.ndarray, origin: tuple[float, float]) -> None:
     """`img` (ny, nx) with row iy along +y."""
-    h, w = img.shape
-    with open(out / f"{name}.pgm", "wb") as f:
-        f.write(f"P5\n{w} {h}\n255\n".encode())
-        f.write(img[::-1].tobytes())
-    (out / f"{name}.yaml").write_text(
-        f"image: {name}.pgm\nresolution: 0.05\norigin: [{origin[0]}, {origin[1]}, 0.0]\n"
-        "negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n"
-    )
+    write_ros_map(out, name, img, RES, origin, "a test map, not a shipped world",
+                  "worlds/maps/make_unseen_maps.py")
 
 
 def hall20(out: Path) -> None:
