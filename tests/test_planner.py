@@ -525,6 +525,16 @@ def test_boxed_in_start_and_tiny_limits_return_quickly() -> None:
         scenario(node_limit=1)  # PlannerConfig checks itself: a root alone has no path
 
 
+@pytest.mark.parametrize("yaw", [math.pi, -math.pi, 3 * math.pi])
+def test_a_start_heading_exactly_minus_x_grows_a_full_tree(yaw) -> None:
+    """yaw = +pi is outside OMPL's SO(2) bounds ([-pi, pi) in effect): such a start was
+    skipped and the tree was the root alone. Every heading of -x grows the same full tree."""
+    planner = Planner(scenario(node_limit=60))
+    tree = planner.grow(open_grid(), ORIGIN, RES, np.array([4.0, 4.0, yaw]), seed=2)
+    assert len(tree.poses) == 60
+    assert tree.poses[0, 2] == -math.pi
+
+
 def test_growth_ends_on_the_iteration_cap_and_is_reproducible():
     sc = scenario(node_limit=5000)
     sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, max_iterations=300))

@@ -356,8 +356,10 @@ class Planner:
         start = np.asarray(start_pose, dtype=np.float64).reshape(-1)
         if start.shape != (3,) or not np.all(np.isfinite(start)):
             raise ValueError(f"start_pose: expected finite (x, y, yaw), got {start_pose!r}")
-        # OMPL skips a start outside SO(2)'s [-pi, pi]: wrap the yaw (the root pose is wrapped).
-        start[2] = math.remainder(start[2], 2.0 * math.pi)
+        # OMPL skips a start outside SO(2)'s bounds, and yaw = +pi is outside them (-pi is in):
+        # wrap the yaw to [-pi, pi) (the root pose is wrapped). A route hop's straight leg
+        # heading -x ends at yaw = atan2(0, -1) = +pi; a tree grown from there was the root alone.
+        start[2] = (start[2] + math.pi) % (2.0 * math.pi) - math.pi
         ny, nx = free.shape
         bounds = (
             float(origin[0]),
