@@ -445,6 +445,45 @@ def test_is_valid_path_sees_new_obstacles() -> None:
     assert not planner.is_valid_path(poses, free, ORIGIN, RES)
 
 
+def test_is_valid_path_on_its_window_agrees_with_the_whole_map() -> None:
+    """`is_valid_path` runs the rule on a window round the path (`_window`); the verdict is the
+    one the whole map gives, with and without the start exemption and a known post under the
+    start, near the map's edges and off them (random cluttered maps, random straight paths)."""
+    from carexplore.plan.footprint import _assume_free_under
+
+    planner = Planner(scenario(size_m=6.0))
+    fp = planner.footprint
+    rng = np.random.default_rng(7)
+    verdicts = []
+    for trial in range(300):
+        free = rng.random((120, 120)) > 0.0005
+        for _ in range(3):
+            y, x = rng.integers(0, 110, 2)
+            free[y : y + rng.integers(1, 12), x : x + rng.integers(1, 12)] = False
+        blocked = ~free & (rng.random(free.shape) < 0.5)
+        start = np.array([rng.uniform(0.0, 6.0), rng.uniform(0.0, 6.0), rng.uniform(-4, 4)])
+        heading = rng.uniform(-math.pi, math.pi)
+        s_m = np.arange(0.0, rng.uniform(0.05, 1.5), 0.05)
+        poses = np.column_stack(
+            [start[0] + s_m * math.cos(heading), start[1] + s_m * math.sin(heading),
+             np.full(len(s_m), start[2])]
+        )
+        for assume in (False, True):
+            occ = blocked if trial % 2 else None
+            want = _poses_valid(poses, _ok_grid(free, ORIGIN, RES, fp), fp)
+            if assume and not want[0]:
+                freed = _assume_free_under(
+                    free, ORIGIN, RES, poses[0], fp, planner.sweep_allowance_m, occ
+                )
+                want = _poses_valid(poses, _ok_grid(freed, ORIGIN, RES, fp), fp)
+            got = planner.is_valid_path(
+                poses, free, ORIGIN, RES, assume_start_free=assume, occupied_mask=occ
+            )
+            assert got == bool(want.all()), (trial, assume)
+            verdicts.append(got)
+    assert 0.2 < np.mean(verdicts) < 0.8  # both verdicts well represented
+
+
 def test_bad_input_raises_value_error() -> None:
     planner = Planner(scenario())
     start = np.array([4.0, 4.0, 0.0])

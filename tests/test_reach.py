@@ -116,9 +116,16 @@ def _drive_into_pocket(ex: Explorer) -> None:
     start = ex.world.pose.copy()
     line = np.column_stack([start[0] + np.linspace(0, 1.4, 29), np.full(29, 1.5), np.zeros(29)])
     ex._set_path(line, np.ones(29, dtype=np.int8), recovering=False)
-    while not ex.follower.done:
-        ex.step()
-        assert ex._path is not None, "the path into the pocket became invalid"
+    from carexplore.explore.strategies import Decision
+
+    # Nothing to plan ahead of the line's end (`Explorer._plan_ahead`): the car stops there.
+    ex.strategy.plan = lambda _ex: Decision(kind="global")  # type: ignore[method-assign]
+    try:
+        while not ex.follower.done:
+            ex.step()
+            assert ex._path is not None, "the path into the pocket became invalid"
+    finally:
+        del ex.strategy.plan
 
 
 def _mark_known(ex: Explorer, region: np.ndarray) -> None:

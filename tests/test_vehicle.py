@@ -281,3 +281,72 @@ def test_a_three_point_turn_with_two_cusps_ends_at_its_goal():
     assert _cross_track(traj[:, :2], poses[:, :2]) < 0.1
     signs = np.sign(cmds[:, 1])
     assert np.count_nonzero(np.diff(signs)) == 2  # forward, reverse, forward
+
+
+def _line(x0, x1, n=41):
+    x = np.linspace(x0, x1, n)
+    return np.column_stack([x, np.zeros(n), np.zeros(n)])
+
+
+def _extend_at(x_switch, extension, gears):
+    """Drive the 0 -> 1 m line; once past `x_switch`, extend it; the trajectory and commands."""
+    f = PathFollower(CAR)
+    f.set_path(_line(0.0, 1.0), np.ones(41, np.int8))
+    p = np.zeros(3)
+    traj, cmds, merged = [p], [], None
+    for _ in range(3000):
+        u, v = f.control(p)
+        if f.done:
+            break
+        cmds.append((u, v))
+        p = bicycle_step(p, u, v, CAR.wheelbase_m, CAR.control_dt_s)
+        traj.append(p)
+        if merged is None and p[0] >= x_switch:
+            assert f.on_last_segment and np.allclose(f.end_pose, [1.0, 0.0, 0.0])
+            merged = f.extend(extension, gears)
+    assert f.done
+    return np.array(traj), np.array(cmds), merged
+
+
+def test_an_extension_in_the_same_gear_drives_through_the_old_end_without_braking():
+    traj, cmds, merged = _extend_at(0.4, _line(1.0, 2.0), np.ones(41, np.int8))
+    assert merged
+    assert traj[-1, 0] == pytest.approx(2.0, abs=0.1)
+    near_joint = np.abs(traj[:-1, 0] - 1.0) < 0.2
+    assert np.all(cmds[near_joint, 1] == pytest.approx(CAR.max_speed_mps))  # no braking there
+    # without the extension the car brakes for x = 1 (0.32 m/s at the 5 cm goal tolerance)
+    alone, alone_cmds = _drive(PathFollower(CAR), _line(0.0, 1.0), np.ones(41, np.int8),
+                               [0.0, 0.0, 0.0])
+    assert alone_cmds[-1, 1] < 0.4 * CAR.max_speed_mps
+
+
+def test_an_extension_in_the_other_gear_stops_at_the_old_end_first():
+    back = _line(1.0, 0.3, 29)
+    traj, cmds, merged = _extend_at(0.4, back, -np.ones(29, np.int8))
+    assert merged is False
+    first_rev = int(np.argmax(cmds[:, 1] < 0))
+    assert first_rev > 0
+    assert cmds[first_rev - 1, 1] < 0.4 * CAR.max_speed_mps  # braked to the cusp
+    assert np.max(traj[:, 0]) == pytest.approx(1.0, abs=0.1)
+    assert traj[-1, 0] == pytest.approx(0.3, abs=0.1)
+
+
+def test_extend_rejects_an_extension_away_from_the_end_and_a_finished_path():
+    f = PathFollower(CAR)
+    with pytest.raises(ValueError, match="no path"):
+        f.extend(_line(1.0, 2.0), np.ones(41, np.int8))
+    f.set_path(_line(0.0, 1.0), np.ones(41, np.int8))
+    with pytest.raises(ValueError, match="end pose"):
+        f.extend(_line(1.2, 2.0), np.ones(41, np.int8))
+
+
+def test_remaining_poses_run_from_the_car_to_the_end_of_an_extended_path():
+    f = PathFollower(CAR)
+    f.set_path(_line(0.0, 1.0), np.ones(41, np.int8))
+    f.control(np.array([0.6, 0.0, 0.0]))
+    f.extend(_line(1.0, 0.5, 21), -np.ones(21, np.int8))  # a cusp at x = 1
+    rest = f.remaining_poses()
+    # from the start of the piece the car is on (x = 0.575) to 1.0 every 2.5 cm, then back
+    assert rest[0, 0] == pytest.approx(0.575) and rest[-1, 0] == pytest.approx(0.5)
+    assert np.max(rest[:, 0]) == pytest.approx(1.0)
+    assert len(rest) == 18 + 20  # the cusp pose once

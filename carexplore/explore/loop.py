@@ -197,6 +197,10 @@ class Explorer:
         self._stamp_swept(self.world.pose)
         self._blocked = False
         self._recovering = False  # the path being followed is a recovery manoeuvre
+        self._plan_from: np.ndarray | None = None  # the pose a plan ahead starts from
+        self._ahead_done = False  # the path's end has been planned ahead of
+        self._pending: Decision | None = None  # a plan ahead that waits for the path's end
+        self._joint: tuple[np.ndarray, int] | None = None  # (old end pose, gear) of an extension
         self._blind = False  # ... and a blind one (no trajectory to retrace): slow
         self._explored_count = 0
         self._history: deque[tuple[np.ndarray, int, float]] = deque()  # (pose, gear, step m)
@@ -315,15 +319,20 @@ class Explorer:
         near_free[:, :-1] |= free[:, 1:]
         return (g.logodds == 0.0) & ~self._given_up & near_free
 
+    def plan_pose(self) -> np.ndarray:
+        """(3,) the pose a plan starts from: the robot's, or during a plan ahead
+        (`_plan_ahead`) the end of the path it is about to finish."""
+        return self.world.pose if self._plan_from is None else self._plan_from
+
     def grow_tree(self) -> Tree:
-        """An RRT* tree from the robot's pose on `planner_free` (seeded from the run's rng)."""
+        """An RRT* tree from `plan_pose` on `planner_free` (seeded from the run's rng)."""
         assert self.planner is not None
         g = self.grid
         tree = self.planner.grow(
             self.planner_free(),
             g.origin_xy_m,
             g.resolution_m,
-            self.world.pose,
+            self.plan_pose(),
             seed=int(self.rng.integers(2**31 - 1)),
             spacing_m=self.scenario.mi.pose_spacing_m,
             occupied_mask=g.occupied_mask(),
@@ -371,7 +380,78 @@ class Explorer:
         self._path = poses
         self._recovering = recovering
         self._blind = blind
+        self._ahead_done = False
+        self._pending = None
+        self._joint = None
         self.sink.log_path(self.t_s, poses)
+
+    # -- planning ahead -------------------------------------------------------------------
+    def _should_plan_ahead(self) -> bool:
+        """On a checked path's last segment, where the follower starts braking for its end."""
+        if (
+            not self.strategy.uses_tree
+            or self._path is None
+            or self._recovering
+            or self._ahead_done
+            or self._joint is not None  # the joint's own give-up comes first (`_step`)
+            or not self.follower.on_last_segment
+        ):
+            return False
+        r = self.scenario.robot
+        v = r.max_speed_mps if self.follower.gear > 0 else r.max_reverse_mps
+        brake_m = v * v / (2.0 * r.max_accel_mps2) + v * r.control_dt_s
+        return self.follower.remaining_m <= brake_m
+
+    def _plan_ahead(self) -> None:
+        """Plan the next path from the end of this one while the car still drives toward it:
+        the same decision as at the end (the same root pose), on a map a braking distance
+        older. A path that starts in the gear the car is in continues this one without a stop
+        (`PathFollower.extend`); one that starts in the other gear follows the stop at the end,
+        as before. A decision without a path, or an "explored" one, waits for the end, where
+        the loop takes it as it would have planned it there. Before this, the car braked to a
+        stop at every path's end (at max_accel_mps2 = 1 m/s^2, 0.5 s lost to each)."""
+        self._ahead_done = True
+        self._give_up_seen()
+        self._plan_from = self.follower.end_pose
+        try:
+            self.replans += 1
+            d = self.strategy.plan(self)
+        finally:
+            self._plan_from = None
+        self.last_decision = d
+        if d.poses is None or d.explored:
+            self._pending = d
+            return
+        self._joint = (self.follower.end_pose, self.follower.gear)
+        self.follower.extend(d.poses, d.gears)
+        # What is left to drive, not what was driven: chained extensions made the path checked
+        # at every scan hundreds of metres long (corridor: 4x the wall time).
+        self._path = self.follower.remaining_poses()
+        self._ahead_done = False  # the next end can be planned ahead of too
+        self._explored_count = 0
+        self.empty_replans = 0
+        self.sink.log_path(self.t_s, self._path)
+
+    def _at_joint(self) -> bool:
+        """Whether the car has reached the end of the path it extended (within the goal
+        tolerance, or beyond it in the direction of motion)."""
+        if self._joint is None:
+            return False
+        end, gear = self._joint
+        d = self.world.pose[:2] - end[:2]
+        ahead = gear * (d[0] * math.cos(end[2]) + d[1] * math.sin(end[2]))
+        return math.hypot(*d) < self.scenario.robot.goal_tolerance_m or ahead >= 0.0
+
+    def _take_pending(self, d: Decision) -> Decision:
+        """At the path's end: the decision planned ahead of it, as `_plan` would return it
+        (planned afresh if the map has since made its path invalid)."""
+        if d.poses is not None and not self.strategy.path_still_valid(self, d.poses):
+            return self._plan()
+        if d.poses is None:
+            self._path = None
+        else:
+            self._set_path(d.poses, d.gears, recovering=False)
+        return d
 
     def _give_up_seen(self) -> None:
         """At a path's end: never-observed cells next to known-free ones that the lidar faces
@@ -469,9 +549,12 @@ class Explorer:
             self._stop("entropy below threshold")
             return
         if self._path is None or self.follower.done:
+            # A plan ahead of the path's end holds only while the path was driven to its end.
+            pending = self._pending if self._path is not None else None
+            self._pending = None
             if self._path is not None:
                 self._give_up_seen()
-            d = self._plan()
+            d = self._plan() if pending is None else self._take_pending(pending)
             self._explored_count = self._explored_count + 1 if d.explored else 0
             # A car that has driven less than one retrace is not done: boxed in at its start
             # (0.3 m from a desk, its back unseen) it found no route out and stopped at 0.2 s
@@ -503,6 +586,15 @@ class Explorer:
             # where the car is. A retrace that drifted 0.3 m hit a wall on an unseen map.
             self.path_aborts += 1
             self._path = None
+        else:
+            if self._at_joint():
+                # Where a stopped car looked before it planned again: the frontier targets it
+                # faces there are given up as at any path's end (a small room's corner specks
+                # were never given up while the car drove on through its path ends).
+                self._joint = None
+                self._give_up_seen()
+            if self._should_plan_ahead():
+                self._plan_ahead()
 
     def _check_stuck(self) -> None:
         """No motion beyond `stuck_radius_m` for `stuck_s`: a recovery, not a silent livelock."""

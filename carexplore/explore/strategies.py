@@ -108,7 +108,7 @@ def routes_for(ex: Any) -> GridRoutes:
     may hold a wall. Routes over them grazed walls: on synthetic18, seeds 1 and 9, four of
     forty runs touched one; over known-free cells none did."""
     sc = ex.scenario
-    pose = ex.world.pose
+    pose = ex.plan_pose()
     off = body_center_offset_m(sc.robot)
     centre = pose[:2] + off * np.array([math.cos(pose[2]), math.sin(pose[2])])
     return GridRoutes(
@@ -191,7 +191,7 @@ class GlobalReach:
             return None
         dist = routes.dist_m.ravel()[flat]
         if by_mi:
-            tree = StarTree.build(ex.world.pose.copy(), poses, dist)
+            tree = StarTree.build(ex.plan_pose().copy(), poses, dist)
             ex.time_methods_on(tree)
             gain = ex.score(tree)[1:]
             rate = gain / np.maximum(dist, sc.planner.min_path_m)
@@ -330,7 +330,7 @@ def route_hop(ex: Any, routes: GridRoutes, goal: Goal) -> tuple[NDArray, NDArray
     off = body_center_offset_m(sc.robot)
     free = ex.planner_free()
     occupied = g.occupied_mask()
-    pose = ex.world.pose
+    pose = ex.plan_pose()
     marks = np.arange(_HOP_MAX_M, _HOP_MIN_M - 1e-9, -_HOP_STEP_M)
     if s[-1] <= _HOP_MAX_M:
         marks = np.concatenate([[s[-1]], marks[marks < s[-1] - 0.5 * _HOP_STEP_M]])
@@ -504,7 +504,7 @@ class GridMI(_GridBase):
             xy = ex.frame.flat_to_world(flat)
             cand = np.column_stack([xy, np.zeros(len(flat))])
             dist = routes.dist_m.ravel()[flat]
-            tree = StarTree.build(ex.world.pose.copy(), cand, dist)
+            tree = StarTree.build(ex.plan_pose().copy(), cand, dist)
             ex.time_methods_on(tree)
             rate = ex.score(tree)[1:] / np.maximum(dist, 1e-9)
             ex.sink.log_scores(ex.t_s, xy, rate)

@@ -119,29 +119,83 @@ def _ok_grids(
     res: float,
     fp: Footprint,
     extras_m: tuple[float, ...],
+    window: tuple[slice, slice] | None = None,
 ) -> list[_OkGrid]:
     """One `_OkGrid` per extra clearance in `extras_m`, from one distance transform on the
     mask split into `_SUBCELLS` x `_SUBCELLS` sub-cells per cell: ok[sub-cell] =
     clearance(sub-cell centre) >= `_disk_need_m` at the sub-cell size, clearance = distance to
-    the nearest not-free sub-cell centre [m] (scipy's exact Euclidean distance transform)."""
+    the nearest not-free sub-cell centre [m] (scipy's exact Euclidean distance transform).
+
+    With `window` (map rows, columns from `_window`) the transform runs on that window and
+    its padding only, and ok is False elsewhere: right for the poses the window was made for.
+    The grid keeps the whole map's frame either way, so a point falls in the same cell (a
+    window with its own origin moved cell edges by float rounding)."""
     sub = res / _SUBCELLS  # [m]
     needs = [_disk_need_m(fp, sub, e) for e in extras_m]
     pad = int(math.ceil(max(needs) / res)) + 1
     padded = np.zeros((free.shape[0] + 2 * pad, free.shape[1] + 2 * pad), dtype=bool)
     padded[pad:-pad, pad:-pad] = free
-    # Sub-cells tile each map cell exactly, so the test's slack is one *sub*-cell diagonal.
-    fine = padded.repeat(_SUBCELLS, axis=0).repeat(_SUBCELLS, axis=1)
-    clearance = ndi.distance_transform_edt(fine) * sub  # [m], 0 on blocked sub-cells
     x0 = float(origin[0]) - pad * res
     y0 = float(origin[1]) - pad * res
-    return [_OkGrid(clearance >= need, x0, y0, float(sub)) for need in needs]
+    if window is None:
+        r0, r1, c0, c1 = 0, padded.shape[0], 0, padded.shape[1]
+    else:  # in padded cells: the window and the padding on either side of it
+        r0, r1 = window[0].start, window[0].stop + 2 * pad
+        c0, c1 = window[1].start, window[1].stop + 2 * pad
+    # Sub-cells tile each map cell exactly, so the test's slack is one *sub*-cell diagonal.
+    fine = padded[r0:r1, c0:c1].repeat(_SUBCELLS, axis=0).repeat(_SUBCELLS, axis=1)
+    clearance = ndi.distance_transform_edt(fine) * sub  # [m], 0 on blocked sub-cells
+    out = []
+    for need in needs:
+        if window is None:
+            ok = clearance >= need
+        else:
+            ok = np.zeros((padded.shape[0] * _SUBCELLS, padded.shape[1] * _SUBCELLS), bool)
+            ok[r0 * _SUBCELLS : r1 * _SUBCELLS, c0 * _SUBCELLS : c1 * _SUBCELLS] = (
+                clearance >= need
+            )
+        out.append(_OkGrid(ok, x0, y0, float(sub)))
+    return out
 
 
 def _ok_grid(
-    free: NDArray[np.bool_], origin: NDArray[np.float64], res: float, fp: Footprint
+    free: NDArray[np.bool_],
+    origin: NDArray[np.float64],
+    res: float,
+    fp: Footprint,
+    window: tuple[slice, slice] | None = None,
 ) -> _OkGrid:
-    """The validity rule's grid (no extra clearance)."""
-    return _ok_grids(free, origin, res, fp, (0.0,))[0]
+    """The validity rule's grid (no extra clearance), on `window` only if given."""
+    return _ok_grids(free, origin, res, fp, (0.0,), window)[0]
+
+
+def _window(
+    free: NDArray[np.bool_],
+    origin: NDArray[np.float64],
+    res: float,
+    poses: NDArray[np.float64],
+    fp: Footprint,
+) -> tuple[slice, slice]:
+    """The rows and columns of the map that decide `poses`' validity: every cell within a
+    disk's clearance need (plus two cells) of one of their disk centres, clipped to the map.
+    The validity rule on that window gives every pose the verdict it gets on the whole map: a
+    blocked cell within the need of a disk centre lies inside it, and the window's edge lies
+    beyond the need (the transform overrates clearance only near that edge). The loop checks
+    the path it follows at every scan; a distance transform of the whole of a 30 m map each
+    time was a third of a corridor run's wall time."""
+    c = np.cos(poses[:, 2])
+    s = np.sin(poses[:, 2])
+    xs = np.concatenate([poses[:, 0] + off * c for off in fp.offsets_m])
+    ys = np.concatenate([poses[:, 1] + off * s for off in fp.offsets_m])
+    margin = _disk_need_m(fp, res, 0.0) + 2.0 * res  # [m] (the whole-cell need is the larger)
+    ny, nx = free.shape
+    ix0 = min(max(int(math.floor((xs.min() - margin - origin[0]) / res)), 0), nx)
+    ix1 = min(max(int(math.ceil((xs.max() + margin - origin[0]) / res)) + 1, 0), nx)
+    iy0 = min(max(int(math.floor((ys.min() - margin - origin[1]) / res)), 0), ny)
+    iy1 = min(max(int(math.ceil((ys.max() + margin - origin[1]) / res)) + 1, 0), ny)
+    if ix1 <= ix0 or iy1 <= iy0:  # every disk off the map: the whole map (all invalid anyway)
+        return slice(0, ny), slice(0, nx)
+    return slice(iy0, iy1), slice(ix0, ix1)
 
 
 def _poses_valid(poses: NDArray[np.float64], g: _OkGrid, fp: Footprint) -> NDArray[np.bool_]:
@@ -359,7 +413,9 @@ class Planner:
         # OMPL skips a start outside SO(2)'s bounds, and yaw = +pi is outside them (-pi is in):
         # wrap the yaw to [-pi, pi) (the root pose is wrapped). A route hop's straight leg
         # heading -x ends at yaw = atan2(0, -1) = +pi; a tree grown from there was the root alone.
-        start[2] = (start[2] + math.pi) % (2.0 * math.pi) - math.pi
+        start[2] = math.remainder(start[2], 2.0 * math.pi)  # exact for a yaw in range
+        if start[2] >= math.pi:
+            start[2] -= 2.0 * math.pi
         ny, nx = free.shape
         bounds = (
             float(origin[0]),
@@ -462,13 +518,14 @@ class Planner:
         if len(p) == 0:
             return True
         fp = self.footprint
-        g = _ok_grid(free, origin_a, res_f, fp)
+        window = _window(free, origin_a, res_f, p, fp)
+        g = _ok_grid(free, origin_a, res_f, fp, window)
         valid = _poses_valid(p, g, fp)
         if assume_start_free and not valid[0]:
             assumed = _assume_free_under(
                 free, origin_a, res_f, p[0], fp, self.sweep_allowance_m, blocked
             )
-            g = _ok_grid(assumed, origin_a, res_f, fp)  # the same exemption as grow's
+            g = _ok_grid(assumed, origin_a, res_f, fp, window)  # the same exemption as grow's
             valid = _poses_valid(p, g, fp)
         return bool(valid.all())
 

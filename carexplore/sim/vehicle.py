@@ -57,6 +57,41 @@ def unicycle_step(pose: Pose2, yaw_rate_radps: float, speed_mps: float, dt_s: fl
     return _arc_step(pose, dtheta / ds, ds, dtheta)
 
 
+def _split(
+    poses: NDArray[np.float64], gears: NDArray[np.int8]
+) -> list[tuple[NDArray[np.float64], int, NDArray[np.float64]]]:
+    """A path as single-gear segments (poses (k, 3), gear, arc length (k,)); validates input.
+
+    Split at gear changes, and where the path doubles back (turns by more than 90 deg between
+    consecutive steps): there the two legs overlap and the closest point would be ambiguous, so
+    each leg's end must be reached before the next leg starts. Empty for a single point."""
+    p = np.asarray(poses, dtype=np.float64)
+    g = np.asarray(gears)
+    if p.ndim != 2 or p.shape[1] != 3 or p.shape[0] < 1:
+        raise ValueError(f"poses: expected shape (K, 3) with K >= 1, got {p.shape}")
+    if g.shape != (p.shape[0],):
+        raise ValueError(f"gears: expected shape ({p.shape[0]},) like poses, got {g.shape}")
+    if not np.all(np.isfinite(p)):
+        raise ValueError("poses: contains a non-finite value")
+    if not np.all((g == 1) | (g == -1)):
+        raise ValueError("gears: every entry must be +1 (forward) or -1 (reverse)")
+    motion = g[:-1] if p.shape[0] > 1 else g
+    d = np.diff(p[:, :2], axis=0)
+    back = np.einsum("ij,ij->i", d[:-1], d[1:]) < 0.0
+    cusps = [0] + [k for k in range(1, len(motion)) if motion[k] != motion[k - 1] or back[k - 1]]
+    cusps.append(p.shape[0] - 1)
+    segments = []
+    for a, b in zip(cusps[:-1], cusps[1:], strict=True):
+        seg = p[a : b + 1]
+        steps = np.hypot(*np.diff(seg[:, :2], axis=0).T)
+        keep = np.concatenate([[True], steps > 1e-9])  # drop repeated points
+        seg = seg[keep]
+        if seg.shape[0] >= 2:
+            s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(seg[:, :2], axis=0).T))])
+            segments.append((seg, int(motion[a]), s))
+    return segments
+
+
 class _Tracker:
     """Path bookkeeping shared by the followers: the path split at cusps into single-gear
     segments, monotone progress along the current one, and a look-ahead point that continues
@@ -69,44 +104,66 @@ class _Tracker:
         self._seg = 0
         self._idx = 0  # polyline piece of the current segment holding the last projection
         self.path_error_m = 0.0  # [m] distance to the path's closest point at the last control
+        self.remaining_m = 0.0  # [m] left on the segment followed at the last control
 
     def set_path(self, poses: NDArray[np.float64], gears: NDArray[np.int8]) -> None:
         """Follow `poses (K, 3)`; `gears[k]` (+1 forward, -1 reverse) is the gear of the motion
         from pose k to k + 1 (the last entry repeats the one before)."""
-        p = np.asarray(poses, dtype=np.float64)
-        g = np.asarray(gears)
-        if p.ndim != 2 or p.shape[1] != 3 or p.shape[0] < 1:
-            raise ValueError(f"poses: expected shape (K, 3) with K >= 1, got {p.shape}")
-        if g.shape != (p.shape[0],):
-            raise ValueError(f"gears: expected shape ({p.shape[0]},) like poses, got {g.shape}")
-        if not np.all(np.isfinite(p)):
-            raise ValueError("poses: contains a non-finite value")
-        if not np.all((g == 1) | (g == -1)):
-            raise ValueError("gears: every entry must be +1 (forward) or -1 (reverse)")
-        motion = g[:-1] if p.shape[0] > 1 else g
-        # Split at gear changes, and where the path doubles back (turns by more than 90 deg
-        # between consecutive steps): there the two legs overlap and the closest point would be
-        # ambiguous, so each leg's end must be reached before the next leg starts.
-        d = np.diff(p[:, :2], axis=0)
-        back = np.einsum("ij,ij->i", d[:-1], d[1:]) < 0.0
-        cusps = [0] + [k for k in range(1, len(motion))
-                       if motion[k] != motion[k - 1] or back[k - 1]]
-        cusps.append(p.shape[0] - 1)
-        self._segments = []
-        for a, b in zip(cusps[:-1], cusps[1:], strict=True):
-            seg = p[a : b + 1]
-            steps = np.hypot(*np.diff(seg[:, :2], axis=0).T)
-            keep = np.concatenate([[True], steps > 1e-9])  # drop repeated points
-            seg = seg[keep]
-            if seg.shape[0] >= 2:
-                s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(seg[:, :2], axis=0).T))])
-                self._segments.append((seg, int(motion[a]), s))
+        self._segments = _split(poses, gears)
         if not self._segments:  # a single point: nothing to drive, done at the first control()
+            p = np.asarray(poses, dtype=np.float64)
             self._segments.append((np.vstack([p[-1], p[-1]]), 1, np.array([0.0, 0.0])))
         self._seg = 0
         self._idx = 0
         self.path_error_m = 0.0
+        self.remaining_m = float(self._segments[0][2][-1])
         self.done = False
+
+    def extend(self, poses: NDArray[np.float64], gears: NDArray[np.int8]) -> bool:
+        """Continue the path being followed with `poses` (K, 3) and `gears` (as `set_path`),
+        which start at its end pose. Where the extension's first gear is the gear of the last
+        segment and the joint does not double back, the two run on as one segment, so that
+        the speed plan does not brake to a stop at the old end. Returns whether it did (False:
+        the extension's segments follow the old end, a cusp, stopped at as before)."""
+        if self.done or not self._segments:
+            raise ValueError("extend: no path is being followed")
+        new = _split(poses, gears)
+        if not new:
+            return False
+        seg, gear, s = self._segments[-1]
+        nseg, ngear, ns = new[0]
+        joint = np.hypot(*(nseg[0, :2] - seg[-1, :2]))
+        if joint > 1e-6:
+            raise ValueError(
+                f"extend: the extension starts {joint:.3f} m from the path's end; it must start "
+                "at the end pose"
+            )
+        d_old = seg[-1, :2] - seg[-2, :2]
+        d_new = nseg[1, :2] - nseg[0, :2]
+        merged = ngear == gear and float(np.dot(d_old, d_new)) >= 0.0
+        if merged:
+            s_all = np.concatenate([s, s[-1] + ns[1:]])
+            self._segments[-1] = (np.vstack([seg, nseg[1:]]), gear, s_all)
+            self._segments.extend(new[1:])
+        else:
+            self._segments.extend(new)
+        return merged
+
+    @property
+    def on_last_segment(self) -> bool:
+        """Whether the segment being followed is the path's last (no cusp left before its end)."""
+        return not self.done and self._seg == len(self._segments) - 1
+
+    def remaining_poses(self) -> NDArray[np.float64]:
+        """(K, 3) the path from the piece holding the last projection to its end."""
+        segs = self._segments[self._seg :]
+        parts = [segs[0][0][self._idx :]] + [seg[1:] for seg, _, _ in segs[1:]]
+        return np.vstack(parts)
+
+    @property
+    def end_pose(self) -> NDArray[np.float64]:
+        """(3,) the last pose of the path."""
+        return self._segments[-1][0][-1].copy()
 
     @property
     def gear(self) -> int:
@@ -165,7 +222,8 @@ class _Tracker:
                 self._seg += 1
                 self._idx = 0
                 continue
-            return s_proj, s[-1] - s_proj
+            self.remaining_m = s[-1] - s_proj
+            return s_proj, self.remaining_m
 
     def _speed(self, remaining_m: float, v_max: float) -> float:
         """[m/s] >= 0: full speed, braking at max_accel to stop at the segment's end (a cusp or
@@ -247,6 +305,10 @@ class DiskFollower(_Tracker):
     def set_path(self, poses: NDArray[np.float64], gears: NDArray[np.int8]) -> None:
         super().set_path(poses, np.ones(np.asarray(poses).shape[0], dtype=np.int8))
         del gears  # ignored, see the class docstring
+
+    def extend(self, poses: NDArray[np.float64], gears: NDArray[np.int8]) -> bool:
+        del gears  # ignored, see the class docstring
+        return super().extend(poses, np.ones(np.asarray(poses).shape[0], dtype=np.int8))
 
     def control(self, pose: Pose2) -> tuple[float, float]:
         """(yaw rate [rad/s], speed [m/s] >= 0); (0, 0) once done."""
