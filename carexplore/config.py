@@ -262,6 +262,12 @@ class PlannerConfig:
         20.0, "a global goal whose route distance has not shrunk by 0.2 m for this long is "
         "marked unreachable", _gt(0.0),
     )
+    # explore.loop `Explorer._plan_ahead`; off, the car brakes to a stop at every path's end and
+    # plans there (the measured trade-off is in the README).
+    plan_ahead: bool = _f(
+        True, "plan the next path from a path's end while the car brakes toward it; one that "
+        "starts in the same gear is driven on without a stop",
+    )
 
     def __post_init__(self) -> None:
         check_fields(self, self.SECTION)

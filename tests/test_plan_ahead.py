@@ -58,10 +58,12 @@ class _Scripted:
         return True
 
 
-def _explorer(tmp_path, legs):
+def _explorer(tmp_path, legs, plan_ahead=True):
     p = tmp_path / "long_room.toml"
-    p.write_text(textwrap.dedent(ROOM))
+    flag = f"[planner]\nplan_ahead = {str(plan_ahead).lower()}\n[map]"
+    p.write_text(textwrap.dedent(ROOM).replace("[map]", flag))
     ex = Explorer(load_scenario(p), "approx-fsmi", 0)
+    assert ex.scenario.planner.plan_ahead is plan_ahead
     ex.strategy = _Scripted(legs)
     return ex
 
@@ -128,3 +130,13 @@ def test_a_recovery_manoeuvre_is_not_planned_ahead_of(tmp_path):
     start, car = ex.strategy.calls[0]
     assert np.array_equal(start, car)  # planned from where the car stopped
     assert car[0] == pytest.approx(0.4, abs=0.06)
+
+
+def test_with_plan_ahead_off_the_car_stops_at_every_end_and_plans_there(tmp_path):
+    ex = _explorer(tmp_path, [1.5, 1.5], plan_ahead=False)
+    speeds = _run(ex, 3)
+    for start, car in ex.strategy.calls:
+        assert np.array_equal(start, car)
+    assert ex.strategy.calls[1][1][0] == pytest.approx(2.3, abs=0.06)
+    joint = np.abs(speeds[:, 0] - 2.3) < 0.05
+    assert joint.any() and np.min(speeds[joint, 1]) < 0.4  # braked for the first end
