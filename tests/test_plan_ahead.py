@@ -107,15 +107,19 @@ def test_a_forward_path_planned_ahead_continues_through_the_old_end_at_speed(tmp
     assert ex.empty_replans == 1 and ex.world.collisions == 0
 
 
-def test_a_reverse_path_planned_ahead_stops_at_the_old_end_first(tmp_path):
-    ex = _explorer(tmp_path, [1.5, -1.0])
-    speeds = _run(ex, 3)
-    start, car = ex.strategy.calls[1]
-    assert start[0] == pytest.approx(2.3, abs=1e-9) and car[0] < 2.3
+def test_a_reverse_path_planned_ahead_is_dropped_and_the_end_planned_again_there(tmp_path):
+    """The car stops at the end for the cusp either way: the end is planned again on the
+    fresher map, from where the car stopped."""
+    ex = _explorer(tmp_path, [1.5, -1.0, -1.0])
+    speeds = _run(ex, 4)
+    calls = ex.strategy.calls
+    start, car = calls[1]
+    assert start[0] == pytest.approx(2.3, abs=1e-9) and car[0] < 2.3  # ahead, then dropped
+    start, car = calls[2]
+    assert np.array_equal(start, car) and car[0] == pytest.approx(2.3, abs=0.06)
     first_rev = int(np.argmax(speeds[:, 1] < 0))
-    assert first_rev > 0 and speeds[first_rev - 1, 1] < 0.4  # braked to the cusp
-    assert speeds[first_rev, 0] == pytest.approx(2.3, abs=0.1)
-    assert ex.world.pose[0] == pytest.approx(1.3, abs=0.1)
+    assert first_rev > 0 and speeds[first_rev - 1, 1] < 0.4  # braked to the end
+    assert ex.world.pose[0] == pytest.approx(car[0] - 1.0, abs=0.1)
 
 
 def test_a_recovery_manoeuvre_is_not_planned_ahead_of(tmp_path):

@@ -303,7 +303,9 @@ def _extend_at(x_switch, extension, gears):
         traj.append(p)
         if merged is None and p[0] >= x_switch:
             assert f.on_last_segment and np.allclose(f.end_pose, [1.0, 0.0, 0.0])
+            will = f.continues(extension, gears)
             merged = f.extend(extension, gears)
+            assert will == merged
     assert f.done
     return np.array(traj), np.array(cmds), merged
 

@@ -409,10 +409,12 @@ class Explorer:
         """Plan the next path from the end of this one while the car still drives toward it:
         the same decision as at the end (the same root pose), on a map a braking distance
         older. A path that starts in the gear the car is in continues this one without a stop
-        (`PathFollower.extend`); one that starts in the other gear follows the stop at the end,
-        as before. A decision without a path, or an "explored" one, waits for the end, where
-        the loop takes it as it would have planned it there. Before this, the car braked to a
-        stop at every path's end (at max_accel_mps2 = 1 m/s^2, 0.5 s lost to each)."""
+        (`PathFollower.extend`). One in the other gear gains nothing (the car stops at the end
+        for the cusp either way), so it is dropped and the end is planned again there, on the
+        map the last braking distance of scans has grown. A decision without a
+        path, or an "explored" one, waits for the end, where the loop takes it as it would
+        have planned it there. Before this, the car braked to a stop at every path's end (at
+        max_accel_mps2 = 1 m/s^2, 0.5 s lost to each)."""
         self._ahead_done = True
         self._give_up_seen()
         self._plan_from = self.follower.end_pose
@@ -425,6 +427,8 @@ class Explorer:
         if d.poses is None or d.explored:
             self._pending = d
             return
+        if not self.follower.continues(d.poses, d.gears):
+            return  # planned again at the end
         self._joint = (self.follower.end_pose, self.follower.gear)
         self.follower.extend(d.poses, d.gears)
         # What is left to drive, not what was driven: chained extensions made the path checked

@@ -131,16 +131,14 @@ class _Tracker:
         if not new:
             return False
         seg, gear, s = self._segments[-1]
-        nseg, ngear, ns = new[0]
+        nseg, _, ns = new[0]
         joint = np.hypot(*(nseg[0, :2] - seg[-1, :2]))
         if joint > 1e-6:
             raise ValueError(
                 f"extend: the extension starts {joint:.3f} m from the path's end; it must start "
                 "at the end pose"
             )
-        d_old = seg[-1, :2] - seg[-2, :2]
-        d_new = nseg[1, :2] - nseg[0, :2]
-        merged = ngear == gear and float(np.dot(d_old, d_new)) >= 0.0
+        merged = self._continues(new[0])
         if merged:
             s_all = np.concatenate([s, s[-1] + ns[1:]])
             self._segments[-1] = (np.vstack([seg, nseg[1:]]), gear, s_all)
@@ -148,6 +146,21 @@ class _Tracker:
         else:
             self._segments.extend(new)
         return merged
+
+    def _continues(self, first: tuple[NDArray[np.float64], int, NDArray[np.float64]]) -> bool:
+        seg, gear, _ = self._segments[-1]
+        nseg, ngear, _ = first
+        d_old = seg[-1, :2] - seg[-2, :2]
+        d_new = nseg[1, :2] - nseg[0, :2]
+        return ngear == gear and float(np.dot(d_old, d_new)) >= 0.0
+
+    def continues(self, poses: NDArray[np.float64], gears: NDArray[np.int8]) -> bool:
+        """Whether `extend` would run `poses` on from the path's last segment without a stop
+        (same gear, no doubling back at the joint)."""
+        if self.done or not self._segments:
+            return False
+        new = _split(poses, gears)
+        return bool(new) and self._continues(new[0])
 
     @property
     def on_last_segment(self) -> bool:
