@@ -6,9 +6,10 @@ the known-free map whose root-to-vertex paths are scored with mutual information
 0.2 m over 50 beams (beam independence as in Charrow et al.), or a distant goal reached along
 the tree when that carries more MI per metre; the `frontier` method drives to the nearest
 frontier instead (§VI.B). The car follows the path and replans at its end, or earlier when the
-growing map makes the path ahead invalid. The plan for a path's end is made from its end pose
-once the car starts braking for it, so that a next path in the same gear follows without a
-stop (`Explorer._plan_ahead`). The ground robot of §VI.B plans on grid routes.
+growing map makes the path ahead invalid. With `planner.plan_ahead` (opt-in) the plan for a
+path's end is made from its end pose once the car starts braking for it, so that a next path
+in the same gear follows without a stop (`Explorer._plan_ahead`). The ground robot of §VI.B
+plans on grid routes.
 
 For the planner only, the cells the car's own body has covered count as known free (it stood
 there), so it can back out along its trajectory; the map and `explored_fraction` count only
