@@ -401,10 +401,7 @@ class Explorer:
             or not self.follower.on_last_segment
         ):
             return False
-        r = self.scenario.robot
-        v = r.max_speed_mps if self.follower.gear > 0 else r.max_reverse_mps
-        brake_m = v * v / (2.0 * r.max_accel_mps2) + v * r.control_dt_s
-        return self.follower.remaining_m <= brake_m
+        return self.follower.remaining_m <= self.follower.brake_distance_m()
 
     def _plan_ahead(self) -> None:
         """Plan the next path from the end of this one while the car still drives toward it:

@@ -238,6 +238,16 @@ class _Tracker:
             self.remaining_m = s[-1] - s_proj
             return s_proj, self.remaining_m
 
+    def _gear_speed(self) -> float:
+        """[m/s] full speed in the current segment's gear."""
+        return self.cfg.max_speed_mps if self.gear > 0 else self.cfg.max_reverse_mps
+
+    def brake_distance_m(self) -> float:
+        """[m] how far before the current segment's end `_speed` starts braking from full
+        speed in its gear, plus one control step."""
+        v = self._gear_speed()
+        return v * v / (2.0 * self.cfg.max_accel_mps2) + v * self.cfg.control_dt_s
+
     def _speed(self, remaining_m: float, v_max: float) -> float:
         """[m/s] >= 0: full speed, braking at max_accel to stop at the segment's end (a cusp or
         the goal), never below a creep speed that still reaches it."""
@@ -293,8 +303,7 @@ class PathFollower(_Tracker):
         c = kappa * math.cos(e_th) / max(1.0 - kappa * e, 0.2) - k_th * e_th - k_e * e * sinc
         lim = self.cfg.max_steer_rad
         steer = min(max(gear * math.atan(self.cfg.wheelbase_m * c), -lim), lim)
-        v_max = self.cfg.max_speed_mps if gear > 0 else self.cfg.max_reverse_mps
-        v = self._speed(remaining, v_max)
+        v = self._speed(remaining, self._gear_speed())
         curv = abs(math.tan(steer)) / self.cfg.wheelbase_m  # [1/m] of the commanded arc
         if curv > 0.0:
             v = min(v, math.sqrt(self.cfg.max_lateral_accel_mps2 / curv))
