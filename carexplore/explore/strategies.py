@@ -17,7 +17,9 @@ takes the nearest. The car then drives the RRT* vertex that brings it closest to
 the route (tree cost + route distance left): every driven edge is a checked Reeds-Shepp curve.
 When no vertex makes progress (a doorway that the tree's uniform samples rarely land in), the
 car drives a route hop instead: one Reeds-Shepp curve to a pose 0.6-3 m along the goal's route,
-checked by the planner's validity rule (`route_hop`).
+checked by the planner's validity rule (`route_hop`). When no hop is valid either and the car
+faces away from the way to the goal, it turns round on the spot with a multi-point turn of
+checked full-lock arcs (`turn_toward`, `plan.turn`).
 Each replan scores the local tree again, so the car returns to local MI as soon as it is better.
 
 "Explored": no viewpoint is reachable (every frontier cell is unreachable for the footprint, or
@@ -63,8 +65,9 @@ _GOAL_HYSTERESIS = 1.25
 @dataclass(frozen=True)
 class Decision:
     """What a strategy decided: a path (poses (K,3), gears (K,)) or none; `explored` when no
-    reachable frontier remains; `kind` "local", "global" (a tree vertex toward a distant goal)
-    or "hop" (a Reeds-Shepp curve along its route, `route_hop`), for logs and tests."""
+    reachable frontier remains; `kind` "local", "global" (a tree vertex toward a distant
+    goal), "hop" (a Reeds-Shepp curve along its route, `route_hop`) or "turn" (a multi-point
+    turn to face the way to it, `turn_toward`), for logs and tests."""
 
     poses: NDArray[np.float64] | None = None
     gears: NDArray[np.int8] | None = None
@@ -355,6 +358,39 @@ def route_hop(ex: Any, routes: GridRoutes, goal: Goal) -> tuple[NDArray, NDArray
     return None
 
 
+# [rad] a car heading further than this from the way to its goal turns round (`turn_toward`)
+_TURN_RAD = math.radians(60.0)
+# [m] within this route distance of its goal the car faces the goal's heading (the frontier)
+_FACE_GOAL_M = 1.0
+
+
+def turn_toward(ex: Any, routes: GridRoutes, goal: Goal) -> tuple[NDArray, NDArray] | None:
+    """A multi-point turn (`Planner.turn`) where the car faces away from the way to `goal`:
+    toward the goal's heading (its lidar facing the frontier) within `_FACE_GOAL_M` of it by
+    route, else along the route `_HOP_MIN_M` ahead; (poses, gears) or None when the car faces
+    that way within `_TURN_RAD` already or has no room to turn. For a car that no tree vertex
+    and no route hop gets there from: Reeds-Shepp curves to a reversed pose sweep a circle
+    of two turning radii, wider than a corridor (two-rooms test with planning ahead: the car
+    backed down the corridor, stopped at the far doorway facing away and gave the room up)."""
+    pose = ex.plan_pose()
+    route = routes.path_to(goal.flat, shortcut=True)
+    xy = route[:, :2] if len(route) else np.empty((0, 2))
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))]) if len(xy) else [0.0]
+    if s[-1] <= _FACE_GOAL_M:
+        target = float(goal.pose[2])
+    else:
+        m = _HOP_MIN_M
+        ahead = np.array([np.interp(m, s, xy[:, 0]), np.interp(m, s, xy[:, 1])])
+        target = math.atan2(ahead[1] - xy[0, 1], ahead[0] - xy[0, 0])
+    if abs(math.remainder(target - float(pose[2]), 2.0 * math.pi)) <= _TURN_RAD:
+        return None
+    g = ex.grid
+    return ex.planner.turn(
+        ex.planner_free(), g.origin_xy_m, g.resolution_m, pose, target,
+        occupied_mask=g.occupied_mask(),
+    )
+
+
 def _better(a: float, b: float) -> bool:
     """Whether rate a beats rate b by the hysteresis factor (rates may be negative distances)."""
     if b >= 0:
@@ -395,10 +431,13 @@ def _hop_or_wait(
     ex: Any, reach: GlobalReach, routes: GridRoutes, goal: Goal, tree: Tree
 ) -> Decision:
     hop = route_hop(ex, routes, goal)
-    if hop is None:
-        reach.waited(ex, tree)
-        return Decision(kind="global")
-    return Decision(hop[0], hop[1], kind="hop")
+    if hop is not None:
+        return Decision(hop[0], hop[1], kind="hop")
+    turn = turn_toward(ex, routes, goal)
+    if turn is not None:
+        return Decision(turn[0], turn[1], kind="turn")
+    reach.waited(ex, tree)
+    return Decision(kind="global")
 
 
 class TreeMI(_TreeBase):

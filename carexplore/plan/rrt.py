@@ -62,6 +62,7 @@ from carexplore.plan.footprint import (
     footprint,
 )
 from carexplore.plan.tree import Tree, bfs_renumber, children_csr
+from carexplore.plan.turn import k_turn, turn_window_poses
 
 ou.setLogLevel(ou.LOG_WARN)
 
@@ -541,6 +542,43 @@ class Planner:
         p = _check_poses(poses, "poses")
         fp = self.footprint
         return _poses_valid(p, _ok_grid(free, origin_a, res_f, fp), fp)
+
+    def turn(
+        self,
+        free_mask: NDArray[np.bool_],
+        origin: NDArray[np.float64],
+        res: float,
+        start_pose: Pose2,
+        target_yaw: float,
+        *,
+        occupied_mask: NDArray[np.bool_] | None = None,
+    ) -> tuple[NDArray[np.float64], NDArray[np.int8]] | None:
+        """A multi-point turn (`plan.turn.k_turn`) from `start_pose` to a heading within
+        `plan.turn.YAW_TOL_RAD` of `target_yaw` [rad]: (poses, gears) as `path_to` gives them,
+        every pose valid by `is_valid_path`'s rule (the start's footprint exempted the same
+        way), or None where no turn of `plan.turn.MAX_LEGS` legs fits (or none is needed)."""
+        free, origin_a, res_f = _check_grid(free_mask, origin, res)
+        blocked = _check_blocked(occupied_mask, free.shape)
+        start = _check_poses(np.asarray(start_pose, np.float64).reshape(1, -1), "start_pose")[0]
+        if not math.isfinite(target_yaw):
+            raise ValueError(f"target_yaw: expected a finite heading [rad], got {target_yaw!r}")
+        fp = self.footprint
+        window = _window(
+            free, origin_a, res_f, turn_window_poses(start, self.turning_radius_m, fp), fp
+        )
+        g = _ok_grid(free, origin_a, res_f, fp, window)
+        if not _poses_valid(start[None, :], g, fp)[0]:
+            assumed = _assume_free_under(
+                free, origin_a, res_f, start, fp, self.sweep_allowance_m, blocked
+            )
+            g = _ok_grid(assumed, origin_a, res_f, fp, window)
+        return k_turn(
+            start,
+            float(target_yaw),
+            self.turning_radius_m,
+            self.cfg.check_resolution_m,
+            lambda p: _poses_valid(p, g, fp),
+        )
 
     def rs_distance(self, a: Pose2, b: Pose2) -> float:
         """[m] Reeds-Shepp path length from pose a to pose b."""
