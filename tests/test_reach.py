@@ -431,12 +431,17 @@ def test_a_route_hop_is_one_checked_reeds_shepp_curve_along_the_route(tmp_path):
     assert 0.5 <= gain <= 3.2
 
 
-def test_two_rooms_end_to_end_needs_global_reach(tmp_path):
+@pytest.mark.parametrize("plan_ahead", [False, True])
+def test_two_rooms_end_to_end_needs_global_reach(tmp_path, plan_ahead):
+    """With plan_ahead the car backs down the corridor (reverse paths continue without a stop)
+    and reaches the far doorway facing away: before multi-point turns it gave the far room up
+    there and stopped as "explored" at 68% (approx-fsmi)."""
     sc = _scenario(tmp_path, TWO_ROOMS, "two_rooms")
     # A tree of 5 vertices has at most 4 edges of <= range_m = 1.5 m: it reaches 6 m at most,
     # while the far room's doorway is 8.5 m from the start (in a known corridor a 100-vertex
     # tree would stretch all the way there by itself).
-    sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, node_limit=5))
+    planner = dataclasses.replace(sc.planner, node_limit=5, plan_ahead=plan_ahead)
+    sc = dataclasses.replace(sc, planner=planner)
     for method in ("approx-fsmi", "frontier"):
         ex = Explorer(sc, method, 0)
         ex.start()
