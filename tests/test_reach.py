@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from carexplore.explore import strategies
 from carexplore.explore.loop import Explorer
 from carexplore.explore.strategies import GlobalReach, route_hop, routes_for, viewpoints
 from carexplore.mapping.frame import GridFrame
@@ -324,7 +325,6 @@ def test_a_tree_path_far_longer_than_its_route_progress_is_not_driven_for_a_goal
     """`toward` never picks a vertex whose tree cost exceeds _TREE_DETOUR x the route progress
     it makes (at least min_path_m): on the real tree and on the same tree with every cost made
     ten times longer (a winding tree), where the cheapest-total rule alone would pick one."""
-    from carexplore.explore import strategies
 
     sc, ex, routes = _corridor_known(tmp_path, "frontier")
     reach = GlobalReach()
@@ -377,7 +377,6 @@ def test_a_nearby_goal_with_no_way_toward_it_is_given_up_after_a_few_replans(tmp
     unreachable); a farther one is not (it may be beyond a small tree for a while: patience
     applies to it). Replans a tenth of a second apart, or from a tree of the root alone (the car
     boxed in: recovery's job), say nothing about the goal."""
-    from carexplore.explore import strategies
     sc, ex, routes = _corridor_known(tmp_path, "frontier")
     reach = GlobalReach()
     goal = reach.choose(ex, routes, by_mi=False)
@@ -429,6 +428,39 @@ def test_a_route_hop_is_one_checked_reeds_shepp_curve_along_the_route(tmp_path):
     d_at = _route_to(ex, routes, goal.flat)
     gain = d_at(poses[0]) - d_at(poses[-1])
     assert 0.5 <= gain <= 3.2
+
+
+def test_facing_away_at_a_doorway_the_car_turns_round_in_the_corridor(tmp_path):
+    """At the far end of the 1.4 m corridor, facing back down it: no Reeds-Shepp curve to the
+    doorway's viewpoint fits the corridor, so the decision is a multi-point turn, valid by the
+    planner's rule, collision-free in the world, ending at the viewpoint's heading; facing the
+    doorway already, no turn is made."""
+    start = "x = 8.7\ny = 1.75\nyaw_deg = 180.0"
+    text = TWO_ROOMS.replace("x = 1.0\ny = 1.75\nyaw_deg = 0.0", start)
+    assert text != TWO_ROOMS
+    sc = _scenario(tmp_path, text, "two_rooms")
+    ex = Explorer(sc, "frontier", 0, duration_s=1.0)
+    ex.start()
+    _mark_known(ex, ex.frame.centers()[..., 0] < 9.3)
+    routes = routes_for(ex)
+    reach = GlobalReach()
+    goal = reach.choose(ex, routes, by_mi=False)
+    assert goal is not None and goal.dist_m <= 1.0
+    assert abs(math.remainder(goal.pose[2], 2 * math.pi)) < 0.5  # it faces the far room
+    assert route_hop(ex, routes, goal) is None
+    d = strategies._hop_or_wait(ex, reach, routes, goal, ex.grow_tree())
+    assert d.kind == "turn"
+    poses, gears = d.poses, d.gears
+    g = ex.grid
+    assert ex.planner.is_valid_path(
+        poses, ex.planner_free(), g.origin_xy_m, g.resolution_m, occupied_mask=g.occupied_mask()
+    )
+    assert not any(ex.world.collides(p) for p in poses)
+    assert np.max(np.hypot(*np.diff(poses[:, :2], axis=0).T)) <= 0.05 + 1e-9
+    assert np.count_nonzero(np.diff(gears[:-1].astype(int))) >= 2  # no room for a U-turn
+    assert abs(math.remainder(poses[-1, 2] - goal.pose[2], 2 * math.pi)) <= math.radians(15.0)
+    ex.world.set_pose(poses[-1])
+    assert strategies.turn_toward(ex, routes_for(ex), goal) is None
 
 
 @pytest.mark.parametrize("plan_ahead", [False, True])

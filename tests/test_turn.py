@@ -112,6 +112,17 @@ def test_a_quarter_turn_in_a_corridor_is_one_cusp(target: float) -> None:
     assert int(np.count_nonzero(np.diff(out[1][:-1].astype(int)))) == 1
 
 
+@pytest.mark.parametrize(("width_m", "cusps"), [(1.3, 5), (1.2, 8), (1.1, 12)])
+def test_narrower_corridors_take_more_cusps(width_m: float, cusps: int) -> None:
+    planner = Planner(scenario(size_m=SIZE_M))
+    free = corridor(width_m)
+    start = np.array([4.0, 4.0, math.pi])
+    out = planner.turn(free, np.zeros(2), RES, start, 0.0)
+    assert out is not None
+    _check_turn(planner, free, start, 0.0, out)
+    assert int(np.count_nonzero(np.diff(out[1][:-1].astype(int)))) == cusps
+
+
 def test_too_tight_to_turn_gives_none() -> None:
     """A 0.7 m corridor: the inflated car (0.4 m wide, 0.65 m long) cannot turn round."""
     planner = Planner(scenario(size_m=SIZE_M))
