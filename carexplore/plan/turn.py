@@ -26,8 +26,8 @@ from carexplore.plan.footprint import Footprint
 Validity = Callable[[NDArray[np.float64]], NDArray[np.bool_]]  # poses (K,3) -> (K,) valid
 
 # legs (arcs) a turn may use at most. The inflated 0.55 m car at 1.06 m turning radius turns
-# round in 5 legs in a 1.4 m wide free strip, 6 in 1.3 m, 9 in 1.2 m (the two-rooms test's corridor as
-# the map knows it), 13 in 1.1 m; in 0.7 m it cannot (tests/test_turn.py).
+# round in 5 legs in a 1.4 m wide free strip, 6 in 1.3 m, 9 in 1.2 m (the two-rooms test's
+# corridor as the map knows it), 13 in 1.1 m; in 0.7 m it cannot (tests/test_turn.py).
 MAX_LEGS = 15
 # [rad] a turn is done when the heading is within this of the target
 YAW_TOL_RAD = math.radians(15.0)
