@@ -17,9 +17,9 @@ takes the nearest. The car then drives the RRT* vertex that brings it closest to
 the route (tree cost + route distance left): every driven edge is a checked Reeds-Shepp curve.
 When no vertex makes progress (a doorway that the tree's uniform samples rarely land in), the
 car drives a route hop instead: one Reeds-Shepp curve to a pose 0.6-3 m along the goal's route,
-checked by the planner's validity rule (`route_hop`). When no hop is valid either and the car
-faces away from the way to the goal, it turns round on the spot with a multi-point turn of
-checked full-lock arcs (`turn_toward`, `plan.turn`).
+checked by the planner's validity rule (`route_hop`). When no hop is valid either, the goal is
+within a hop's reach and the car faces away from the way to it, it turns round on the spot with
+a multi-point turn of checked full-lock arcs (`turn_toward`, `plan.turn`).
 Each replan scores the local tree again, so the car returns to local MI as soon as it is better.
 
 "Explored": no viewpoint is reachable (every frontier cell is unreachable for the footprint, or
@@ -368,8 +368,8 @@ def turn_toward(ex: Any, routes: GridRoutes, goal: Goal) -> tuple[NDArray, NDArr
     """A multi-point turn (`Planner.turn`) where the car faces away from the way to `goal`:
     toward the goal's heading (its lidar facing the frontier) within `_FACE_GOAL_M` of it by
     route, else along the route `_HOP_MIN_M` ahead; (poses, gears) or None when the car faces
-    that way within `_TURN_RAD` already or has no room to turn. For a car that no tree vertex
-    and no route hop gets there from: Reeds-Shepp curves to a reversed pose sweep a circle
+    that way within `_TURN_RAD` already or has no room to turn. For a car near its goal that
+    no tree vertex and no route hop gets there from: Reeds-Shepp curves to a reversed pose sweep a circle
     of two turning radii, wider than a corridor (two-rooms test with planning ahead: the car
     backed down the corridor, stopped at the far doorway facing away and gave the room up)."""
     pose = ex.plan_pose()
@@ -433,7 +433,9 @@ def _hop_or_wait(
     hop = route_hop(ex, routes, goal)
     if hop is not None:
         return Decision(hop[0], hop[1], kind="hop")
-    turn = turn_toward(ex, routes, goal)
+    # Only for a goal within a hop's reach (the one the wait rule would give up): toward a
+    # farther one a tree vertex in reverse makes progress as well, and facing matters on arrival.
+    turn = turn_toward(ex, routes, goal) if goal.dist_m <= _HOP_MAX_M else None
     if turn is not None:
         return Decision(turn[0], turn[1], kind="turn")
     reach.waited(ex, tree)
