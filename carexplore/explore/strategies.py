@@ -369,9 +369,10 @@ def turn_toward(ex: Any, routes: GridRoutes, goal: Goal) -> tuple[NDArray, NDArr
     toward the goal's heading (its lidar facing the frontier) within `_FACE_GOAL_M` of it by
     route, else along the route `_HOP_MIN_M` ahead; (poses, gears) or None when the car faces
     that way within `_TURN_RAD` already or has no room to turn. For a car near its goal that
-    no tree vertex and no route hop gets there from: Reeds-Shepp curves to a reversed pose sweep a circle
-    of two turning radii, wider than a corridor (two-rooms test with planning ahead: the car
-    backed down the corridor, stopped at the far doorway facing away and gave the room up)."""
+    no tree vertex and no route hop gets there from: a Reeds-Shepp curve to a reversed pose
+    sweeps a circle of two turning radii, wider than a corridor (two-rooms test with planning
+    ahead: the car backed down the corridor, stopped at the far doorway facing away and gave
+    the room up)."""
     pose = ex.plan_pose()
     route = routes.path_to(goal.flat, shortcut=True)
     xy = route[:, :2] if len(route) else np.empty((0, 2))
