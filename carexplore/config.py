@@ -263,10 +263,9 @@ class PlannerConfig:
         "marked unreachable", _gt(0.0),
     )
     # explore.loop `Explorer._plan_ahead`; off, the car brakes to a stop at every path's end and
-    # plans there. Off by default: on the two-rooms test it kept backing down the corridor (a
-    # reverse path continues a reverse one without a stop), arrived at the far doorway facing
-    # away, gave up the far room's viewpoints and stopped "explored" at 68%. The measured
-    # trade-off on the other worlds is in the README.
+    # plans there. Off by default: it lifts coverage on large maps, but with it approx-fsmi
+    # drives farther than frontier to 90% on hall, slam_room and warehouse (seed 0; without
+    # it, less on every shipped world). The measured trade-off is in the README.
     plan_ahead: bool = _f(
         False, "plan the next path from a path's end while the car brakes toward it; one that "
         "starts in the same gear is driven on without a stop",
