@@ -492,6 +492,8 @@ def test_two_rooms_end_to_end_needs_global_reach(tmp_path, plan_ahead):
         assert (ex.grid.free_mask() & far).sum() >= 0.9 * far.sum(), method
         assert s["explored_fraction"] >= 0.95, method
         assert s["stop_reason"] == "explored", method
+        if plan_ahead and method == "approx-fsmi":
+            assert s["turns"] >= 1  # turned round at the far doorway
 
 
 # -- the "explored" stop, coverage fields, entropy_initial ---------------------------------------

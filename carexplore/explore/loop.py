@@ -179,6 +179,7 @@ class Explorer:
         self.empty_replans = 0
         self.recoveries = 0
         self.path_aborts = 0  # paths left because the car strayed beyond max_path_error_m
+        self.turns = 0  # multi-point turns taken (`explore.strategies.turn_toward`)
         self.planner_time_caps = 0
         self.done = False
         self.stop_reason = ""
@@ -374,7 +375,13 @@ class Explorer:
             self._path = None
             return d
         self._set_path(d.poses, d.gears, recovering=False)
+        self._count(d)
         return d
+
+    def _count(self, d: Decision) -> None:
+        """Count a decision the car goes on to follow."""
+        if d.kind == "turn":
+            self.turns += 1
 
     def _set_path(
         self, poses: np.ndarray, gears: Any, *, recovering: bool, blind: bool = False
@@ -429,6 +436,7 @@ class Explorer:
             return  # planned again at the end
         self._joint = (self.follower.end_pose, self.follower.gear)
         self.follower.extend(d.poses, d.gears)
+        self._count(d)
         # What is left to drive, not what was driven: chained extensions made the path checked
         # at every scan hundreds of metres long (corridor: 4x the wall time).
         self._path = self.follower.remaining_poses()
@@ -456,6 +464,7 @@ class Explorer:
             self._path = None
         else:
             self._set_path(d.poses, d.gears, recovering=False)
+            self._count(d)
         return d
 
     def _give_up_seen(self) -> None:
@@ -675,6 +684,7 @@ class Explorer:
             **coverage_metrics(self._t_log, self._d_log, self._f_log),
             "recoveries": self.recoveries,
             "path_aborts": self.path_aborts,
+            "turns": self.turns,
             "planner_time_caps": self.planner_time_caps,
             "mi_us_per_location": per_loc,
             "mi_us_per_beam": per_beam,
