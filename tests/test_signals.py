@@ -26,6 +26,20 @@ RUN = [sys.executable, str(ROOT / "run.py")]
 MARKER = "CAREXPLORE_TEST_MARKER"
 
 pytestmark = pytest.mark.skipif(not Path("/proc/self/environ").exists(), reason="needs /proc")
+_SIGS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+@pytest.fixture(autouse=True)
+def _signals_not_ignored():
+    """These tests send the interrupt signals, which a process started under `nohup` (SIGHUP)
+    or `&` in a script (SIGINT) ignores and, by design, keeps ignoring: make them default for
+    the test (and the processes it starts), as in a terminal."""
+    ignored = [s for s in _SIGS if signal.getsignal(s) is signal.SIG_IGN]
+    for s in ignored:
+        signal.signal(s, signal.SIG_DFL)
+    yield
+    for s in ignored:
+        signal.signal(s, signal.SIG_IGN)
 
 
 def _marked(marker: str) -> list[int]:
@@ -208,10 +222,11 @@ def test_one_worker_stops_at_a_signal_during_or_between_trials(tmp_path, monkeyp
     assert [s.seed for s in res.missing] == [1, 2]
 
     monkeypatch.setattr(pool, "run_trial", lambda spec: {"seed": spec.seed})
+    before = signal.getsignal(signal.SIGHUP)
     res = pool.run_local(specs, 1, progress=lambda s: os.kill(os.getpid(), signal.SIGHUP))
     assert [s["seed"] for s in res.summaries] == [0] and res.interrupted == "SIGHUP"
     assert [s.seed for s in res.missing] == [1, 2] and pool.last_interrupt == "SIGHUP"
-    assert signal.getsignal(signal.SIGHUP) is signal.SIG_DFL  # the handlers are restored
+    assert signal.getsignal(signal.SIGHUP) is before  # the handlers are restored
 
 
 def test_interrupt_signals_raise_once_and_can_be_held_back():
@@ -232,3 +247,34 @@ def test_interrupt_signals_raise_once_and_can_be_held_back():
             reached.append("files written")
     assert reached == ["files written"] and info.value.signal_name == "SIGHUP"
     assert signal.getsignal(signal.SIGTERM) is before  # the handler in place before is back
+
+
+def test_an_ignored_signal_stays_ignored(tmp_path, monkeypatch):
+    """Under `nohup` SIGHUP is ignored: a run and a set of trials go on through a hangup, and the
+    signal is still ignored afterwards (`runner.catchable_signals`)."""
+    from carexplore.app.runner import interrupt_signals
+
+    signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    try:
+        with interrupt_signals():
+            os.kill(os.getpid(), signal.SIGHUP)
+            time.sleep(0.05)
+        assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
+        monkeypatch.setattr(pool, "run_trial", lambda spec: {"seed": spec.seed})
+        specs = [TrialSpec("lab", "frontier", s, str(tmp_path)) for s in range(3)]
+        res = pool.run_local(specs, 1, progress=lambda s: os.kill(os.getpid(), signal.SIGHUP))
+        assert [s["seed"] for s in res.summaries] == [0, 1, 2] and res.interrupted is None
+        assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
+        # A real run started under nohup: the hangup changes nothing, the run completes.
+        proc, marker = _start(["lab", "--quiet", "--no-record", "--duration", "15"], tmp_path)
+    finally:
+        signal.signal(signal.SIGHUP, signal.SIG_DFL)  # the fixture restores what it found
+    run_dir = tmp_path / "lab_approx-fsmi_seed0"
+    _wait_for_rows([run_dir / "trajectory.csv"], proc)
+    assert proc.poll() is None  # still running when the hangup comes
+    proc.send_signal(signal.SIGHUP)
+    _, err = proc.communicate(timeout=180)
+    assert proc.returncode == 0, err
+    s = json.loads((run_dir / "summary.json").read_text())
+    assert s["status"] == "completed" and s["sim_time_s"] >= 15.0 - 1e-6
+    _no_leftovers(marker)

@@ -27,7 +27,7 @@ from typing import Any
 
 from carexplore.app import outputs
 from carexplore.app.pool import TaskResults
-from carexplore.app.runner import TrialSpec, run_trial
+from carexplore.app.runner import TrialSpec, catchable_signals, run_trial
 from carexplore.errors import UserError
 
 # A recording up to this size travels back to the driver with the trial's other files.
@@ -143,7 +143,7 @@ def run_on_ray(
         stop.append(_SIGNALS.get(signum, str(signum)))
 
     try:
-        for sig in _SIGNALS:
+        for sig in catchable_signals():
             try:
                 previous[sig] = signal.signal(sig, on_signal)
             except ValueError:  # not the main thread: no handlers, Ctrl-C still raises

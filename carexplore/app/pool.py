@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from multiprocessing.connection import Connection, wait
 from typing import Any
 
-from carexplore.app.runner import INTERRUPT_SIGNALS, TrialSpec, interrupt_signals, run_trial
+from carexplore.app.runner import TrialSpec, catchable_signals, interrupt_signals, run_trial
 from carexplore.errors import Interrupted, UserError
 
 POLL_S = 0.2  # [s] longest the driver waits before looking at its signal flag again
@@ -158,11 +158,9 @@ def _signal_flag(caught: list[str]) -> Iterator[None]:
         yield
         return
     previous = {}
-    for name in INTERRUPT_SIGNALS:
-        sig = getattr(signal, name, None)
-        if sig is not None:
-            previous[sig] = signal.signal(sig, lambda signum, frame: caught.append(
-                signal.Signals(signum).name))
+    for sig in catchable_signals():
+        previous[sig] = signal.signal(sig, lambda signum, frame: caught.append(
+            signal.Signals(signum).name))
     try:
         yield
     finally:

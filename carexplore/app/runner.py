@@ -31,6 +31,19 @@ from carexplore.sim.scenario import load_scenario
 
 # The signals that stop a run cleanly (files complete, exit 128 + the signal's number).
 INTERRUPT_SIGNALS: tuple[str, ...] = ("SIGINT", "SIGTERM", "SIGHUP")
+
+
+def catchable_signals() -> list[signal.Signals]:
+    """The `INTERRUPT_SIGNALS` this process catches: those that exist here and that it does not
+    ignore. One ignored when the process started stays ignored, as the user asked: `nohup`
+    ignores SIGHUP (a sweep started with it must outlive the terminal), and a non-interactive
+    shell's `&` ignores SIGINT."""
+    out = []
+    for name in INTERRUPT_SIGNALS:
+        sig = getattr(signal, name, None)
+        if sig is not None and signal.getsignal(sig) is not signal.SIG_IGN:
+            out.append(sig)
+    return out
 BAR_REFRESH_SIM_S = 0.5  # [s simulated] between progress-bar refreshes on a terminal
 LOG_EVERY_FRACTION = 0.1  # off a terminal: one progress line per this fraction of the run...
 LOG_EVERY_WALL_S = 30.0  # [s wall] ...or after this long without one, whichever comes first
@@ -70,7 +83,8 @@ class SignalGuard:
 
 @contextmanager
 def interrupt_signals() -> Iterator[SignalGuard]:
-    """While active (in the main thread), SIGINT, SIGTERM and SIGHUP raise `errors.Interrupted`.
+    """While active (in the main thread), SIGINT, SIGTERM and SIGHUP raise `errors.Interrupted`
+    (those not ignored, `catchable_signals`).
 
     Only the first signal raises: one that arrives while the run's files are being closed is
     ignored, so that the summary is complete. After `guard.defer()` a first signal is held back
@@ -93,10 +107,8 @@ def interrupt_signals() -> Iterator[SignalGuard]:
         raise Interrupted(signal.Signals(signum).name)
 
     previous = {}
-    for name in INTERRUPT_SIGNALS:
-        sig = getattr(signal, name, None)
-        if sig is not None:
-            previous[sig] = signal.signal(sig, handler)
+    for sig in catchable_signals():
+        previous[sig] = signal.signal(sig, handler)
     try:
         yield guard
     finally:
