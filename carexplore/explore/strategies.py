@@ -308,6 +308,12 @@ class GlobalReach:
         return int(np.argmin(total))
 
 
+def _route_arc(routes: GridRoutes, goal: Goal) -> tuple[NDArray, NDArray]:
+    """The goal's string-pulled route, (xy (K,2), arc length from its start s [m] (max(K,1),))."""
+    xy = routes.path_to(goal.flat, shortcut=True)[:, :2]
+    return xy, np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+
+
 # [m] route hops: targets this far along the route (farthest first), every _HOP_STEP_M
 _HOP_MIN_M = 0.6
 _HOP_MAX_M = 3.0
@@ -325,11 +331,9 @@ def route_hop(ex: Any, routes: GridRoutes, goal: Goal) -> tuple[NDArray, NDArray
     every `check_resolution_m`)."""
     sc = ex.scenario
     g = ex.grid
-    route = routes.path_to(goal.flat, shortcut=True)
-    if len(route) < 2:
+    xy, s = _route_arc(routes, goal)
+    if len(xy) < 2:
         return None
-    xy = route[:, :2]
-    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
     off = body_center_offset_m(sc.robot)
     free = ex.planner_free()
     occupied = g.occupied_mask()
@@ -374,9 +378,7 @@ def turn_toward(ex: Any, routes: GridRoutes, goal: Goal) -> tuple[NDArray, NDArr
     ahead: the car backed down the corridor, stopped at the far doorway facing away and gave
     the room up)."""
     pose = ex.plan_pose()
-    route = routes.path_to(goal.flat, shortcut=True)
-    xy = route[:, :2] if len(route) else np.empty((0, 2))
-    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))]) if len(xy) else [0.0]
+    xy, s = _route_arc(routes, goal)
     if s[-1] <= _FACE_GOAL_M:
         target = float(goal.pose[2])
     else:

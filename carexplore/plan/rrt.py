@@ -520,15 +520,30 @@ class Planner:
             return True
         fp = self.footprint
         window = _window(free, origin_a, res_f, p, fp)
-        g = _ok_grid(free, origin_a, res_f, fp, window)
-        valid = _poses_valid(p, g, fp)
-        if assume_start_free and not valid[0]:
-            assumed = _assume_free_under(
-                free, origin_a, res_f, p[0], fp, self.sweep_allowance_m, blocked
-            )
-            g = _ok_grid(assumed, origin_a, res_f, fp, window)  # the same exemption as grow's
-            valid = _poses_valid(p, g, fp)
-        return bool(valid.all())
+        if assume_start_free:
+            g = self._exempt_grid(free, origin_a, res_f, p[0], window, blocked)
+        else:
+            g = _ok_grid(free, origin_a, res_f, fp, window)
+        return bool(_poses_valid(p, g, fp).all())
+
+    def _exempt_grid(
+        self,
+        free: NDArray[np.bool_],
+        origin: NDArray[np.float64],
+        res: float,
+        start: NDArray[np.float64],
+        window: tuple[slice, slice],
+        blocked: NDArray[np.bool_] | None,
+    ) -> _OkGrid:
+        """The validity grid on `window`, with `start`'s footprint counted as free (cells of
+        `blocked` excepted) when the pose is not valid as the map stands: the same exemption
+        as `grow`'s, for paths that start where the robot stands."""
+        fp = self.footprint
+        g = _ok_grid(free, origin, res, fp, window)
+        if _poses_valid(start[None, :], g, fp)[0]:
+            return g
+        assumed = _assume_free_under(free, origin, res, start, fp, self.sweep_allowance_m, blocked)
+        return _ok_grid(assumed, origin, res, fp, window)
 
     def poses_valid(
         self,
@@ -566,12 +581,7 @@ class Planner:
         window = _window(
             free, origin_a, res_f, turn_window_poses(start, self.turning_radius_m, fp), fp
         )
-        g = _ok_grid(free, origin_a, res_f, fp, window)
-        if not _poses_valid(start[None, :], g, fp)[0]:
-            assumed = _assume_free_under(
-                free, origin_a, res_f, start, fp, self.sweep_allowance_m, blocked
-            )
-            g = _ok_grid(assumed, origin_a, res_f, fp, window)
+        g = self._exempt_grid(free, origin_a, res_f, start, window, blocked)
         return k_turn(
             start,
             float(target_yaw),
