@@ -270,6 +270,14 @@ class PlannerConfig:
         False, "plan the next path from a path's end while the car brakes toward it; one that "
         "starts in the same gear is driven on without a stop",
     )
+    # Off by default: alone it changed nothing on the unseen 16 m office floor and 28 m hall
+    # (frontier, seeds 0-4); with plan_ahead it lifted the office floor from 0 to 4 of 5 seeds
+    # at 95%. The README has the table.
+    frontier_cusp_scale: float = _f(
+        0.0, "the frontier baseline ranks tree vertices by path length plus this x "
+        "plan.tree.cusp_cost_m per cusp (0: by length; 1: by travel time, a stop and restart "
+        "costing v (v + v_reverse) / (2 a), 1 m for the car)", _ge(0.0),
+    )
 
     def __post_init__(self) -> None:
         check_fields(self, self.SECTION)

@@ -3,6 +3,7 @@ Euclidean distance), and the choice against a brute-force search over a grown tr
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -12,7 +13,7 @@ import pytest
 from carexplore.config import PlannerConfig, Scenario
 from carexplore.plan.frontier import choose_frontier_vertex, frontier_clusters
 from carexplore.plan.rrt import Planner
-from carexplore.plan.tree import Tree
+from carexplore.plan.tree import Tree, travel_cost_m
 
 RES = 0.1  # [m]
 ORIGIN = np.array([-1.0, -2.0])
@@ -124,6 +125,25 @@ def test_preferred_cost_puts_farther_vertices_first_and_falls_back_to_cheaper_on
     kw["reach_m"] = 1.2
     assert choose_frontier_vertex(tree, mask, ORIGIN, RES, preferred_cost_m=1.0, **kw)[0] == 1
     assert choose_frontier_vertex(tree, mask, ORIGIN, RES, min_cost_m=1.0, **kw)[0] == -1
+
+
+def test_a_cost_per_vertex_ranks_them_instead_of_path_length() -> None:
+    """Vertices 1 and 2 both see the cluster; 1 is shorter but has two cusps on its way. By
+    path length 1 is nearest; by travel time (`travel_cost_m`, 1 m a cusp) 2 is."""
+    mask = np.zeros((60, 60), dtype=bool)
+    mask[20, 45] = mask[21, 45] = True  # centres (3.55, 0.05 .. 0.10)
+    tree = dataclasses.replace(
+        hand_tree([(0, 0, 0), (2.5, 0, 0), (2.6, 0.2, 0)], [-1, 0, 0], [0.0, 2.0, 2.5]),
+        cusps=np.array([0, 2, 0], dtype=np.int64),
+    )
+    kw = dict(reach_m=1.5, min_cluster_cells=2)
+    assert choose_frontier_vertex(tree, mask, ORIGIN, RES, **kw)[0] == 1
+    v, choice = choose_frontier_vertex(
+        tree, mask, ORIGIN, RES, cost_m=travel_cost_m(tree, 1.0), **kw
+    )
+    assert v == 2 and choice.cost_m == 2.5
+    with pytest.raises(ValueError, match="cost_m"):
+        choose_frontier_vertex(tree, mask, ORIGIN, RES, cost_m=np.zeros(2), **kw)
 
 
 def test_sensor_offset_and_line_of_sight_decide_what_a_vertex_sees() -> None:

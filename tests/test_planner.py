@@ -20,7 +20,7 @@ from carexplore.plan.rrt import (
     _poses_valid,
     footprint,
 )
-from carexplore.plan.tree import Tree
+from carexplore.plan.tree import Tree, cusp_cost_m, travel_cost_m
 
 RES = 0.05  # [m]
 ORIGIN = np.zeros(2)
@@ -352,6 +352,43 @@ def test_path_to_starts_at_root_and_ends_at_vertex(open_tree: tuple[Planner, Tre
         if len(poses) > 1:
             step = np.hypot(*np.diff(poses[:, :2], axis=0).T)
             assert step.max() <= 0.05 + 1e-9  # a chord is never longer than its arc
+
+
+def test_cusps_count_the_gear_changes_on_each_path(open_tree: tuple[Planner, Tree]) -> None:
+    """Tree.cusps: the stops the car makes on the way to each vertex, i.e. the gear changes of
+    the path it is given (path_to at the check resolution), joints between edges included.
+    The motion itself, sampled every 0.5 mm (the sign of the displacement along the heading),
+    has as many or more: a reverse blip shorter than a check step is not driven."""
+    planner, tree = open_tree
+    assert tree.cusps is not None and tree.cusps[0] == 0
+    for v in range(1, len(tree.poses)):
+        _, gears = planner.path_to(tree, v, step_m=planner.cfg.check_resolution_m)
+        assert tree.cusps[v] == np.count_nonzero(np.diff(gears[:-1])), v
+        fine, _ = planner.path_to(tree, v, step_m=0.0005)
+        d = np.diff(fine[:, :2], axis=0)
+        along = d[:, 0] * np.cos(fine[:-1, 2]) + d[:, 1] * np.sin(fine[:-1, 2])
+        sign = np.sign(along[np.abs(along) > 1e-7])
+        assert tree.cusps[v] <= np.count_nonzero(np.diff(sign)), v
+    assert tree.cusps.max() >= 1  # the open box's random headings need some
+    assert np.all(tree.cusps[1:] >= tree.cusps[tree.parent[1:]])
+    travel = travel_cost_m(tree, 1.0)
+    assert np.array_equal(travel, tree.cost_m + tree.cusps)
+    assert np.array_equal(travel_cost_m(tree, 0.0), tree.cost_m)
+
+
+def test_a_cusp_costs_the_time_a_stop_and_restart_lose() -> None:
+    """Integrate braking from cruise to 0 and back at a, against driving the same distance
+    at cruise: the time lost, times cruise speed, is cusp_cost_m."""
+    v, a, dt = 1.0, 1.0, 1e-5
+    t = x = 0.0
+    speed = v
+    while speed > 0:  # brake to a stop, then accelerate back (the same, mirrored)
+        speed -= a * dt
+        x += max(speed, 0.0) * dt
+        t += dt
+    lost_s = 2 * (t - x / v)
+    assert cusp_cost_m(v, v, a) == pytest.approx(lost_s * v, rel=1e-3)
+    assert cusp_cost_m(1.0, 0.5, 2.0) == pytest.approx(1.0 * 1.5 / 4.0)
 
 
 def test_gears_of_reeds_shepp_manoeuvres() -> None:

@@ -499,6 +499,30 @@ def test_two_rooms_end_to_end_needs_global_reach(tmp_path, plan_ahead):
 # -- the "explored" stop, coverage fields, entropy_initial ---------------------------------------
 
 
+@pytest.mark.parametrize("scale", [0.0, 1.0])
+def test_the_frontier_baseline_ranks_by_travel_time_when_asked(tmp_path, monkeypatch, scale):
+    """planner.frontier_cusp_scale reaches choose_frontier_vertex as the tree's travel cost:
+    path length plus scale x cusp_cost_m (1 m for the car) per cusp."""
+    sc = _scenario(tmp_path, SMALL_ROOM, "small_room")
+    sc = dataclasses.replace(
+        sc, planner=dataclasses.replace(sc.planner, frontier_cusp_scale=scale)
+    )
+    ex = Explorer(sc, "frontier", 0, duration_s=1.0)
+    ex.start()
+    seen = {}
+    real = strategies.choose_frontier_vertex
+
+    def spy(tree, *args, **kw):
+        seen["tree"], seen["cost"] = tree, kw["cost_m"]
+        return real(tree, *args, **kw)
+
+    monkeypatch.setattr(strategies, "choose_frontier_vertex", spy)
+    ex.strategy.plan(ex)
+    tree = seen["tree"]
+    assert tree.cusps is not None and tree.cusps.max() >= 1
+    assert np.array_equal(seen["cost"], tree.cost_m + scale * 1.0 * tree.cusps)
+
+
 def test_a_small_room_stops_as_explored_with_consistent_summary(tmp_path):
     sc = _scenario(tmp_path, SMALL_ROOM, "small_room")
     rows = _Rows()

@@ -42,7 +42,7 @@ from numpy.typing import NDArray
 
 from carexplore.plan.frontier import choose_frontier_vertex, clustered_frontier, line_of_sight
 from carexplore.plan.routes import GridRoutes, body_center_offset_m, fit_radius_m
-from carexplore.plan.tree import StarTree, Tree
+from carexplore.plan.tree import StarTree, Tree, cusp_cost_m, travel_cost_m
 
 # [nats/m] a path or goal with less MI per metre than this carries nothing worth driving for
 MIN_INFO_PER_M = 1e-3
@@ -484,7 +484,13 @@ class TreeFrontier(_TreeBase):
         sc = ex.scenario
         g = ex.grid
         # The shortest path worth following is the MI rule's too (`choose_vertex`); a frontier
-        # seen only from closer is still driven to (as GridFrontier does).
+        # seen only from closer is still driven to (as GridFrontier does). "Nearest" is by path
+        # length, or with `planner.frontier_cusp_scale` > 0 by travel time: a Reeds-Shepp
+        # length counts a cusp, where the car stops and starts again, as nothing.
+        r = sc.robot
+        cusp = sc.planner.frontier_cusp_scale * cusp_cost_m(
+            r.max_speed_mps, r.max_reverse_mps, r.max_accel_mps2
+        )
         v, _ = choose_frontier_vertex(
             tree,
             ex.frontier_targets(),
@@ -496,6 +502,7 @@ class TreeFrontier(_TreeBase):
             sensor_offset_m=sc.sensor.mount_x_m,
             preferred_cost_m=sc.planner.min_path_m,
             sight_mask=ex.planner_free(),
+            cost_m=travel_cost_m(tree, cusp),
         )
         if v > 0:
             poses, gears = ex.planner.path_to(tree, v)

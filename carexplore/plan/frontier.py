@@ -168,9 +168,11 @@ def choose_frontier_vertex(
     min_cost_m: float = 0.0,
     preferred_cost_m: float = 0.0,
     sight_mask: NDArray[np.bool_] | None = None,
+    cost_m: NDArray[np.float64] | None = None,
 ) -> tuple[int, FrontierChoice]:
-    """The tree vertex with the smallest cost_m (path length from the root; ties: lowest index)
-    from which a frontier cluster would be in view, and what it sees; (-1, ...) if none.
+    """The tree vertex with the smallest cost (`cost_m` (V,) [m], by default the tree's path
+    length from the root; ties: lowest index) from which a frontier cluster would be in view,
+    and what it sees; (-1, ...) if none.
 
     In view: some cell of a cluster lies within `reach_m` of the sensor, at `sensor_offset_m`
     ahead of the vertex pose along its heading, and, if `fov_rad` is given, within +-fov/2 of
@@ -189,7 +191,9 @@ def choose_frontier_vertex(
     clusters = frontier_clusters(frontier_mask, origin_xy_m, resolution_m, min_cluster_cells)
     none = (-1, FrontierChoice(-1, math.inf, clusters))
     poses = np.asarray(tree.poses, dtype=np.float64)
-    cost = np.asarray(tree.cost_m, dtype=np.float64)
+    cost = np.asarray(tree.cost_m if cost_m is None else cost_m, dtype=np.float64)
+    if cost.shape != (len(poses),):
+        raise ValueError(f"cost_m: expected one cost per vertex ({len(poses)}), got {cost.shape}")
     if not clusters or len(poses) < 2:
         return none
     cells = np.concatenate([c.cell_xy for c in clusters])

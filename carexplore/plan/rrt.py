@@ -702,13 +702,21 @@ class Planner:
         curves = self._curves
         step = self.cfg.check_resolution_m
         cost = np.zeros(n)
+        cusps = np.zeros(n, dtype=np.int64)
+        last_gear = np.zeros(n, dtype=np.int8)  # the gear each vertex is reached in
         edge_samples: list[NDArray[np.float64]] = [poses[:1].copy()]
         checked: list[NDArray[np.float64]] = [poses[:1]]
         for v in range(1, n):
             p = int(parent[v])
             length = curves.distance(poses[p], poses[v])
             cost[v] = cost[p] + length
-            dense, _ = curves.edge(poses[p], poses[v], length, step)
+            dense, gears = curves.edge(poses[p], poses[v], length, step)
+            # gears[-1] repeats the last motion's gear; a joint with the parent's edge in
+            # the other gear is a stop too
+            turns = int(np.count_nonzero(gears[1:-1] != gears[:-2])) if len(gears) > 2 else 0
+            joint = int(p > 0 and gears[0] != last_gear[p])
+            cusps[v] = cusps[p] + turns + joint
+            last_gear[v] = gears[-1]
             k0 = int(math.floor(cost[p] / spacing_m)) + 1
             k1 = int(math.floor(cost[v] / spacing_m))
             smp = np.empty((max(0, k1 - k0 + 1), 3))
@@ -731,6 +739,7 @@ class Planner:
         poses_k = poses[kept]
         parent_k = np.where(parent[kept] >= 0, new_index[np.maximum(parent[kept], 0)], -1)
         cost_k = cost[kept]
+        cusps_k = cusps[kept]
         smp_k = [edge_samples[i] for i in kept]
         counts = np.array([len(s) for s in smp_k], dtype=np.int64)
         starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
@@ -747,6 +756,7 @@ class Planner:
             counts,
             child_start,
             child_index,
+            cusps_k,
         )
         for a in arrays:
             a.setflags(write=False)

@@ -23,7 +23,8 @@ class Tree:
     `spacing_m` of arc length from the root (sample 0 is the root pose); sample_vertex (S,) int64
     the vertex whose incoming edge holds each sample; vertex_samples_start/count (V,) int64 the
     contiguous, arc-length-ordered samples of each vertex's incoming edge; children as CSR:
-    child_index[child_start[v]:child_start[v+1]] are the children of v.
+    child_index[child_start[v]:child_start[v+1]] are the children of v; cusps (V,) int64 the gear
+    changes on the path root -> v, where edges meet included (None: not known, counted as 0).
     """
 
     poses: NDArray[np.float64]
@@ -35,6 +36,24 @@ class Tree:
     vertex_samples_count: NDArray[np.int64]
     child_start: NDArray[np.int64]
     child_index: NDArray[np.int64]
+    cusps: NDArray[np.int64] | None = None
+
+
+def travel_cost_m(tree: Tree, cusp_cost_m: float) -> NDArray[np.float64]:
+    """(V,) [m] each vertex's path length plus `cusp_cost_m` per gear change on its way: the
+    time to drive there, in metres at cruise speed, when a stop costs `cusp_cost_m`."""
+    cusps = getattr(tree, "cusps", None)
+    if cusps is None or cusp_cost_m == 0.0:
+        return np.asarray(tree.cost_m, dtype=np.float64)
+    return tree.cost_m + cusp_cost_m * cusps
+
+
+def cusp_cost_m(max_speed_mps: float, max_reverse_mps: float, max_accel_mps2: float) -> float:
+    """[m] what a gear change costs a car that brakes and accelerates at `max_accel_mps2`,
+    as distance at cruise speed: stopping from v takes v/a instead of the v/(2a) that its
+    braking distance v^2/(2a) takes at v, so each of the stop and the restart loses v/(2a).
+    1 m for the car's 1 m/s and 1 m/s^2."""
+    return max_speed_mps * (max_speed_mps + max_reverse_mps) / (2.0 * max_accel_mps2)
 
 
 @dataclass(frozen=True)
