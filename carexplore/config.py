@@ -271,8 +271,9 @@ class PlannerConfig:
         "starts in the same gear is driven on without a stop",
     )
     # Off by default: alone it changed nothing on the unseen 16 m office floor and 28 m hall
-    # (frontier, seeds 0-4); with plan_ahead it lifted the office floor from 0 to 4 of 5 seeds
-    # at 95%. The README has the table.
+    # (frontier, seeds 0-4); with plan_ahead frontier reached 95% in 12 of 15 runs on three
+    # unseen maps (5 without either; the office floor 3 of 5, 0 with plan_ahead alone). The
+    # README has the table.
     frontier_cusp_scale: float = _f(
         0.0, "the frontier baseline ranks tree vertices by path length plus this x "
         "plan.tree.cusp_cost_m per cusp (0: by length; 1: by travel time, a stop and restart "

@@ -713,7 +713,7 @@ class Planner:
             dense, gears = curves.edge(poses[p], poses[v], length, step)
             # gears[-1] repeats the last motion's gear; a joint with the parent's edge in
             # the other gear is a stop too
-            turns = int(np.count_nonzero(gears[1:-1] != gears[:-2])) if len(gears) > 2 else 0
+            turns = int(np.count_nonzero(gears[1:-1] != gears[:-2]))
             joint = int(p > 0 and gears[0] != last_gear[p])
             cusps[v] = cusps[p] + turns + joint
             last_gear[v] = gears[-1]

@@ -42,10 +42,9 @@ class Tree:
 def travel_cost_m(tree: Tree, cusp_cost_m: float) -> NDArray[np.float64]:
     """(V,) [m] each vertex's path length plus `cusp_cost_m` per gear change on its way: the
     time to drive there, in metres at cruise speed, when a stop costs `cusp_cost_m`."""
-    cusps = getattr(tree, "cusps", None)
-    if cusps is None or cusp_cost_m == 0.0:
+    if tree.cusps is None or cusp_cost_m == 0.0:
         return np.asarray(tree.cost_m, dtype=np.float64)
-    return tree.cost_m + cusp_cost_m * cusps
+    return tree.cost_m + cusp_cost_m * tree.cusps
 
 
 def cusp_cost_m(max_speed_mps: float, max_reverse_mps: float, max_accel_mps2: float) -> float:
