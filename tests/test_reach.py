@@ -623,6 +623,55 @@ def test_a_car_pushed_off_its_path_stops_and_replans(tmp_path):
     assert ex.summary()["path_aborts"] == 1
 
 
+def test_a_car_off_its_path_by_more_than_the_margin_near_a_wall_replans(tmp_path):
+    """Between planner.margin_m and max_path_error_m off its path, the car replans only where
+    its inflated body fails the validity rule on the map's known obstacles: the checked path no
+    longer covers it there (three contacts on unseen maps came at 0.08-0.12 m off the path)."""
+    sc = _scenario(tmp_path, SMALL_ROOM, "small_room")
+    ex = Explorer(sc, "approx-fsmi", 0, duration_s=20.0)
+    ex.start()
+    for _ in range(10):
+        ex._advance_time(0.1, 0.0, 0.0)  # scan: the top wall (y = 2.5 m) becomes known
+    x0 = 1.0  # [m] clear of the unseen cells behind the start and of the far wall
+    free, origin, res = ex.planner_free(), ex.grid.origin_xy_m, ex.grid.resolution_m
+    clear = ~ex.grid.occupied_mask()
+
+    def line(y: float) -> np.ndarray:
+        xs = x0 + np.linspace(0.0, 0.8, 25)
+        return np.column_stack([xs, np.full(25, y), np.zeros(25)])
+
+    def ok(poses: np.ndarray, mask: np.ndarray) -> bool:
+        return ex.planner.is_valid_path(poses, mask, origin, res, assume_start_free=False)
+
+    # The path closest to the wall that the planner accepts, 1 cm steps.
+    y = next(y for y in np.arange(2.45, 1.25, -0.01) if ok(line(y), free))
+    push = 0.5 * (sc.planner.margin_m + sc.planner.max_path_error_m)  # 0.1 m
+    assert not ok(line(y + push)[:1], clear)  # toward the wall: invalid on known obstacles
+    assert ok(line(y - push)[:1], clear)  # away from it: valid
+
+    def pushed(dy: float) -> Explorer:
+        e = Explorer(sc, "approx-fsmi", 0, duration_s=20.0)
+        e.start()
+        for _ in range(10):
+            e._advance_time(0.1, 0.0, 0.0)
+        e.world.set_pose([x0, y, 0.0])
+        e._set_path(line(y), np.ones(25, dtype=np.int8), recovering=False)
+        e.step()
+        assert e._path is not None and e.path_aborts == 0  # on the path
+        p = e.world.pose
+        e.world.set_pose([p[0], p[1] + dy, p[2]])
+        e.step()
+        return e
+
+    away = pushed(-push)
+    assert away._path is not None and away.path_aborts == 0  # open space: keeps going
+    within = pushed(0.8 * sc.planner.margin_m)  # toward the wall, inside the checked margin
+    assert within._path is not None and within.path_aborts == 0
+    toward = pushed(push)
+    assert toward.path_aborts == 1 and toward._path is None  # by the wall: replans
+    assert toward.world.collisions == 0
+
+
 def _boxed_start_map(folder: Path) -> Path:
     """A 6 m x 5 m room as a map_server map, a 1.6 m x 1 m desk whose interior is unknown
     inside a one-pixel occupied rim, and a companion TOML that starts the car 0.3 m from the

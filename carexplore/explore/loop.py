@@ -16,7 +16,8 @@ there), so it can back out along its trajectory; the map and `explored_fraction`
 what the lidar saw. A contact with a wall, or no motion for `planner.stuck_s` seconds, triggers
 a recovery: the car retraces its trajectory in the opposite gear (`recoveries` counts them).
 A car farther than `planner.max_path_error_m` from the path it follows stops and replans
-(`path_aborts`).
+(`path_aborts`); so does one farther than `planner.margin_m` (outside the checked sweep) whose
+inflated body fails the validity rule on the map's known obstacles.
 
 A run ends at the time budget, when the map's entropy falls below `stop_entropy_fraction` x its
 initial value, or as "explored" when no reachable frontier remains (`stop_reason` says which).
@@ -594,7 +595,13 @@ class Explorer:
         elif (
             self._path is not None
             and not self._blind
-            and self.follower.path_error_m > sc.planner.max_path_error_m
+            and (
+                self.follower.path_error_m > sc.planner.max_path_error_m
+                or (
+                    self.follower.path_error_m > sc.planner.margin_m
+                    and self._near_known_obstacle()
+                )
+            )
         ):
             # Off the checked path (or off the trajectory a recovery retraces): replan from
             # where the car is. A retrace that drifted 0.3 m hit a wall on an unseen map.
@@ -609,6 +616,19 @@ class Explorer:
                 self._give_up_seen()
             if self._should_plan_ahead():
                 self._plan_ahead()
+
+    def _near_known_obstacle(self) -> bool:
+        """Whether the car's body, inflated by `planner.margin_m`, fails the planner's validity
+        rule against the map's known obstacles (unknown cells count as free here). Asked only
+        once the car is farther than the margin from its checked path, where the check no
+        longer covers it."""
+        if self.planner is None:
+            return False
+        g = self.grid
+        return not self.planner.is_valid_path(
+            self.world.pose[None, :], ~g.occupied_mask(), g.origin_xy_m, g.resolution_m,
+            assume_start_free=False,
+        )  # fmt: skip
 
     def _check_stuck(self) -> None:
         """No motion beyond `stuck_radius_m` for `stuck_s`: a recovery, not a silent livelock."""
