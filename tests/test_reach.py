@@ -625,35 +625,37 @@ def test_a_car_pushed_off_its_path_stops_and_replans(tmp_path):
 
 def test_a_car_off_its_path_by_more_than_the_margin_near_a_wall_replans(tmp_path):
     """Between planner.margin_m and max_path_error_m off its path, the car replans only where
-    its inflated body fails the validity rule on the map's known obstacles: the checked path no
-    longer covers it there (three contacts on unseen maps came at 0.08-0.12 m off the path)."""
+    its bare body fails the validity rule's test on the map's known obstacles: the checked
+    path no longer covers it there (three contacts on unseen maps came at 0.08-0.12 m off)."""
     sc = _scenario(tmp_path, SMALL_ROOM, "small_room")
-    ex = Explorer(sc, "approx-fsmi", 0, duration_s=20.0)
-    ex.start()
-    for _ in range(10):
-        ex._advance_time(0.1, 0.0, 0.0)  # scan: the top wall (y = 2.5 m) becomes known
+
+    def scanned() -> Explorer:
+        e = Explorer(sc, "approx-fsmi", 0, duration_s=20.0)
+        e.start()
+        for _ in range(10):
+            e._advance_time(0.1, 0.0, 0.0)  # scan: the top wall (y = 2.5 m) becomes known
+        return e
+
+    ex = scanned()
     x0 = 1.0  # [m] clear of the unseen cells behind the start and of the far wall
     free, origin, res = ex.planner_free(), ex.grid.origin_xy_m, ex.grid.resolution_m
-    clear = ~ex.grid.occupied_mask()
+    occ = ex.grid.occupied_mask()
 
     def line(y: float) -> np.ndarray:
         xs = x0 + np.linspace(0.0, 0.8, 25)
         return np.column_stack([xs, np.full(25, y), np.zeros(25)])
 
-    def ok(poses: np.ndarray, mask: np.ndarray) -> bool:
-        return ex.planner.is_valid_path(poses, mask, origin, res, assume_start_free=False)
-
     # The path closest to the wall that the planner accepts, 1 cm steps.
-    y = next(y for y in np.arange(2.45, 1.25, -0.01) if ok(line(y), free))
+    y = next(
+        y for y in np.arange(2.45, 1.25, -0.01)
+        if ex.planner.is_valid_path(line(y), free, origin, res, assume_start_free=False)
+    )  # fmt: skip
     push = 0.5 * (sc.planner.margin_m + sc.planner.max_path_error_m)  # 0.1 m
-    assert not ok(line(y + push)[:1], clear)  # toward the wall: invalid on known obstacles
-    assert ok(line(y - push)[:1], clear)  # away from it: valid
+    assert not ex.planner.body_clear(line(y + push)[:1], occ, origin, res)  # toward the wall
+    assert ex.planner.body_clear(line(y - push)[:1], occ, origin, res)  # away from it
 
     def pushed(dy: float) -> Explorer:
-        e = Explorer(sc, "approx-fsmi", 0, duration_s=20.0)
-        e.start()
-        for _ in range(10):
-            e._advance_time(0.1, 0.0, 0.0)
+        e = scanned()
         e.world.set_pose([x0, y, 0.0])
         e._set_path(line(y), np.ones(25, dtype=np.int8), recovering=False)
         e.step()
@@ -670,6 +672,40 @@ def test_a_car_off_its_path_by_more_than_the_margin_near_a_wall_replans(tmp_path
     toward = pushed(push)
     assert toward.path_aborts == 1 and toward._path is None  # by the wall: replans
     assert toward.world.collisions == 0
+
+
+def test_body_clear_is_the_bare_body_against_known_obstacles(tmp_path):
+    """`Planner.body_clear` against a brute-force box test: a pose it passes has its bare box
+    off every occupied cell's square; unknown cells do not count; bad masks are refused."""
+    sc = _scenario(tmp_path, SMALL_ROOM, "small_room")
+    from carexplore.plan.rrt import Planner
+
+    planner, robot = Planner(sc), sc.robot
+    res, origin = 0.05, np.array([0.0, 0.0])
+    rng = np.random.default_rng(3)
+    occ = rng.random((40, 40)) < 0.01
+    x_min, x_max = -robot.rear_overhang_m, robot.length_m - robot.rear_overhang_m
+    half_w = 0.5 * robot.width_m
+    iy, ix = np.nonzero(occ)
+    passed = 0
+    for _ in range(300):
+        pose = np.array([rng.uniform(0.3, 1.7), rng.uniform(0.3, 1.7), rng.uniform(-np.pi, np.pi)])
+        if not planner.body_clear(pose[None, :], occ, origin, res):
+            continue
+        passed += 1
+        c, s = np.cos(pose[2]), np.sin(pose[2])
+        for cy, cx in zip(iy, ix, strict=True):
+            # Sample the cell's square densely; no sample may fall inside the bare box.
+            u, v = np.meshgrid(np.linspace(0, res, 6), np.linspace(0, res, 6))
+            px, py = cx * res + u.ravel() - pose[0], cy * res + v.ravel() - pose[1]
+            bx, by = c * px + s * py, -s * px + c * py
+            inside = (bx > x_min) & (bx < x_max) & (np.abs(by) < half_w)
+            assert not inside.any(), (pose, cy, cx)
+    assert 20 < passed < 300  # both verdicts occur
+    # Unknown cells are not obstacles: an all-unknown map (nothing occupied) is clear.
+    assert planner.body_clear(np.array([[1.0, 1.0, 0.3]]), np.zeros((40, 40), bool), origin, res)
+    with pytest.raises(ValueError, match="occupied_mask"):
+        planner.body_clear(np.array([[1.0, 1.0, 0.0]]), np.zeros((40, 40)), origin, res)
 
 
 def _boxed_start_map(folder: Path) -> Path:

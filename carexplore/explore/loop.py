@@ -17,7 +17,7 @@ what the lidar saw. A contact with a wall, or no motion for `planner.stuck_s` se
 a recovery: the car retraces its trajectory in the opposite gear (`recoveries` counts them).
 A car farther than `planner.max_path_error_m` from the path it follows stops and replans
 (`path_aborts`); so does one farther than `planner.margin_m` (outside the checked sweep) whose
-inflated body fails the validity rule on the map's known obstacles.
+bare body fails the validity rule's test on the map's known obstacles.
 
 A run ends at the time budget, when the map's entropy falls below `stop_entropy_fraction` x its
 initial value, or as "explored" when no reachable frontier remains (`stop_reason` says which).
@@ -618,17 +618,17 @@ class Explorer:
                 self._plan_ahead()
 
     def _near_known_obstacle(self) -> bool:
-        """Whether the car's body, inflated by `planner.margin_m`, fails the planner's validity
-        rule against the map's known obstacles (unknown cells count as free here). Asked only
-        once the car is farther than the margin from its checked path, where the check no
-        longer covers it."""
+        """Whether the car's bare body may touch an obstacle the map knows (`Planner.body_clear`
+        fails). Asked only once the car is farther than `planner.margin_m` from its checked
+        path, where that check no longer covers it. The inflated body would be stricter, but
+        it fails in every 0.7 m door at 0.05 m off the path, and the aborts there cost more
+        than the contacts they prevent (an unseen office floor: 88.8 -> 67.5%)."""
         if self.planner is None:
             return False
         g = self.grid
-        return not self.planner.is_valid_path(
-            self.world.pose[None, :], ~g.occupied_mask(), g.origin_xy_m, g.resolution_m,
-            assume_start_free=False,
-        )  # fmt: skip
+        return not self.planner.body_clear(
+            self.world.pose[None, :], g.occupied_mask(), g.origin_xy_m, g.resolution_m
+        )
 
     def _check_stuck(self) -> None:
         """No motion beyond `stuck_radius_m` for `stuck_s`: a recovery, not a silent livelock."""

@@ -53,6 +53,7 @@ from ompl import util as ou
 from scipy import ndimage as ndi
 
 from carexplore.config import PlannerConfig, Pose2, RobotConfig, Scenario
+from carexplore.mapping.grid import check_mask_args
 from carexplore.plan.footprint import (
     Footprint,
     _assume_free_under,
@@ -378,6 +379,7 @@ class Planner:
             if self.robot.kind == "car" else 1e-3
         )
         self.footprint = footprint(self.robot, cfg.margin_m)
+        self._body = footprint(self.robot, 0.0)  # the bare body, for `body_clear`
         # RRT* checks poses check_resolution_m apart along each curve; a disk centre at offset d
         # moves at most sqrt(1 + (d/rho)^2) per metre of rear-axle arc, so every pose in between
         # (and every sample and cusp) has its disks within this distance of a checked pose's
@@ -525,6 +527,27 @@ class Planner:
         else:
             g = _ok_grid(free, origin_a, res_f, fp, window)
         return bool(_poses_valid(p, g, fp).all())
+
+    def body_clear(
+        self,
+        poses: NDArray[np.float64],
+        occupied_mask: NDArray[np.bool_],
+        origin: NDArray[np.float64],
+        res: float,
+    ) -> bool:
+        """True when the bare body (no `margin_m`) at every pose passes the validity rule's
+        test against the cells of `occupied_mask` alone (unknown cells count as free): a body
+        that fails it may be touching a known obstacle (the test is conservative by its slack,
+        1.5 sub-cell diagonals, and its covering disks' overhang)."""
+        occ, origin_a, res_f = check_mask_args(
+            occupied_mask, origin, res, "occupied_mask", "grid.occupied_mask()"
+        )
+        p = _check_poses(poses, "poses")
+        if len(p) == 0:
+            return True
+        free, body = ~occ, self._body
+        g = _ok_grid(free, origin_a, res_f, body, _window(free, origin_a, res_f, p, body))
+        return bool(_poses_valid(p, g, body).all())
 
     def _exempt_grid(
         self,
