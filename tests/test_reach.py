@@ -623,10 +623,11 @@ def test_a_car_pushed_off_its_path_stops_and_replans(tmp_path):
     assert ex.summary()["path_aborts"] == 1
 
 
-def test_a_car_off_its_path_by_more_than_the_margin_near_a_wall_replans(tmp_path):
-    """Between planner.margin_m and max_path_error_m off its path, the car replans only where
-    its bare body fails the validity rule's test on the map's known obstacles: the checked
-    path no longer covers it there (three contacts on unseen maps came at 0.08-0.12 m off)."""
+def test_a_car_off_its_path_by_more_than_the_margin_near_a_wall_backs_out(tmp_path):
+    """Between planner.margin_m and max_path_error_m off its path, the car backs out (a
+    recovery) only where its bare body fails the validity rule's test on the map's known
+    obstacles: the checked path no longer covers it there (three contacts on unseen maps came
+    at 0.08-0.12 m off)."""
     sc = _scenario(tmp_path, SMALL_ROOM, "small_room")
 
     def scanned() -> Explorer:
@@ -670,7 +671,8 @@ def test_a_car_off_its_path_by_more_than_the_margin_near_a_wall_replans(tmp_path
     within = pushed(0.8 * sc.planner.margin_m)  # toward the wall, inside the checked margin
     assert within._path is not None and within.path_aborts == 0
     toward = pushed(push)
-    assert toward.path_aborts == 1 and toward._path is None  # by the wall: replans
+    # By the wall: backs out as from a contact, without one.
+    assert toward.path_aborts == 1 and toward.recoveries == 1 and toward._recovering
     assert toward.world.collisions == 0
 
 

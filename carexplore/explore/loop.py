@@ -16,8 +16,9 @@ there), so it can back out along its trajectory; the map and `explored_fraction`
 what the lidar saw. A contact with a wall, or no motion for `planner.stuck_s` seconds, triggers
 a recovery: the car retraces its trajectory in the opposite gear (`recoveries` counts them).
 A car farther than `planner.max_path_error_m` from the path it follows stops and replans
-(`path_aborts`); so does one farther than `planner.margin_m` (outside the checked sweep) whose
-bare body fails the validity rule's test on the map's known obstacles.
+(`path_aborts`). One farther than `planner.margin_m` (outside the checked sweep) whose bare
+body fails the validity rule's test on the map's known obstacles backs out as from a contact
+(counted in both).
 
 A run ends at the time budget, when the map's entropy falls below `stop_entropy_fraction` x its
 initial value, or as "explored" when no reachable frontier remains (`stop_reason` says which).
@@ -592,21 +593,19 @@ class Explorer:
         self._advance_time(sc.robot.control_dt_s, steer, speed)
         if self.world.collisions > hits or (speed != 0.0 and self._blocked):
             self._recover()  # a contact: back out the way the car came
-        elif (
-            self._path is not None
-            and not self._blind
-            and (
-                self.follower.path_error_m > sc.planner.max_path_error_m
-                or (
-                    self.follower.path_error_m > sc.planner.margin_m
-                    and self._near_known_obstacle()
-                )
-            )
-        ):
-            # Off the checked path (or off the trajectory a recovery retraces): replan from
-            # where the car is. A retrace that drifted 0.3 m hit a wall on an unseen map.
+        elif self._path is not None and not self._blind and self._off_path():
             self.path_aborts += 1
-            self._path = None
+            if self._recovering:
+                # Off the trajectory a recovery retraces: replan from where the car is. A
+                # retrace that drifted 0.3 m hit a wall on an unseen map.
+                self._path = None
+            elif self.follower.path_error_m > sc.planner.max_path_error_m:
+                self._path = None  # off the checked path: replan from where the car is
+            else:
+                # About to touch a wall: back out as from a contact. Replanning there found no
+                # path in both traced cases (the car stood 3 s until the stuck rule backed it
+                # out).
+                self._recover()
         else:
             if self._at_joint():
                 # Where a stopped car looked before it planned again: the frontier targets it
@@ -616,6 +615,12 @@ class Explorer:
                 self._give_up_seen()
             if self._should_plan_ahead():
                 self._plan_ahead()
+
+    def _off_path(self) -> bool:
+        """Beyond `planner.max_path_error_m` from the path followed, or beyond `margin_m` (the
+        checked sweep) with the bare body by a known obstacle."""
+        err, p = self.follower.path_error_m, self.scenario.planner
+        return err > p.max_path_error_m or (err > p.margin_m and self._near_known_obstacle())
 
     def _near_known_obstacle(self) -> bool:
         """Whether the car's bare body may touch an obstacle the map knows (`Planner.body_clear`
