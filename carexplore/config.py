@@ -267,7 +267,7 @@ class PlannerConfig:
     # explore.loop `Explorer._plan_ahead`; off, the car brakes to a stop at every path's end and
     # plans there. Off by default: it lifts coverage on large maps, but with it approx-fsmi
     # drives farther than frontier to 90% on hall, slam_room and warehouse (seed 0; without
-    # it, less on every shipped world). The measured trade-off is in the README.
+    # it, on hall only). The measured trade-off is in the README.
     plan_ahead: bool = _f(
         False, "plan the next path from a path's end while the car brakes toward it; one that "
         "starts in the same gear is driven on without a stop",

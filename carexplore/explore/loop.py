@@ -180,7 +180,7 @@ class Explorer:
         self.replans = 0
         self.empty_replans = 0
         self.recoveries = 0
-        self.path_aborts = 0  # paths left because the car strayed beyond max_path_error_m
+        self.path_aborts = 0  # paths left: beyond max_path_error_m, or the margin rule (_off_path)
         self.turns = 0  # multi-point turns taken (`explore.strategies.turn_toward`)
         self.planner_time_caps = 0
         self.done = False
