@@ -255,8 +255,8 @@ class PlannerConfig:
     stuck_radius_m: float = _f(0.25, "the stuck rule's radius", _gt(0.0))
     max_path_error_m: float = _f(
         0.15, "a car farther than this from the path it follows stops and replans (the path "
-        "was checked, the car's actual sweep beside it was not); beyond margin_m it already "
-        "does where its inflated body fails the validity rule on the map's known obstacles",
+        "was checked, the car's actual sweep beside it was not); beyond margin_m, one whose "
+        "bare body comes by a known obstacle backs out as from a contact",
         _gt(0.0),
     )
     retrace_m: float = _f(1.0, "how far a recovery backs along the driven trajectory", _gt(0.0))

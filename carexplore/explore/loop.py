@@ -603,8 +603,8 @@ class Explorer:
                 self._path = None  # off the checked path: replan from where the car is
             else:
                 # About to touch a wall: back out as from a contact. Replanning there found no
-                # path in both traced cases (the car stood 3 s until the stuck rule backed it
-                # out).
+                # path in the three traced cases (the car stood 3 s until the stuck rule backed
+                # it out).
                 self._recover()
         else:
             if self._at_joint():
