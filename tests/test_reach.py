@@ -655,10 +655,12 @@ def test_a_car_off_its_path_by_more_than_the_margin_near_a_wall_backs_out(tmp_pa
     assert not ex.planner.body_clear(line(y + push)[:1], occ, origin, res)  # toward the wall
     assert ex.planner.body_clear(line(y - push)[:1], occ, origin, res)  # away from it
 
-    def pushed(dy: float) -> Explorer:
+    def pushed(dy: float, y_path: float = y, map_check: bool = True) -> Explorer:
         e = scanned()
-        e.world.set_pose([x0, y, 0.0])
-        e._set_path(line(y), np.ones(25, dtype=np.int8), recovering=False)
+        if not map_check:
+            e._path_still_valid = lambda: True  # type: ignore[method-assign]
+        e.world.set_pose([x0, y_path, 0.0])
+        e._set_path(line(y_path), np.ones(25, dtype=np.int8), recovering=False)
         e.step()
         assert e._path is not None and e.path_aborts == 0  # on the path
         p = e.world.pose
@@ -670,6 +672,16 @@ def test_a_car_off_its_path_by_more_than_the_margin_near_a_wall_backs_out(tmp_pa
     assert away._path is not None and away.path_aborts == 0  # open space: keeps going
     within = pushed(0.8 * sc.planner.margin_m)  # toward the wall, inside the checked margin
     assert within._path is not None and within.path_aborts == 0
+    # On a path whose start the bare-body test fails (as if planned before the map knew the
+    # wall; the map's own path check, which would drop it, switched off): within the margin
+    # the rule does not ask.
+    y_touch = next(
+        yy for yy in np.arange(y, 2.5, 0.005)
+        if not ex.planner.body_clear(line(yy)[:1], occ, origin, res)
+    )  # fmt: skip
+    hugging = pushed(0.0, y_touch, map_check=False)
+    assert hugging._path is not None and hugging.path_aborts == 0
+    assert hugging.world.collisions == 0
     toward = pushed(push)
     # By the wall: backs out as from a contact, without one.
     assert toward.path_aborts == 1 and toward.recoveries == 1 and toward._recovering
