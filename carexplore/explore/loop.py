@@ -595,12 +595,10 @@ class Explorer:
             self._recover()  # a contact: back out the way the car came
         elif self._path is not None and not self._blind and self._off_path():
             self.path_aborts += 1
-            if self._recovering:
-                # Off the trajectory a recovery retraces: replan from where the car is. A
-                # retrace that drifted 0.3 m hit a wall on an unseen map.
+            if self._recovering or self.follower.path_error_m > sc.planner.max_path_error_m:
+                # Off the checked path, or off the trajectory a recovery retraces: replan from
+                # where the car is. A retrace that drifted 0.3 m hit a wall on an unseen map.
                 self._path = None
-            elif self.follower.path_error_m > sc.planner.max_path_error_m:
-                self._path = None  # off the checked path: replan from where the car is
             else:
                 # About to touch a wall: back out as from a contact. Replanning there found no
                 # path in the three traced cases (the car stood 3 s until the stuck rule backed

@@ -200,6 +200,19 @@ def _window(
     return slice(iy0, iy1), slice(ix0, ix1)
 
 
+def _all_valid(
+    poses: NDArray[np.float64],
+    free: NDArray[np.bool_],
+    origin: NDArray[np.float64],
+    res: float,
+    fp: Footprint,
+) -> bool:
+    """Every pose valid by the rule on `free` (no start exemption), decided on the window of
+    the map that decides them (`_window`)."""
+    g = _ok_grid(free, origin, res, fp, _window(free, origin, res, poses, fp))
+    return bool(_poses_valid(poses, g, fp).all())
+
+
 def _poses_valid(poses: NDArray[np.float64], g: _OkGrid, fp: Footprint) -> NDArray[np.bool_]:
     """(K,) bool: every footprint disk of each pose is centred on an ok cell (vectorised twin of
     the OMPL callback in `_make_checker`, same floor-to-cell rule)."""
@@ -521,11 +534,10 @@ class Planner:
         if len(p) == 0:
             return True
         fp = self.footprint
+        if not assume_start_free:
+            return _all_valid(p, free, origin_a, res_f, fp)
         window = _window(free, origin_a, res_f, p, fp)
-        if assume_start_free:
-            g = self._exempt_grid(free, origin_a, res_f, p[0], window, blocked)
-        else:
-            g = _ok_grid(free, origin_a, res_f, fp, window)
+        g = self._exempt_grid(free, origin_a, res_f, p[0], window, blocked)
         return bool(_poses_valid(p, g, fp).all())
 
     def body_clear(
@@ -545,9 +557,7 @@ class Planner:
         p = _check_poses(poses, "poses")
         if len(p) == 0:
             return True
-        free, body = ~occ, self._body
-        g = _ok_grid(free, origin_a, res_f, body, _window(free, origin_a, res_f, p, body))
-        return bool(_poses_valid(p, g, body).all())
+        return _all_valid(p, ~occ, origin_a, res_f, self._body)
 
     def _exempt_grid(
         self,
