@@ -361,6 +361,110 @@ def test_unknown_specks_with_only_free_neighbours_are_floor_obstacles_stay_solid
     assert hit[0] == pytest.approx(3.95 - 0.3, abs=1e-6)
 
 
+def _room_image(ny: int = 50, nx: int = 70) -> np.ndarray:
+    """A walled room with a pillar (row iy along +y): 254 free, 0 occupied, 205 unknown."""
+    img = np.full((ny, nx), 205, np.uint8)
+    img[3:-3, 4:-4] = 0
+    img[4:-4, 5:-5] = 254
+    img[20:24, 30:34] = 0
+    return img
+
+
+def test_crop_to_floor_keeps_the_floor_box_and_the_margin_as_a_brute_force_scan():
+    from carexplore.sim.rosmap import CROP_MARGIN_M, crop_to_floor
+
+    rng = np.random.default_rng(3)
+    for res in (0.05, 0.1, 1.0):
+        pad = max(1, math.ceil(CROP_MARGIN_M / res - 1e-9))
+        for _ in range(20):
+            ny, nx = rng.integers(1, 120, size=2)
+            floor = rng.random((ny, nx)) < rng.choice([0.001, 0.05, 0.5])
+            if not floor.any():
+                floor[rng.integers(ny), rng.integers(nx)] = True
+            rows = [iy for iy in range(ny) if any(floor[iy, ix] for ix in range(nx))]
+            cols = [ix for ix in range(nx) if any(floor[iy, ix] for iy in range(ny))]
+            want = ((max(0, rows[0] - pad), min(ny, rows[-1] + 1 + pad)),
+                    (max(0, cols[0] - pad), min(nx, cols[-1] + 1 + pad)))
+            assert crop_to_floor(floor, res) == want
+
+
+def test_a_map_on_a_wide_unknown_canvas_loads_as_the_map_cropped_to_its_floor(tmp_path):
+    """A SLAM package's whole canvas (the building in one corner of a sea of unknown) loads as
+    the same map with `CROP_MARGIN_M` of unknown around its floor: the same walls, start,
+    reachable area and bounds, whatever the canvas. A map with a narrower border loads whole."""
+    from carexplore.sim.rosmap import CROP_MARGIN_M, ros_map_start, write_ros_map
+    from carexplore.sim.scenario import reachable_area_m2
+
+    res = 0.05
+    pad = round(CROP_MARGIN_M / res)
+    room = _room_image()
+    write_ros_map(tmp_path, "tight", room, res, (1.0, -2.0), "test", "test")
+    # the floor (rows 4..45, columns 5..64) with exactly the margin around it
+    fitted = np.full((42 + 2 * pad, 60 + 2 * pad), 205, np.uint8)
+    fitted[pad - 4 : pad - 4 + 50, pad - 5 : pad - 5 + 70] = room
+    x_fit, y_fit = 1.0 + (5 - pad) * res, -2.0 + (4 - pad) * res
+    write_ros_map(tmp_path, "fitted", fitted, res, (x_fit, y_fit), "test", "test")
+    canvas = np.full((700, 500), 205, np.uint8)
+    canvas[410:460, 37:107] = room  # off centre, far from every image edge
+    write_ros_map(tmp_path, "canvas", canvas, res, (1.0 - 37 * res, -2.0 - 410 * res),
+                  "test", "test")
+
+    tight = load_ros_map(tmp_path / "tight.yaml")
+    assert tight.free.shape == room.shape  # a 4-5 pixel border: nothing to crop
+    assert tight.bounds_m == tight.image_bounds_m == pytest.approx((1.0, -2.0, 4.5, 0.5))
+    fit = load_ros_map(tmp_path / "fitted.yaml")
+    assert fit.free.shape == fitted.shape
+    big = load_ros_map(tmp_path / "canvas.yaml")
+    assert big.free.shape == fitted.shape
+    assert big.image_bounds_m == pytest.approx((1.0 - 37 * res, -2.0 - 410 * res,
+                                                1.0 + 463 * res, -2.0 + 290 * res))
+    assert big.bounds_m == pytest.approx(fit.bounds_m, abs=1e-9)
+    for a in ("free", "occupied", "floor"):
+        assert np.array_equal(getattr(big, a), getattr(fit, a))
+    # every pixel keeps its world position: the tight map's free pixels' centres are the same
+    def free_centres(m):
+        iy, ix = np.nonzero(m.free)
+        return np.column_stack([m.origin_xy_m[0] + (ix + 0.5) * res,
+                                m.origin_xy_m[1] + (iy + 0.5) * res])
+    assert np.allclose(free_centres(big), free_centres(tight), atol=1e-9)
+    walls = np.array(ros_map_walls(tight)).reshape(-1, 4)
+    for m in (fit, big):
+        assert np.allclose(np.array(ros_map_walls(m)).reshape(-1, 4), walls, atol=1e-9)
+        assert ros_map_start(m) == pytest.approx(ros_map_start(tight), abs=1e-9)
+    sc_big = load_scenario(tmp_path / "canvas.yaml")
+    sc_fit = load_scenario(tmp_path / "fitted.yaml")
+    assert sc_big.bounds_m == pytest.approx(sc_fit.bounds_m, abs=1e-9)
+    assert sc_big.start_pose == pytest.approx(sc_fit.start_pose, abs=1e-9)
+    assert sc_big.duration_s == sc_fit.duration_s
+    area = reachable_area_m2(sc_big)
+    assert area == pytest.approx(reachable_area_m2(sc_fit))
+    assert area == pytest.approx(reachable_area_m2(load_scenario(tmp_path / "tight.yaml")))
+
+
+def test_a_world_file_may_draw_walls_on_the_unknown_beyond_the_cropped_map(tmp_path):
+    """The bounds of a world file on a map (no `bounds_m`) grow to hold its drawn walls, as far
+    as the image reaches: such a world loaded before maps were cropped and still does."""
+    from carexplore.sim.rosmap import write_ros_map
+
+    res = 0.05
+    canvas = np.full((300, 300), 205, np.uint8)
+    canvas[100:150, 100:170] = _room_image()
+    write_ros_map(tmp_path, "m", canvas, res, (0.0, 0.0), "test", "test")
+    wall = "[[world.walls]]\npolyline = [[13.0, 1.0], [14.0, 1.0]]\n"
+    (tmp_path / "w.toml").write_text(f'[world]\nmap = "m.yaml"\n{wall}[start]\nx = 6.0\ny = 6.0\n')
+    sc = load_scenario(tmp_path / "w.toml")
+    cropped = load_ros_map(tmp_path / "m.yaml").bounds_m
+    assert cropped[2] < 13.0  # the wall lies beyond the cropped map ...
+    assert sc.bounds_m[2] >= 14.0 and sc.bounds_m[0] == pytest.approx(cropped[0])  # ... held
+    beyond = wall.replace("14.0, 1.0]]", "16.0, 1.0]]")  # past the image's 15 m edge
+    (tmp_path / "x.toml").write_text(
+        f"[world]\nmap = \"m.yaml\"\n{beyond}[start]\nx = 6.0\ny = 6.0\n")
+    from carexplore.errors import ScenarioError
+
+    with pytest.raises(ScenarioError, match="world.walls"):
+        load_scenario(tmp_path / "x.toml")
+
+
 def test_ros_map_png_and_ascii_pgm_give_the_same_walls(tmp_path):
     ros = load_ros_map(MAPS / "office.yaml")
     grey = np.where(ros.free, 254, np.where(ros.occupied, 0, 205)).astype(np.uint8)[::-1]

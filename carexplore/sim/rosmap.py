@@ -16,6 +16,15 @@ solid. The map's free pixels are unchanged (`RosMap.free`); the simulator's floo
 border), merged along each pixel row/column into maximal straight segments. That keeps the
 segment count to the number of straight runs of the floor's boundary (a few hundred for an
 office map).
+
+A map is cropped to its floor's bounding box plus `CROP_MARGIN_M` (`crop_to_floor`). SLAM
+packages save their whole canvas (gmapping's default is 4000 x 4000 pixels, 200 m), where
+the building fills a corner; the unknown beyond the floor is solid and never seen, but the
+grid, RRT*'s sampling bounds and every whole-grid step scaled with the canvas (measured: the
+16 m unseen office floor padded to a 100 m canvas ran 7.6x slower, 152 s for 20 s simulated,
+and its RRT* samples fell in the unknown: 16.3% known at 20 s against 29.1%). The margin is
+wider than the border that map_saver-style crops leave (0.3-1.05 m on every map the project
+ships or is tested on), so those load unchanged.
 """
 
 from __future__ import annotations
@@ -38,6 +47,8 @@ _REQUIRED = ("image", "resolution", "origin", "occupied_thresh", "free_thresh")
 # 10 cm square (4 pixels at 0.05 m), about a ray gap at range, far smaller than any obstacle the
 # car could meet (a chair leg shows an occupied face).
 SPECK_MAX_M2 = 0.01
+# [m] the unknown border kept around the floor's bounding box (`crop_to_floor`)
+CROP_MARGIN_M = 1.5
 
 
 @dataclass(frozen=True)
@@ -52,6 +63,8 @@ class RosMap:
     floor: NDArray[np.bool_]
     resolution_m: float  # [m] pixel size
     origin_xy_m: tuple[float, float]  # [m] lower-left corner of pixel (0, 0)
+    # [m] (xmin, ymin, xmax, ymax) of the whole image, before `crop_to_floor`
+    image_bounds_m: tuple[float, float, float, float]
 
     @property
     def bounds_m(self) -> tuple[float, float, float, float]:
@@ -209,9 +222,30 @@ def load_ros_map(path: str | Path) -> RosMap:
         raise ScenarioError(f"{path}: image: no free pixel (p < free_thresh {free_th:g})")
     occupied = p > occ_th
     floor = free | unobserved_floor(free, occupied, res)
-    return RosMap(source=path, free=np.ascontiguousarray(free),
-                  occupied=np.ascontiguousarray(occupied), floor=np.ascontiguousarray(floor),
-                  resolution_m=res, origin_xy_m=(float(origin[0]), float(origin[1])))
+    x0, y0 = float(origin[0]), float(origin[1])
+    ny, nx = free.shape
+    whole = (x0, y0, x0 + nx * res, y0 + ny * res)
+    (iy0, iy1), (ix0, ix1) = crop_to_floor(floor, res)
+    return RosMap(source=path, free=np.ascontiguousarray(free[iy0:iy1, ix0:ix1]),
+                  occupied=np.ascontiguousarray(occupied[iy0:iy1, ix0:ix1]),
+                  floor=np.ascontiguousarray(floor[iy0:iy1, ix0:ix1]), resolution_m=res,
+                  origin_xy_m=(round(x0 + ix0 * res, 9), round(y0 + iy0 * res, 9)),
+                  image_bounds_m=whole)
+
+
+def crop_to_floor(
+    floor: NDArray[np.bool_], resolution_m: float
+) -> tuple[tuple[int, int], tuple[int, int]]:
+    """((iy0, iy1), (ix0, ix1)): the pixel rows and columns to keep, the floor's bounding box
+    grown by `CROP_MARGIN_M` (at least one pixel, for the walls around the floor's edge) and
+    clipped to the image. Cropping at whole pixels keeps every pixel's world position."""
+    pad = max(1, math.ceil(CROP_MARGIN_M / resolution_m - 1e-9))
+    out = []
+    for axis in (1, 0):  # rows (iy), then columns (ix)
+        idx = np.flatnonzero(floor.any(axis=axis))
+        n = floor.shape[1 - axis]
+        out.append((max(0, int(idx[0]) - pad), min(n, int(idx[-1]) + 1 + pad)))
+    return out[0], out[1]
 
 
 def unobserved_floor(

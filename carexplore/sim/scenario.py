@@ -19,7 +19,13 @@ from numpy.typing import NDArray
 
 from carexplore.config import SECTIONS, MapConfig, Scenario, SensorConfig
 from carexplore.errors import ConfigError, ScenarioError
-from carexplore.sim.rosmap import load_ros_map, ros_map_start, ros_map_walls, ros_pixel_free
+from carexplore.sim.rosmap import (
+    RosMap,
+    load_ros_map,
+    ros_map_start,
+    ros_map_walls,
+    ros_pixel_free,
+)
 from carexplore.sim.world import World
 
 # ---------------------------------------------------------------------------------------------
@@ -35,7 +41,7 @@ from carexplore.sim.world import World
 #   stop_entropy_fraction = 0.0
 #   seed = 0
 #   [world]
-#   bounds_m = [xmin, ymin, xmax, ymax]   # required unless `map` is given (then: the map's extent)
+#   bounds_m = [xmin, ymin, xmax, ymax]   # required without `map` (then: its floor + 1.5 m)
 #   map = "maps/office.yaml"              # a ROS map_server map, relative to this file
 #   open = false                          # true: the walls need not enclose the start
 #   [[world.walls]]    polyline = [[x, y], ...]                    # open polyline, >= 2 points
@@ -59,7 +65,7 @@ DEFAULT_WALL_THICKNESS_M = 0.1
 # The keys of [world] and [start], which are not dataclass fields: (section, key, type, unit,
 # default, meaning), for the loader's key checks and the README's reference.
 GEOMETRY_KEYS: tuple[tuple[str, str, str, str, str, str], ...] = (
-    ("world", "bounds_m", "[xmin, ymin, xmax, ymax]", "m", "the map's extent (required "
+    ("world", "bounds_m", "[xmin, ymin, xmax, ymax]", "m", "the map's floor + 1.5 m (required "
      "without `map`)", "the mapped rectangle; every wall must lie inside it"),
     ("world", "map", "str", "", "none", "a ROS map_server .yaml, relative to this file; its "
      "occupied pixels become walls"),
@@ -300,7 +306,7 @@ def _load_toml_scenario(path: Path) -> Scenario:
             raise _fail(path, "world.bounds_m", f"expected [xmin, ymin, xmax, ymax], got {b!r}")
         bounds = tuple(_typed(path, "world.bounds_m", v, "float") for v in b)
     elif ros is not None:
-        bounds = ros.bounds_m
+        bounds = _map_bounds(ros, walls[len(ros_walls):])
     else:
         raise _fail(path, "world.bounds_m", "missing ([xmin, ymin, xmax, ymax] in metres)")
 
@@ -328,6 +334,21 @@ def _load_toml_scenario(path: Path) -> Scenario:
         **sections, **{k: v for k, v in top.items() if k != "name"})
     check_world(scenario, [label for label, _ in drawn], [pts for _, pts in drawn])
     return scenario
+
+
+def _map_bounds(
+    ros: RosMap, drawn: list[NDArray[np.float64]]
+) -> tuple[float, float, float, float]:
+    """The cropped map's bounds (`sim.rosmap.crop_to_floor`), grown to hold the walls a world
+    file draws beside the map as far as the whole image reaches: a world whose walls lay on the
+    image before maps were cropped loads as it did."""
+    b = list(ros.bounds_m)
+    whole = ros.image_bounds_m
+    for w in drawn:
+        lo, hi = w.min(axis=0), w.max(axis=0)
+        b = [max(min(b[0], lo[0]), whole[0]), max(min(b[1], lo[1]), whole[1]),
+             min(max(b[2], hi[0]), whole[2]), min(max(b[3], hi[1]), whole[3])]
+    return (float(b[0]), float(b[1]), float(b[2]), float(b[3]))
 
 
 # A bare map.yaml is a real room or hall: the shipped car worlds' sensor and map settings.
