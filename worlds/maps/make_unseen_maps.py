@@ -98,6 +98,22 @@ def _render(out, name, size_m, solid_fn, rooms_fn, rot_deg, seed, speck):
     img[solid] = UNK
     img[free & (rng.random((h, w)) < speck)] = UNK
     _write(out, name, img, (-1.0, -1.0))
+    return img
+
+
+# [px] a SLAM package's whole canvas, the building in one part of it (gmapping's default is
+# 4000 x 4000; `sim.rosmap.crop_to_floor` crops it)
+CANVAS_PX = 2000
+CANVAS_AT_PX = (880, 820)  # (row, column) of the map's lower-left pixel on the canvas
+
+
+def canvas(out: Path, name: str, img: np.ndarray) -> None:
+    """`img` (a map written with origin (-1, -1)) on a CANVAS_PX-square unknown canvas, at the
+    same world position."""
+    big = np.full((CANVAS_PX, CANVAS_PX), UNK, np.uint8)
+    r, c = CANVAS_AT_PX
+    big[r : r + img.shape[0], c : c + img.shape[1]] = img
+    _write(out, name, big, (-1.0 - c * RES, -1.0 - r * RES))
 
 
 def _box(U, V, x0, y0, x1, y1):
@@ -170,7 +186,9 @@ def main(out: Path) -> None:
         _render(out, f"hall28{suffix}", (28, 14), _hall_solid, _hall_rooms, 3.0, 12, speck)
         _render(out, f"office6{suffix}", (6, 5), _off_solid, _off_rooms, 0.0, 13, speck)
     for speck, suffix in ((0.0, ""), (SPECKS, "_specks")):
-        _render(out, f"floor16{suffix}", (16, 10), _floor_solid, _floor_rooms, 2.0, 21, speck)
+        img = _render(out, f"floor16{suffix}", (16, 10), _floor_solid, _floor_rooms, 2.0, 21, speck)
+        if not speck:
+            canvas(out, "floor16_canvas", img)
     print(f"wrote {len(list(out.glob('*.yaml')))} maps to {out}")
 
 
