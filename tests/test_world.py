@@ -450,13 +450,15 @@ def test_a_world_file_may_draw_walls_on_the_unknown_beyond_the_cropped_map(tmp_p
     canvas = np.full((300, 300), 205, np.uint8)
     canvas[100:150, 100:170] = _room_image()
     write_ros_map(tmp_path, "m", canvas, res, (0.0, 0.0), "test", "test")
-    wall = "[[world.walls]]\npolyline = [[13.0, 1.0], [14.0, 1.0]]\n"
-    (tmp_path / "w.toml").write_text(f'[world]\nmap = "m.yaml"\n{wall}[start]\nx = 6.0\ny = 6.0\n')
+    wall = "[[world.walls]]\npolyline = [[13.0, 1.0], [13.98, 1.0]]\n"
+    (tmp_path / "w.toml").write_text(  # a thin wall: its points are its extent
+        f'[world]\nmap = "m.yaml"\nwall_thickness_m = 0.0\n{wall}[start]\nx = 6.0\ny = 6.0\n')
     sc = load_scenario(tmp_path / "w.toml")
     cropped = load_ros_map(tmp_path / "m.yaml").bounds_m
     assert cropped[2] < 13.0  # the wall lies beyond the cropped map ...
-    assert sc.bounds_m[2] >= 14.0 and sc.bounds_m[0] == pytest.approx(cropped[0])  # ... held
-    beyond = wall.replace("14.0, 1.0]]", "16.0, 1.0]]")  # past the image's 15 m edge
+    # ... held, on a whole pixel of the map
+    assert sc.bounds_m[2] == pytest.approx(14.0) and sc.bounds_m[0] == pytest.approx(cropped[0])
+    beyond = wall.replace("13.98, 1.0]]", "16.0, 1.0]]")  # past the image's 15 m edge
     (tmp_path / "x.toml").write_text(
         f"[world]\nmap = \"m.yaml\"\n{beyond}[start]\nx = 6.0\ny = 6.0\n")
     from carexplore.errors import ScenarioError

@@ -341,14 +341,18 @@ def _map_bounds(
 ) -> tuple[float, float, float, float]:
     """The cropped map's bounds (`sim.rosmap.crop_to_floor`), grown to hold the walls a world
     file draws beside the map as far as the whole image reaches: a world whose walls lay on the
-    image before maps were cropped loads as it did."""
-    b = list(ros.bounds_m)
-    whole = ros.image_bounds_m
+    image before maps were cropped loads as it did. Grown by whole pixels, so the grid's cells
+    stay the map's pixels."""
+    x0, y0, x1, y1 = ros.bounds_m
+    wx0, wy0, wx1, wy1 = ros.image_bounds_m
+    res = ros.resolution_m
     for w in drawn:
-        lo, hi = w.min(axis=0), w.max(axis=0)
-        b = [max(min(b[0], lo[0]), whole[0]), max(min(b[1], lo[1]), whole[1]),
-             min(max(b[2], hi[0]), whole[2]), min(max(b[3], hi[1]), whole[3])]
-    return (float(b[0]), float(b[1]), float(b[2]), float(b[3]))
+        (lx, ly), (hx, hy) = w.min(axis=0), w.max(axis=0)
+        x0 = max(min(x0, wx0 + math.floor((lx - wx0) / res) * res), wx0)
+        y0 = max(min(y0, wy0 + math.floor((ly - wy0) / res) * res), wy0)
+        x1 = min(max(x1, wx0 + math.ceil((hx - wx0) / res) * res), wx1)
+        y1 = min(max(y1, wy0 + math.ceil((hy - wy0) / res) * res), wy1)
+    return (float(x0), float(y0), float(x1), float(y1))
 
 
 # A bare map.yaml is a real room or hall: the shipped car worlds' sensor and map settings.
