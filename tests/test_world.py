@@ -467,6 +467,23 @@ def test_a_world_file_may_draw_walls_on_the_unknown_beyond_the_cropped_map(tmp_p
         load_scenario(tmp_path / "x.toml")
 
 
+def test_a_bare_map_too_narrow_for_the_car_is_refused_with_a_line_that_says_so(tmp_path):
+    from carexplore.errors import ScenarioError
+    from carexplore.sim.rosmap import write_ros_map
+
+    img = np.full((60, 200), 205, np.uint8)
+    img[20:40, 10:190] = 0
+    img[27:32, 12:188] = 254  # a 0.25 m corridor; the car is 0.30 m wide
+    write_ros_map(tmp_path, "narrow", img, 0.05, (0.0, 0.0), "test", "test")
+    with pytest.raises(ScenarioError, match=r"narrow.yaml: start: at the free pixel of most "
+                       r"clearance.*narrower than the car.*companion TOML"):
+        load_scenario(tmp_path / "narrow.yaml")
+    img[25:34, 12:188] = 254  # 0.45 m: it fits
+    write_ros_map(tmp_path, "wide", img, 0.05, (0.0, 0.0), "test", "test")
+    assert not World(load_scenario(tmp_path / "wide.yaml")).collides(
+        np.array(load_scenario(tmp_path / "wide.yaml").start_pose))
+
+
 def test_ros_map_png_and_ascii_pgm_give_the_same_walls(tmp_path):
     ros = load_ros_map(MAPS / "office.yaml")
     grey = np.where(ros.free, 254, np.where(ros.occupied, 0, 205)).astype(np.uint8)[::-1]

@@ -389,6 +389,15 @@ def _load_yaml_scenario(path: Path) -> Scenario:
                       sensor=SensorConfig(noise_std_m=CAR_LIDAR_NOISE_STD_M),
                       map=MapConfig(logodds_min=CAR_LOGODDS_MIN),
                       description=f"ROS map {path.name}")
+    x, y, _ = scenario.start_pose
+    r = scenario.robot
+    if World(scenario).collides(np.array(scenario.start_pose)):
+        # check_world's own line says "move the start", but a bare map has no start to move.
+        raise ScenarioError(
+            f"{path}: start: at the free pixel of most clearance, ({x:g}, {y:g}), yaw 0, the "
+            f"car's body ({r.length_m:g} m x {r.width_m:g} m) touches a non-free pixel: the "
+            "map's free space is narrower than the car there; give a companion TOML with "
+            "[world] map = ... and a [start] where it fits")
     check_world(scenario, [f"the occupied pixels of {path.name}"] * len(walls))
     return dataclasses.replace(scenario, duration_s=round(area_budget_s(scenario), 1))
 
