@@ -484,6 +484,23 @@ def test_a_bare_map_too_narrow_for_the_car_is_refused_with_a_line_that_says_so(t
         np.array(load_scenario(tmp_path / "wide.yaml").start_pose))
 
 
+def test_a_map_whose_yaml_names_its_image_by_a_path_from_another_machine_loads(tmp_path):
+    """ROS 1's map_saver writes the absolute image path it was given; copied elsewhere, the
+    image lies beside the yaml under the same name."""
+    from carexplore.errors import ScenarioError
+
+    yaml = (MAPS / "office.yaml").read_text()
+    (tmp_path / "office.pgm").write_bytes((MAPS / "office.pgm").read_bytes())
+    (tmp_path / "abs.yaml").write_text(
+        yaml.replace("image: office.pgm", "image: /home/someone/maps/office.pgm"))
+    ros = load_ros_map(tmp_path / "abs.yaml")
+    assert np.array_equal(ros.free, load_ros_map(MAPS / "office.yaml").free)
+    (tmp_path / "gone.yaml").write_text(
+        yaml.replace("image: office.pgm", "image: /home/someone/maps/other.pgm"))
+    with pytest.raises(ScenarioError, match="image: no such file /home/someone/maps/other.pgm"):
+        load_ros_map(tmp_path / "gone.yaml")
+
+
 def test_ros_map_png_and_ascii_pgm_give_the_same_walls(tmp_path):
     ros = load_ros_map(MAPS / "office.yaml")
     grey = np.where(ros.free, 254, np.where(ros.occupied, 0, 205)).astype(np.uint8)[::-1]

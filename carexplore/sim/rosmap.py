@@ -209,6 +209,11 @@ def load_ros_map(path: str | Path) -> RosMap:
     if not isinstance(meta["image"], str):
         raise ScenarioError(f"{path}: image: expected a file name, got {meta['image']!r}")
     image_path = path.parent / meta["image"]
+    beside = path.parent / Path(meta["image"]).name
+    if not image_path.is_file() and Path(meta["image"]).is_absolute() and beside.is_file():
+        # ROS 1's `map_saver -f /abs/name` writes the image's absolute path into the yaml; a
+        # map copied to another machine keeps that path, with the image beside the yaml.
+        image_path = beside
     if not image_path.is_file():
         raise ScenarioError(f"{path}: image: no such file {image_path}")
     try:
