@@ -501,6 +501,34 @@ def test_a_map_whose_yaml_names_its_image_by_a_path_from_another_machine_loads(t
         load_ros_map(tmp_path / "gone.yaml")
 
 
+def test_a_nav2_trinary_map_with_free_thresh_025_keeps_its_unknown_grey_unknown(tmp_path):
+    """Nav2's map_saver wrote trinary maps with free_thresh 0.25, under which map_server's rule
+    reads the savers' unknown grey 205 (p = 0.196) as free. It stays unknown; every other grey
+    keeps map_server's rule (200, p = 0.216, is free at 0.25 and unknown at 0.196), and so does
+    scale mode."""
+    from carexplore.sim.rosmap import SAVER_UNKNOWN, write_ros_map
+
+    res = 0.05
+    room = _room_image()
+    room[10, 10] = 200
+    canvas = np.full((200, 200), SAVER_UNKNOWN, np.uint8)
+    canvas[50:100, 60:130] = room
+    write_ros_map(tmp_path, "ros1", canvas, res, (0.0, 0.0), "test", "test")
+    yaml = (tmp_path / "ros1.yaml").read_text()
+    (tmp_path / "nav2.yaml").write_text(yaml.replace("free_thresh: 0.196", "free_thresh: 0.25"))
+    ros1 = load_ros_map(tmp_path / "ros1.yaml")
+    nav2 = load_ros_map(tmp_path / "nav2.yaml")
+    assert nav2.free.shape == ros1.free.shape  # cropped alike: the exterior is not floor
+    iy, ix = np.nonzero(nav2.free & ~ros1.free)  # the grey-200 pixel alone
+    assert len(iy) == 1
+    assert nav2.origin_xy_m[0] + (ix[0] + 0.5) * res == pytest.approx((60 + 10 + 0.5) * res)
+    assert nav2.origin_xy_m[1] + (iy[0] + 0.5) * res == pytest.approx((50 + 10 + 0.5) * res)
+    assert np.array_equal(nav2.occupied, ros1.occupied)
+    (tmp_path / "scale.yaml").write_text(
+        yaml.replace("free_thresh: 0.196", "free_thresh: 0.25").replace("trinary", "scale"))
+    assert load_ros_map(tmp_path / "scale.yaml").free.sum() > 150 * 150  # map_server's rule
+
+
 def test_ros_map_png_and_ascii_pgm_give_the_same_walls(tmp_path):
     ros = load_ros_map(MAPS / "office.yaml")
     grey = np.where(ros.free, 254, np.where(ros.occupied, 0, 205)).astype(np.uint8)[::-1]

@@ -3,7 +3,12 @@
 map_server's convention (ROS wiki, map_server): pixel value x in [0, 255] (averaged over the colour
 channels), p = (255 - x) / 255 (or x / 255 with `negate: 1`); p > occupied_thresh is occupied,
 p < free_thresh is free, anything else unknown. The image's top row is the map's largest y; `origin`
-is the pose of the lower-left pixel's corner.
+is the pose of the lower-left pixel's corner. One exception (`SAVER_UNKNOWN`): in trinary mode the
+grey 205 that map savers write for unknown cells stays unknown even where free_thresh would make
+it free. Nav2's map_saver (Humble, until navigation2#5278) writes trinary maps with free_thresh
+0.25, under which map_server's own rule reloads 205 (p = 0.196) as free: the unknown beyond the
+walls and inside every obstacle became floor (the office floor on a 100 m canvas: 4.0 million
+floor pixels instead of 55 thousand, 0.6% known after 10 s).
 
 The simulator needs a closed world, so every pixel that is not free (occupied or unknown) is solid,
 with one exception: unobserved floor (`unobserved_floor`), a speck of unknown pixels (at most
@@ -47,6 +52,9 @@ _REQUIRED = ("image", "resolution", "origin", "occupied_thresh", "free_thresh")
 # 10 cm square (4 pixels at 0.05 m), about a ray gap at range, far smaller than any obstacle the
 # car could meet (a chair leg shows an occupied face).
 SPECK_MAX_M2 = 0.01
+# The grey value map savers (ROS 1 map_saver, Nav2 map_saver_cli) write for an unknown cell in
+# trinary mode; with negate 0 it is never free (see the module docstring).
+SAVER_UNKNOWN = 205
 # [m] the unknown border kept around the floor's bounding box (`crop_to_floor`)
 CROP_MARGIN_M = 1.5
 
@@ -223,6 +231,8 @@ def load_ros_map(path: str | Path) -> RosMap:
     p = grey if negate else 1.0 - grey  # occupancy probability of each pixel
     p = p[::-1]  # row iy along +y
     free = p < free_th
+    if mode == "trinary" and not negate:
+        free &= np.abs(grey[::-1] - SAVER_UNKNOWN / 255.0) > 0.5 / 255.0
     if not free.any():
         raise ScenarioError(f"{path}: image: no free pixel (p < free_thresh {free_th:g})")
     occupied = p > occ_th
