@@ -529,6 +529,19 @@ def test_a_nav2_trinary_map_with_free_thresh_025_keeps_its_unknown_grey_unknown(
     assert load_ros_map(tmp_path / "scale.yaml").free.sum() > 150 * 150  # map_server's rule
 
 
+def test_a_map_yaml_with_a_byte_order_mark_and_crlf_lines_loads_and_non_utf8_is_refused(tmp_path):
+    from carexplore.errors import ScenarioError
+
+    (tmp_path / "office.pgm").write_bytes((MAPS / "office.pgm").read_bytes())
+    text = (MAPS / "office.yaml").read_text()
+    (tmp_path / "win.yaml").write_bytes(b"\xef\xbb\xbf" + text.replace("\n", "\r\n").encode())
+    assert np.array_equal(load_ros_map(tmp_path / "win.yaml").free,
+                          load_ros_map(MAPS / "office.yaml").free)
+    (tmp_path / "latin.yaml").write_bytes(b"# caf\xe9\n" + text.encode())
+    with pytest.raises(ScenarioError, match="latin.yaml: not UTF-8 text"):
+        load_ros_map(tmp_path / "latin.yaml")
+
+
 def test_ros_map_png_and_ascii_pgm_give_the_same_walls(tmp_path):
     ros = load_ros_map(MAPS / "office.yaml")
     grey = np.where(ros.free, 254, np.where(ros.occupied, 0, 205)).astype(np.uint8)[::-1]

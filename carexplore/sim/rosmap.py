@@ -116,9 +116,13 @@ def parse_map_yaml(path: Path) -> dict:
     flat keys of `_YAML_KEYS` (scalars and one flat list), so nothing more of YAML is needed.
     """
     try:
-        lines = path.read_text().splitlines()
+        # utf-8-sig: a byte-order mark (Windows editors write one) is not part of the first key
+        lines = path.read_text(encoding="utf-8-sig").splitlines()
     except OSError as e:
         raise ScenarioError(f"{path}: cannot read: {e.strerror}") from None
+    except UnicodeDecodeError as e:
+        raise ScenarioError(
+            f"{path}: not UTF-8 text (byte {e.start}); save the yaml as UTF-8") from None
     out: dict = {}
     for n, raw in enumerate(lines, 1):
         line = _strip_comment(raw)
