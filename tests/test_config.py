@@ -265,6 +265,18 @@ def test_invalid_toml_is_rejected(tmp_path):
     _rejects(_write(tmp_path, GOOD + "[start\n"), "not valid TOML")
 
 
+def test_a_byte_order_mark_and_crlf_lines_load_and_non_utf8_is_rejected(tmp_path):
+    p = tmp_path / "win.toml"
+    p.write_bytes(b"\xef\xbb\xbf" + GOOD.replace("\n", "\r\n").encode())
+    a, b = load_scenario(p), load_scenario(_write(tmp_path, GOOD))
+    assert (a.name, a.bounds_m, a.start_pose, a.duration_s) == (
+        b.name, b.bounds_m, b.start_pose, b.duration_s)
+    assert all(np.array_equal(u, v) for u, v in zip(a.walls, b.walls, strict=True))
+    q = tmp_path / "latin.toml"
+    q.write_bytes(b"# caf\xe9\n" + GOOD.encode())
+    _rejects(q, "not UTF-8 text")
+
+
 def test_missing_bounds_and_start(tmp_path):
     _rejects(
         _write(tmp_path, GOOD.replace("bounds_m = [-0.5, -0.5, 5.5, 4.5]\n", "")),
