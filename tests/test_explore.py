@@ -50,6 +50,10 @@ def test_car_run_scans_plans_and_never_touches_a_wall():
     # Entropy falls as the car maps the room; the explored fraction is a fraction.
     assert s["entropy_final"] < s["entropy_initial"]
     assert 0.0 < s["explored_fraction"] <= 1.0
+    # ... of the free area 4-connected to the start, the area budget's reference
+    from carexplore.sim.scenario import reachable_area_m2
+
+    assert s["reachable_free_m2"] == pytest.approx(reachable_area_m2(ex.scenario), abs=1e-4)
     assert s["mi_us_per_location"]["approx-fsmi"] > 0
     for name in ("log_walls", "log_map", "log_car", "log_lidar", "log_tree", "log_path"):
         assert sink.calls.get(name, 0) >= 1, name

@@ -304,7 +304,10 @@ def format_summary(s: dict[str, Any]) -> str:
         f"  sim {s['sim_time_s']:.1f} s in {s['wall_time_s']:.1f} s wall, "
         f"path {s['path_length_m']:.2f} m, "
         f"{s['replans']} replans, {s['collisions']} collisions",
-        f"  explored {100 * s['explored_fraction']:.1f}% of the free area, entropy "
+        f"  explored {100 * s['explored_fraction']:.1f}% of the free area"
+        + (f" ({s['reachable_free_m2']:.1f} m^2 reachable from the start)"
+           if s.get("reachable_free_m2") is not None else "")
+        + ", entropy "
         f"{s['entropy_initial']:.0f} -> {s['entropy_final']:.0f} nats",
     ]
     for m, us in s["mi_us_per_location"].items():

@@ -704,6 +704,9 @@ class Explorer:
             "entropy_initial": self.entropy_initial,
             "entropy_final": self.entropy,
             "explored_fraction": self.explored,
+            # [m^2] what explored_fraction is a fraction of (and what the area budget is from)
+            "reachable_free_m2": round(
+                float(self.truth_free.sum()) * self.scenario.map.resolution_m**2, 4),
             **coverage_metrics(self._t_log, self._d_log, self._f_log),
             "recoveries": self.recoveries,
             "path_aborts": self.path_aborts,
