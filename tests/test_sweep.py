@@ -120,6 +120,30 @@ def test_cli_comma_list_runs_a_real_tiny_sweep(tmp_path, capsys):
     assert comparison.COVERAGE_KEYS[0] in doc["worlds"]["lab"]["methods"]["frontier"]
 
 
+def test_a_world_listed_twice_or_two_worlds_of_one_name_are_refused_before_any_run(
+    tmp_path, capsys
+):
+    """ "lab,lab" ran lab twice into one comparison (two seed-0 trials). Two map.yaml files in
+    different folders (every map_saver's default name) are two worlds named "map": their run
+    folders and tables would collide. Both get one line, exit 2, and nothing is written."""
+    maps = Path(__file__).resolve().parent.parent / "worlds" / "maps"
+    for d in ("a", "b"):
+        (tmp_path / d).mkdir()
+        (tmp_path / d / "office.pgm").write_bytes((maps / "office.pgm").read_bytes())
+        (tmp_path / d / "map.yaml").write_text((maps / "office.yaml").read_text())
+    out = tmp_path / "out"
+    cases = {
+        "lab,lab": "names a world twice (lab, lab)",
+        f"lab,{maps.parent / 'lab.toml'}": "names a world twice",
+        f"{tmp_path / 'a' / 'map.yaml'},{tmp_path / 'b' / 'map.yaml'}": "are all named 'map'",
+    }
+    for arg, words in cases.items():
+        rc = main([arg, "--duration", "1", "--no-record", "--quiet", "--out", str(out)])
+        err = capsys.readouterr().err
+        assert rc == 2 and words in err and "Traceback" not in err, (arg, err)
+        assert not out.exists()
+
+
 def test_coverage_rows_rank_only_the_methods_that_reached_most_often():
     def entry(t95, reached):
         e = {

@@ -134,9 +134,19 @@ def run_sweep(
     from carexplore.sim.scenario import load_scenario
 
     scenarios = {w: load_scenario(w) for w in worlds}  # every world checked before any run
-    names = [sc.name for sc in scenarios.values()]
-    if len(set(names)) != len(names):
-        raise UserError(f"SCENARIO names a world twice ({', '.join(worlds)}); list each once")
+    by_name: dict[str, list[str]] = {}
+    for w in worlds:  # the list as given: "lab,lab" is lab twice (the dict above holds it once)
+        by_name.setdefault(scenarios[w].name, []).append(w)
+    for name, ws in by_name.items():
+        if len(ws) < 2:
+            continue
+        if len({str(scenarios[w].source.resolve()) for w in ws}) < len(ws):
+            raise UserError(f"SCENARIO names a world twice ({', '.join(ws)}); list each once")
+        # Every map_saver writes map.yaml by default: two such files are two worlds named "map".
+        raise UserError(
+            f"SCENARIO: {', '.join(ws)} are all named {name!r}, so their run folders, "
+            "comparisons and sweep rows would collide; rename the files, or give each a "
+            "world TOML with its own `name` and `[world] map = ...`")
     specs = [s for w in worlds for s in trial_specs(w, methods, trials, seed, out_dir, **common)]
     res, reasons = execute(
         specs,
