@@ -40,3 +40,26 @@ def test_bad_options_are_one_line_and_exit_2(capsys, argv, needle):
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and needle in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["--worlds", "nope"], "unknown scenario 'nope'"),
+        (["--methods", "nope"], "unknown method 'nope'"),
+        (["--worlds", "lab,lab"], "--worlds names lab twice"),
+        (["--seeds", "0,0"], "--seeds names 0 twice"),
+        (["--seeds", "0,x"], "--seeds must be integers"),
+        (["--workers", "0"], "--workers must be >= 1"),
+    ],
+)
+def test_bench_worlds_bad_input_is_one_line_exit_2_and_writes_nothing(
+    capsys, tmp_path, argv, needle
+):
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) as exc:
+        main(["worlds", *argv, "--out", str(out)])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and needle in err and "Traceback" not in err
+    assert not out.exists()

@@ -21,6 +21,9 @@ from typing import Any
 
 from carexplore.app.pool import run_local
 from carexplore.app.runner import TrialSpec
+from carexplore.bench.common import fail
+from carexplore.errors import UserError
+from carexplore.methods import validate_methods
 from carexplore.sim import scenario as scenario_mod
 from carexplore.sim.scenario import list_scenarios, load_scenario
 
@@ -93,7 +96,10 @@ def table(rows: list[dict[str, Any]]) -> str:
 def _list(text: str, what: str) -> list[str]:
     items = [t.strip() for t in text.split(",") if t.strip()]
     if not items:
-        raise SystemExit(f"bench worlds: {what} must be a non-empty comma list")
+        fail("bench worlds", f"{what} must be a non-empty comma list")
+    twice = sorted({t for t in items if items.count(t) > 1})
+    if twice:  # each would run (and be tabled) twice
+        fail("bench worlds", f"{what} names {', '.join(twice)} twice; list each once")
     return items
 
 
@@ -103,10 +109,16 @@ def run(args: argparse.Namespace) -> int:
     try:
         seeds = [int(s) for s in _list(args.seeds, "--seeds")]
     except ValueError:
-        raise SystemExit(f"bench worlds: --seeds must be integers, got {args.seeds!r}") from None
+        fail("bench worlds", f"--seeds must be integers, got {args.seeds!r}")
+    if args.workers < 1:
+        fail("bench worlds", f"--workers must be >= 1, got {args.workers}")
+    try:  # every world and method checked before the output folder exists
+        validate_methods(methods)
+        budgets = {w: budget_s(reachable_area_m2(w)) for w in worlds}
+    except UserError as e:
+        fail("bench worlds", str(e))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    budgets = {w: budget_s(reachable_area_m2(w)) for w in worlds}
     specs = [
         TrialSpec(
             w, m, s, str(out / "runs"), duration_s=budgets[w], quiet=True, force=True, record=False
