@@ -394,14 +394,14 @@ def _load_yaml_scenario(path: Path) -> Scenario:
                       description=f"ROS map {path.name}")
     x, y, _ = scenario.start_pose
     r = scenario.robot
-    if World(scenario).collides(np.array(scenario.start_pose)):
-        # check_world's own line says "move the start", but a bare map has no start to move.
-        raise ScenarioError(
-            f"{path}: start: at the free pixel of most clearance, ({x:g}, {y:g}), yaw 0, the "
-            f"car's body ({r.length_m:g} m x {r.width_m:g} m) touches a non-free pixel: the "
-            "map's free space is narrower than the car there; give a companion TOML with "
-            "[world] map = ... and a [start] where it fits")
-    check_world(scenario, [f"the occupied pixels of {path.name}"] * len(walls))
+    # check_world's own line says "move the start", but a bare map has no start to move.
+    blocked = (
+        f"at the free pixel of most clearance, ({x:g}, {y:g}), yaw 0, the car's body "
+        f"({r.length_m:g} m x {r.width_m:g} m) touches a non-free pixel: the map's free space "
+        "is narrower than the car there; give a companion TOML with [world] map = ... and a "
+        "[start] where it fits")
+    check_world(scenario, [f"the occupied pixels of {path.name}"] * len(walls),
+                start_blocked=blocked)
     return dataclasses.replace(scenario, duration_s=round(area_budget_s(scenario), 1))
 
 
@@ -413,6 +413,8 @@ def check_world(
     scenario: Scenario,
     labels: list[str] | None = None,
     drawn: list[NDArray[np.float64]] | None = None,
+    *,
+    start_blocked: str | None = None,
 ) -> None:
     """The checks that need the world; each failure is one `ScenarioError` line naming the file
     (`scenario.source`) and the key:
@@ -425,7 +427,9 @@ def check_world(
       the bounds, unless `scenario.open_world` (`[world] open = true`).
 
     `drawn` are the walls as written (before thick walls became slabs), with their keys in
-    `labels`; by default `scenario.walls` as `walls[i]`.
+    `labels`; by default `scenario.walls` as `walls[i]`. `start_blocked`: the problem to name
+    when the robot's body at the start touches a wall, instead of the default (a world file's
+    "move the start").
     """
     path = scenario.source
     drawn = list(scenario.walls) if drawn is None else drawn
@@ -448,7 +452,7 @@ def check_world(
         raise _fail(path, "start", f"{where} lies outside world.bounds_m {list(scenario.bounds_m)}")
     world = World(scenario)
     if world.collides(np.array(scenario.start_pose)):
-        raise _fail(path, "start", (
+        raise _fail(path, "start", start_blocked or (
             f"{where}: the robot's body there touches or lies inside a wall/obstacle; "
             "move the start into free space"))
     if not scenario.open_world:
