@@ -391,6 +391,74 @@ def test_parse_map_yaml_handles_comments_and_quotes(tmp_path):
     }
 
 
+def _same_map_as_office(y):
+    from carexplore.sim.rosmap import load_ros_map
+
+    got, want = load_ros_map(y), load_ros_map(MAPS / "office.yaml")
+    assert np.array_equal(got.free, want.free) and np.array_equal(got.floor, want.floor)
+    assert got.origin_xy_m == want.origin_xy_m and got.resolution_m == want.resolution_m
+
+
+def test_map_yaml_as_python_tools_and_generators_write_it(tmp_path):
+    """The spellings map_server (yaml-cpp) reads and scripts write: yaml.dump's sorted keys and
+    block-list origin, a tuple origin (`!!python/tuple`), scenery_builder's extra keys and
+    nested metadata, quoted numbers, an exponent, `negate: false` (Nav2), a leading `---`."""
+    import yaml
+
+    meta = {"image": "office.pgm", "resolution": 0.05, "origin": [-1.0, -0.5, 0.0],
+            "negate": 0, "occupied_thresh": 0.65, "free_thresh": 0.196}
+    variants = {
+        "dump": yaml.dump(meta),
+        "safe_dump": yaml.safe_dump(meta, sort_keys=False),
+        "tuple": yaml.dump({**meta, "origin": (-1.0, -0.5, 0.0)}),
+        "generated": "attributed_to: https://purl.org/secorolab/scenery_builder\n"
+        "derived_from:\n- ../json-ld/floorplan.fpm.json\n"
+        + yaml.dump({**meta, "metadata": {"updated_at": "2026-07-27T14:23:13"}}),
+        "strings": "---\nimage: 'office.pgm'\nresolution: \"5e-2\"\norigin: [-1, -.5, 0]\n"
+        "negate: false\noccupied_thresh: +0.65\nfree_thresh: 0.196  # map_saver's\n",
+    }
+    assert "origin:\n- -1.0" in variants["dump"]  # what the block-list case is about
+    assert "!!python/tuple" in variants["tuple"]
+    for name, text in variants.items():
+        y = tmp_path / f"{name}.yaml"
+        y.write_text(text)
+        (tmp_path / "office.pgm").write_bytes((MAPS / "office.pgm").read_bytes())
+        _same_map_as_office(y)
+        got, want = load_scenario(y), load_scenario(MAPS / "office.yaml")
+        assert got.start_pose == want.start_pose and got.bounds_m == want.bounds_m, name
+        assert len(got.walls) == len(want.walls), name
+        assert all(np.array_equal(a, b) for a, b in zip(got.walls, want.walls, strict=True))
+    assert parse_map_yaml(tmp_path / "strings.yaml")["negate"] == 0
+    (tmp_path / "t.yaml").write_text(variants["safe_dump"].replace("negate: 0", "negate: true"))
+    assert parse_map_yaml(tmp_path / "t.yaml")["negate"] == 1
+
+
+@pytest.mark.parametrize(
+    "old, new, fragments",
+    [
+        ("negate: 0", "negat: 1", ("negat", "did you mean negate")),
+        ("origin: [-1.0, -0.5, 0.0]", "orgin: [-1.0, -0.5, 0.0]", ("orgin", "did you mean origin")),
+        ("mode: trinary", "mode: trinary\nmode: scale", ("mode", "given twice (lines 8 and 9)")),
+        ("resolution: 0.05", "resolution: nan", ("resolution", "expected a number")),
+        ("resolution: 0.05", "resolution: 1_0", ("resolution", "expected a number")),
+        ("resolution: 0.05", "resolution: [0.05]", ("resolution", "single value")),
+        ("origin: [-1.0, -0.5, 0.0]", "origin: [-1.0, -0.5, zero]", ("origin", "number")),
+        ("origin: [-1.0, -0.5, 0.0]", "origin: {x: 1}", ("origin", "expected [x, y, yaw]")),
+        ("negate: 0", "negate: yes please", ("negate", "expected 0 or 1")),
+        ("negate: 0", "negate: [0", ("line 6", "not valid YAML", "from line 5")),
+        ("free_thresh: 0.196", "\tfree_thresh: 0.196", ("not valid YAML",)),
+    ],
+)
+def test_bad_map_yaml_spellings_are_one_line(tmp_path, old, new, fragments):
+    text = (MAPS / "office.yaml").read_text()
+    assert old in text
+    _rejects(_copy_map(tmp_path, text.replace(old, new)), *fragments)
+
+
+def test_a_map_yaml_that_is_not_a_mapping_is_one_line(tmp_path):
+    _rejects(_copy_map(tmp_path, "- image: office.pgm\n"), "expected 'key: value' lines")
+
+
 def test_a_wrong_suffix_is_rejected(tmp_path):
     _rejects(_write(tmp_path, GOOD, "w.json"), ".toml")
 

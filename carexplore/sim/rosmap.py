@@ -34,11 +34,14 @@ ships or is tested on), so those load unchanged.
 
 from __future__ import annotations
 
+import difflib
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import yaml
 from numpy.typing import NDArray
 from scipy import ndimage
 
@@ -81,60 +84,108 @@ class RosMap:
         return (x0, y0, x0 + nx * self.resolution_m, y0 + ny * self.resolution_m)
 
 
-def _yaml_value(text: str):
-    """A scalar or flat list of map_server's yaml: number, [a, b, c], bare or quoted string."""
-    text = text.strip()
-    if text.startswith("[") and text.endswith("]"):
-        return [_yaml_value(t) for t in text[1:-1].split(",") if t.strip()]
-    if len(text) >= 2 and text[0] == text[-1] and text[0] in "'\"":
-        return text[1:-1]
-    for cast in (int, float):
-        try:
-            return cast(text)
-        except ValueError:
-            pass
-    return text
+# A plain decimal number, as a C++ stream reads a double (map_server's yaml-cpp `as<double>`);
+# Python's float() would also take "1_000", "nan" and "inf".
+_NUMBER = re.compile(r"[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?")
+# difflib ratio from which an unread key is taken for a misspelling of one map_server reads
+_TYPO_RATIO = 0.65
 
 
-def _strip_comment(line: str) -> str:
-    """The line without a trailing `# comment` (a '#' inside quotes is kept)."""
-    quote = ""
-    for i, ch in enumerate(line):
-        if quote:
-            quote = "" if ch == quote else quote
-        elif ch in "'\"":
-            quote = ch
-        elif ch == "#":
-            return line[:i].rstrip()
-    return line.rstrip()
+class _MapYamlLoader(yaml.BaseLoader):
+    """PyYAML without type resolution: every scalar stays the text it is, as yaml-cpp (which
+    map_server reads with) keeps it until asked for a type; explicit tags (`!!python/tuple`
+    from `yaml.dump` of a tuple) are read as the plain node they tag. A key given twice is
+    refused instead of the last one silently winning."""
+
+    def construct_mapping(self, node, deep=False):  # type: ignore[override]
+        seen: dict[str, int] = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            line = key_node.start_mark.line + 1
+            if isinstance(key, str) and key in seen and key in _YAML_KEYS:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"{key}: given twice (lines {seen[key]} and {line})",
+                    key_node.start_mark)
+            if isinstance(key, str):
+                seen[key] = line
+        return super().construct_mapping(node, deep=deep)
+
+
+def _scalar(path: Path, key: str, v: object) -> str:
+    if not isinstance(v, str):
+        raise ScenarioError(f"{path}: {key}: expected a single value, got {v!r}")
+    return v
+
+
+def _number(path: Path, key: str, v: object) -> float:
+    text = _scalar(path, key, v).strip()
+    if not _NUMBER.fullmatch(text):
+        raise ScenarioError(f"{path}: {key}: expected a number, got {text!r}")
+    return float(text)
+
+
+def _typed_map_value(path: Path, key: str, v: object):
+    """One of map_server's keys as the type map_server reads it (yaml-cpp: numbers from their
+    text, `negate` an int or, as Nav2 also takes, a bool)."""
+    if key == "origin":
+        if not isinstance(v, list):
+            raise ScenarioError(f"{path}: origin: expected [x, y, yaw], got {v!r}")
+        return [_number(path, "origin", x) for x in v]
+    if key in ("image", "mode"):
+        return _scalar(path, key, v)
+    if key == "negate":
+        text = _scalar(path, key, v).strip()
+        bools = {"true": 1, "false": 0}
+        if text.lower() in bools:
+            return bools[text.lower()]
+        if text in ("0", "1"):
+            return int(text)
+        raise ScenarioError(f"{path}: negate: expected 0 or 1, got {text!r}")
+    return _number(path, key, v)
 
 
 def parse_map_yaml(path: Path) -> dict:
-    """map_server's yaml: flat `key: value` lines.
+    """map_server's yaml: its seven keys (`_YAML_KEYS`), typed as map_server reads them.
 
-    A tiny parser instead of PyYAML, which is not a dependency: map_server files hold only the
-    flat keys of `_YAML_KEYS` (scalars and one flat list), so nothing more of YAML is needed.
+    Read with PyYAML as any YAML (flow or block lists: `yaml.dump` writes `origin` as a block
+    list, scenery_builder as well; quotes, comments, tags). Keys map_server does not read are
+    ignored as map_server ignores them (scenery_builder writes `derived_from` and a nested
+    `metadata`), except one that looks like a misspelling of a key it reads (`negat: 1` would
+    otherwise load a different map silently): that is refused, naming the key it resembles.
     """
     try:
         # utf-8-sig: a byte-order mark (Windows editors write one) is not part of the first key
-        lines = path.read_text(encoding="utf-8-sig").splitlines()
+        text = path.read_text(encoding="utf-8-sig")
     except OSError as e:
         raise ScenarioError(f"{path}: cannot read: {e.strerror}") from None
     except UnicodeDecodeError as e:
         raise ScenarioError(
             f"{path}: not UTF-8 text (byte {e.start}); save the yaml as UTF-8") from None
+    try:
+        doc = yaml.load(text, Loader=_MapYamlLoader)  # noqa: S506 (BaseLoader: no objects)
+    except yaml.MarkedYAMLError as e:
+        mark = e.problem_mark or e.context_mark
+        where = f"line {mark.line + 1}: " if mark is not None else ""
+        context = ""
+        if e.context and e.context_mark is not None:  # e.g. "while parsing a flow sequence"
+            context = f" ({e.context} from line {e.context_mark.line + 1})"
+        raise ScenarioError(f"{path}: {where}not valid YAML: {e.problem or e}{context}") from None
+    except yaml.YAMLError as e:
+        raise ScenarioError(f"{path}: not valid YAML: {e}") from None
+    if doc is None:
+        doc = {}
+    if not isinstance(doc, dict):
+        raise ScenarioError(f"{path}: expected 'key: value' lines, got {type(doc).__name__}")
     out: dict = {}
-    for n, raw in enumerate(lines, 1):
-        line = _strip_comment(raw)
-        if not line.strip() or line.strip() == "---":
+    for key, value in doc.items():
+        if key in _YAML_KEYS:
+            out[key] = _typed_map_value(path, key, value)
             continue
-        if ":" not in line or line[0].isspace():
-            raise ScenarioError(f"{path}: line {n}: expected a flat 'key: value' line, got {raw!r}")
-        key, value = line.split(":", 1)
-        key = key.strip()
-        if key not in _YAML_KEYS:
-            raise ScenarioError(f"{path}: {key}: unknown key (known: {', '.join(_YAML_KEYS)})")
-        out[key] = _yaml_value(value)
+        near = difflib.get_close_matches(str(key), _YAML_KEYS, n=1, cutoff=_TYPO_RATIO)
+        if near and near[0] not in doc:
+            raise ScenarioError(
+                f"{path}: {key}: unknown key; did you mean {near[0]}? (map_server reads "
+                f"{', '.join(_YAML_KEYS)}; other keys are ignored)")
     return out
 
 
