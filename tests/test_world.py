@@ -552,8 +552,17 @@ def test_ros_map_png_and_ascii_pgm_give_the_same_walls(tmp_path):
     body = "\n".join(" ".join(str(v) for v in row) for row in grey)
     (tmp_path / "office_ascii.pgm").write_text(f"P2\n# ascii\n{w} {h}\n255\n{body}\n")
     (tmp_path / "ascii.yaml").write_text(yaml.replace("office.pgm", "office_ascii.pgm"))
+    # A colour PPM (P6) and a free/occupied bitmap (P4, free = 0 bits) under .pgm / .pnm names:
+    # the two-level bitmap cannot hold unknown, so it is compared on its free pixels only.
+    (tmp_path / "colour.pgm").write_bytes(
+        f"P6\n{w} {h}\n255\n".encode() + np.stack([grey] * 3, axis=2).tobytes())
+    (tmp_path / "ppm.yaml").write_text(yaml.replace("office.pgm", "colour.pgm"))
+    bits = np.packbits(grey != 254, axis=1)  # PBM: 1 = black, rows padded to whole bytes
+    (tmp_path / "bits.pnm").write_bytes(f"P4\n{w} {h}\n".encode() + bits.tobytes())
+    (tmp_path / "pbm.yaml").write_text(yaml.replace("office.pgm", "bits.pnm"))
+    assert np.array_equal(load_ros_map(tmp_path / "pbm.yaml").free, ros.free)
     base = np.array(ros_map_walls(ros))
-    for name in ("png.yaml", "ascii.yaml"):
+    for name in ("png.yaml", "ascii.yaml", "ppm.yaml"):
         other = load_ros_map(tmp_path / name)
         assert np.array_equal(other.free, ros.free)
         assert np.allclose(np.array(ros_map_walls(other)), base)

@@ -224,7 +224,12 @@ def _read_pgm(path: Path) -> NDArray[np.float64]:
 def _read_image(path: Path) -> NDArray[np.float64]:
     """(H, W) grey values in [0, 1], top row first; colour channels averaged (alpha ignored)."""
     if path.suffix.lower() in (".pgm", ".pnm"):
-        return _read_pgm(path)
+        with path.open("rb") as f:
+            magic = f.read(2)
+        if magic in (b"P2", b"P5"):  # grey: read here, 16-bit included
+            return _read_pgm(path)
+        # Bitmaps (P1, P4) and colour (P3, P6) under a .pgm/.pnm name: Pillow reads them, as
+        # SDL_image does for map_server.
     import matplotlib.image as mpimg
 
     img = np.asarray(mpimg.imread(path), dtype=np.float64)
