@@ -23,6 +23,9 @@ yaw_deg = 0` (0.3 m from the desk, facing it), and `worlds/maps/slam_room.yaml` 
 | office6, office6_clean | a 6 m x 5 m office with a desk island and a post |
 | floor16, floor16_specks | a 16 m x 10 m office floor rotated 2 deg: a 1.5 m corridor, six rooms |
 |  | with 0.8 m doors (about 0.7 m after the jitter), desks, a 0.2 m post |
+| floor16_canvas | floor16 on a 100 m x 100 m unknown canvas, as a SLAM package saves it |
+| lab10 | a cluttered 10 m x 8 m lab rotated 4 deg: a table and a bench with unknown interiors, |
+|  | eight chairs (10 cm legs 0.45 m apart), a walker's occupied dots |
 """
 
 import sys
@@ -116,6 +119,48 @@ def canvas(out: Path, name: str, img: np.ndarray) -> None:
     _write(out, name, big, (-1.0 - c * RES, -1.0 - r * RES))
 
 
+def lab10(out: Path) -> None:
+    """A cluttered 10 m x 8 m lab rotated 4 deg: a table island and a bench seen only from
+    outside (unknown interiors), eight chairs whose legs are 10 cm occupied blobs 0.45 m apart
+    (too close for the car to pass between), and the occupied dots a person walking through
+    the scan leaves in a SLAM map (posts to the simulator)."""
+    rng = np.random.default_rng(31)
+    size_m = (10.0, 8.0)
+    w, h = int(size_m[0] / RES) + 40, int(size_m[1] / RES) + 40
+    x = (np.arange(w) + 0.5) * RES - 1.0
+    y = (np.arange(h) + 0.5) * RES - 1.0
+    X, Y = np.meshgrid(x, y)
+    c = np.radians(4.0)
+    U = (X - 5.0) * np.cos(c) + (Y - 4.0) * np.sin(c) + 5.0
+    V = -(X - 5.0) * np.sin(c) + (Y - 4.0) * np.cos(c) + 4.0
+    room = _box(U, V, 0, 0, 10, 8)
+    solid = _box(U, V, 3.5, 3.2, 6.5, 4.6) | _box(U, V, 0.0, 6.9, 4.0, 8.0)  # table, bench
+    dist = ndimage.distance_transform_edt(room)
+    jit = ndimage.uniform_filter(rng.random((h, w)), size=5) * 3.0
+    free = room & (dist > jit) & ~solid
+    rim = ndimage.binary_dilation(solid, iterations=2) & ~solid & room
+    free &= ~rim
+    legs = np.zeros_like(room)
+    for cx, cy in [(3.0, 2.6), (4.6, 2.5), (6.2, 2.6), (7.1, 3.9), (5.4, 5.2), (3.8, 5.2),
+                   (8.6, 1.0), (1.0, 1.2)]:
+        for dx in (-0.225, 0.225):
+            for dy in (-0.225, 0.225):
+                legs |= _box(U, V, cx + dx - 0.05, cy + dy - 0.05, cx + dx + 0.05, cy + dy + 0.05)
+    trail = np.zeros_like(room)
+    for t in np.linspace(0.0, 1.0, 9):  # a walker's dots across the room, every ~0.9 m
+        px, py = 1.5 + 7.0 * t, 6.2 - 4.5 * t
+        trail |= (U - px) ** 2 + (V - py) ** 2 < 0.06**2
+    free &= ~legs & ~trail
+    img = np.full((h, w), UNK, np.uint8)
+    img[free] = FREE
+    wall = ndimage.binary_dilation(free, iterations=2) & ~free & ~legs & ~trail
+    img[wall] = OCC
+    img[rim & (rng.random((h, w)) > 0.15)] = OCC
+    img[solid] = UNK
+    img[legs | trail] = OCC
+    _write(out, "lab10", img, (-1.0, -1.0))
+
+
 def _box(U, V, x0, y0, x1, y1):
     return (U > x0) & (U < x1) & (V > y0) & (V < y1)
 
@@ -181,6 +226,7 @@ def _floor_solid(U, V):
 def main(out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
     hall20(out)
+    lab10(out)
     for speck, suffix in ((SPECKS, ""), (0.0, "_clean")):
         _render(out, f"apt12{suffix}", (12, 9), _apt_solid, _apt_rooms, 7.0, 11, speck)
         _render(out, f"hall28{suffix}", (28, 14), _hall_solid, _hall_rooms, 3.0, 12, speck)
