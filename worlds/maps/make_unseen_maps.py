@@ -26,6 +26,8 @@ yaw_deg = 0` (0.3 m from the desk, facing it), and `worlds/maps/slam_room.yaml` 
 | floor16_canvas | floor16 on a 100 m x 100 m unknown canvas, as a SLAM package saves it |
 | lab10 | a cluttered 10 m x 8 m lab rotated 4 deg: a table and a bench with unknown interiors, |
 |  | eight chairs (10 cm legs 0.45 m apart), a walker's occupied dots |
+| ring30 | a 30 m x 12 m building rotated 1.5 deg: a 1.75 m corridor all round a core of four |
+|  | rooms, each with one 0.9 m door (two off the bottom corridor, two off the top) and a table |
 """
 
 import sys
@@ -223,10 +225,31 @@ def _floor_solid(U, V):
     return s
 
 
+def _ring_rooms(U, V):
+    r = _box(U, V, 0, 0, 30, 12)
+    core = [_box(U, V, 1.75, 1.75, 28.25, 1.85), _box(U, V, 1.75, 10.15, 28.25, 10.25),
+            _box(U, V, 1.75, 1.75, 1.85, 10.25), _box(U, V, 28.15, 1.75, 28.25, 10.25)]
+    core += [_box(U, V, x - 0.05, 1.75, x + 0.05, 10.25) for x in (8.4, 15.0, 21.6)]
+    for wl in core:
+        r &= ~wl
+    for x0 in (4.0, 11.0, 17.5, 24.5):  # one 0.9 m door from the ring into each room
+        y0 = 1.7 if x0 < 15 else 10.1
+        r |= _box(U, V, x0, y0, x0 + 0.9, y0 + 0.2)
+    return r & _box(U, V, 0, 0, 30, 12)
+
+
+def _ring_solid(U, V):
+    s = np.zeros_like(U, dtype=bool)
+    for x0 in (3.0, 9.5, 16.2, 22.8):
+        s |= _box(U, V, x0, 5.2, x0 + 2.8, 6.6)  # a table in each room
+    return s
+
+
 def main(out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
     hall20(out)
     lab10(out)
+    _render(out, "ring30", (30, 12), _ring_solid, _ring_rooms, 1.5, 41, 0.0)
     for speck, suffix in ((SPECKS, ""), (0.0, "_clean")):
         _render(out, f"apt12{suffix}", (12, 9), _apt_solid, _apt_rooms, 7.0, 11, speck)
         _render(out, f"hall28{suffix}", (28, 14), _hall_solid, _hall_rooms, 3.0, 12, speck)
