@@ -3,9 +3,16 @@ the subcommand does not take, or a bad value, is one line on stderr and exit sta
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
+import numpy as np
 import pytest
 
 from carexplore.bench import main
+from carexplore.sim.rosmap import write_ros_map
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def _help(capsys, sub: str) -> str:
@@ -48,6 +55,7 @@ def test_bad_options_are_one_line_and_exit_2(capsys, argv, needle):
         (["--worlds", "nope"], "unknown scenario 'nope'"),
         (["--methods", "nope"], "unknown method 'nope'"),
         (["--worlds", "lab,lab"], "--worlds names lab twice"),
+        (["--worlds", f"lab,{ROOT / 'worlds' / 'lab.toml'}"], "--worlds names one world twice"),
         (["--seeds", "0,0"], "--seeds names 0 twice"),
         (["--seeds", "0,x"], "--seeds must be integers"),
         (["--workers", "0"], "--workers must be >= 1"),
@@ -62,4 +70,38 @@ def test_bench_worlds_bad_input_is_one_line_exit_2_and_writes_nothing(
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and needle in err and "Traceback" not in err
+    assert not out.exists()
+
+
+def _room_map(folder: Path, name: str = "map") -> Path:
+    """A 2.5 m x 2 m room as map_server's trinary map (map_saver's default name)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    img = np.full((50, 60), 205, np.uint8)
+    img[4:46, 4:56] = 0
+    img[6:44, 6:54] = 254
+    write_ros_map(folder, name, img, 0.05, (0.0, 0.0), "test room", "tests/test_bench_cli.py")
+    return folder / f"{name}.yaml"
+
+
+def test_bench_worlds_takes_map_yaml_paths_named_by_their_file(capsys, tmp_path):
+    """A world given as a path runs and is tabled under its scenario name (the file's stem):
+    the table was keyed by the argument, and the run crashed with a KeyError after every run
+    had finished."""
+    y = _room_map(tmp_path / "maps", "room")
+    out = tmp_path / "out"
+    assert main(["worlds", "--worlds", str(y), "--methods", "frontier", "--out", str(out)]) == 0
+    rows = json.loads((out / "worlds.json").read_text())
+    assert [(r["world"], r["method"], r["seed"], r["budget_s"]) for r in rows] == [
+        ("room", "frontier", 0, 180.0)]
+    assert "| room | frontier | 0 | 180 |" in (out / "worlds.md").read_text()
+
+
+def test_bench_worlds_refuses_two_maps_of_one_name(capsys, tmp_path):
+    a, b = _room_map(tmp_path / "a"), _room_map(tmp_path / "b")
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) as exc:
+        main(["worlds", "--worlds", f"{a},{b}", "--out", str(out)])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "are all named 'map'" in err
     assert not out.exists()

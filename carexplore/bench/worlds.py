@@ -1,7 +1,8 @@
 """``python -m carexplore.bench worlds``: every shipped world, MI against nearest-frontier.
 
-Each world in `worlds/` runs with approx-fsmi and frontier (or `--methods`), seed 0 (or
-`--seeds`), two runs at a time on a local process pool, for a budget fixed by area:
+Each world in `worlds/` (or each of `--worlds`: names, or paths to a world TOML or a ROS
+map.yaml, tabled under the scenario's name) runs with approx-fsmi and frontier (or `--methods`),
+seed 0 (or `--seeds`), two runs at a time on a local process pool, for a budget fixed by area:
 max(180 s, 0.7 s per m^2 of reachable free area) — free cells 4-connected to the start
 (`World.truth_free_mask`), whatever a world's `duration_s` says. It prints and writes
 (`--out`/worlds.md, worlds.csv, worlds.json) one row per world, method and seed: explored
@@ -47,7 +48,10 @@ COLUMNS = (
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--worlds", default="all", help="comma list of worlds (default: all)")
+    parser.add_argument(
+        "--worlds", default="all",
+        help="comma list: names in worlds/, or paths to a TOML or map.yaml (default: all)",
+    )
     parser.add_argument(
         "--methods",
         default="approx-fsmi,frontier",
@@ -114,14 +118,30 @@ def run(args: argparse.Namespace) -> int:
         fail("bench worlds", f"--workers must be >= 1, got {args.workers}")
     try:  # every world and method checked before the output folder exists
         validate_methods(methods)
-        budgets = {w: budget_s(reachable_area_m2(w)) for w in worlds}
+        scenarios = {w: load_scenario(w) for w in worlds}
     except UserError as e:
         fail("bench worlds", str(e))
+    # Rows, order and budgets go by the scenario's name (what the runs report): a world given
+    # as a path (`/maps/hall.yaml`) is named by its file ("hall").
+    names: dict[str, list[str]] = {}
+    for w in worlds:
+        names.setdefault(scenarios[w].name, []).append(w)
+    for name, ws in names.items():
+        if len({str(scenarios[w].source.resolve()) for w in ws}) < len(ws):
+            fail("bench worlds", f"--worlds names one world twice ({', '.join(ws)}); list it once")
+        if len(ws) > 1:
+            fail("bench worlds", f"--worlds: {', '.join(ws)} are all named {name!r}, so their "
+                 "rows would collide; rename the files, or give each a world TOML with its "
+                 "own `name`")
+    budgets = {
+        scenarios[w].name: budget_s(scenario_mod.reachable_area_m2(scenarios[w])) for w in worlds
+    }
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     specs = [
         TrialSpec(
-            w, m, s, str(out / "runs"), duration_s=budgets[w], quiet=True, force=True, record=False
+            w, m, s, str(out / "runs"), duration_s=budgets[scenarios[w].name], quiet=True,
+            force=True, record=False,
         )
         for w in worlds
         for m in methods
@@ -138,7 +158,7 @@ def run(args: argparse.Namespace) -> int:
 
     res = run_local(specs, args.workers, progress)
     order = {
-        (w, m, s): i
+        (scenarios[w].name, m, s): i
         for i, (w, m, s) in enumerate((w, m, s) for w in worlds for m in methods for s in seeds)
     }
     rows = []
