@@ -74,8 +74,21 @@ def test_aggregate_mean_and_sample_std():
     # Every run ended on the time budget: the path lengths are not compared, no paper line.
     assert doc["relative"]["measure"] is None
     assert "shorter" not in md.split("## MI evaluation")[0].replace("16% shorter", "")
-    assert "did not stop at the entropy threshold" in md
+    assert "did not stop at the entropy threshold (time budget reached: 4)" in md
     assert "Not compared" in md
+
+
+def test_markdown_says_why_runs_ended_and_when_no_mi_method_ran():
+    """The note names the stop reasons it counts (it said "most on the time budget" for runs
+    that had all stopped as explored); a frontier-only comparison says it has nothing to set
+    beside frontier instead of an empty ratio table."""
+    runs = [_summary("frontier", k, 20.0) for k in range(2)]
+    for r in runs:
+        r["stop_reason"] = "explored"
+    md = comparison.markdown(comparison.aggregate(runs, ["frontier"]), "lab")
+    assert "did not stop at the entropy threshold (explored: 2)" in md
+    assert "(no MI method in this comparison to set beside frontier)" in md
+    assert "| method | / frontier |" not in md
 
 
 def test_coverage_stats_count_only_the_trials_that_reached():

@@ -232,11 +232,15 @@ def markdown(doc: dict[str, Any], scenario: str) -> str:
         s for e in methods.values() for s in e["trials"] if s.get("stop_reason") != ENTROPY_STOP
     ]
     if budget:
+        why: dict[str, int] = {}
+        for s in budget:
+            why[str(s.get("stop_reason"))] = why.get(str(s.get("stop_reason")), 0) + 1
+        reasons = ", ".join(f"{k}: {v}" for k, v in why.items())
         lines += [
             "",
             f"Note: {len(budget)} of {sum(len(e['trials']) for e in methods.values())} runs "
-            "did not stop at the entropy threshold (most on the time budget); their whole path "
-            "lengths measure different amounts of exploration and are not compared.",
+            f"did not stop at the entropy threshold ({reasons}); their whole path lengths "
+            "measure different amounts of exploration and are not compared.",
         ]
     lines += [
         "",
@@ -263,6 +267,8 @@ def _relative_lines(rel: dict[str, Any], methods: dict[str, Any]) -> list[str]:
     lines = ["", "## Path length relative to nearest-frontier, at equal coverage (§VI.B)", ""]
     if "frontier" not in methods:
         return lines + ["(no frontier runs in this comparison)"]
+    if all(m == "frontier" for m in methods):
+        return lines + ["(no MI method in this comparison to set beside frontier)"]
     if rel["measure"] is None:
         return lines + [f"Not compared: {rel['why']}."]
     lines += [
