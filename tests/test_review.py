@@ -107,3 +107,14 @@ def test_review_legend_names_the_ground_truth_walls(tmp_path: Path) -> None:
     )
     labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
     assert "walls (ground truth)" in labels and "trajectory" in labels
+
+
+def test_review_of_a_comparison_folder_points_to_a_run_folder(tmp_path: Path) -> None:
+    run = outputs.make_run_dir(tmp_path, "maze", "approx-fsmi", 3)
+    _write_run(run)
+    comp = tmp_path / "maze_comparison"
+    comp.mkdir()
+    (comp / "comparison.json").write_text("{}")
+    with pytest.raises(UserError, match="a comparison folder") as info:
+        review(comp)
+    assert "\n" not in str(info.value) and str(run) in str(info.value)

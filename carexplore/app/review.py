@@ -155,6 +155,12 @@ def review(run_dir: Path) -> str:
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise UserError(f"{run_dir}: not a run folder (expected a folder with summary.json)")
+    if not (run_dir / "summary.json").exists() and (run_dir / "comparison.json").exists():
+        runs = sorted(q.parent.name for q in run_dir.parent.glob("*/summary.json"))
+        example = f" (e.g. {run_dir.parent / runs[0]})" if runs else ""
+        raise UserError(
+            f"{run_dir}: a comparison folder (its tables are comparison.md); review takes one "
+            f"run's folder{example}")
     summary = outputs.read_summary(run_dir / "summary.json")
     timing = outputs.read_timing(run_dir / "timing.csv")
     map_doc = outputs.load_map(run_dir / "final_map.npz")
