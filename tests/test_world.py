@@ -601,3 +601,42 @@ def test_the_car_drives_from_the_lab_start_through_the_doorway_and_back_without_
     assert f.done and w.collisions == 0
     assert math.hypot(*(w.pose[:2] - poses[-1, :2])) < 0.1
     assert w.pose[0] > 4.6 + 0.5  # in the right-hand room
+
+
+def test_a_bare_maps_start_is_in_its_largest_region_of_floor(tmp_path):
+    """A closed 4 m x 4 m room (seen through glass by the SLAM lidar, say) has more clearance
+    than anywhere in the 1.2 m wide corridor loop beside it, but less floor: the start of most
+    clearance is taken in the loop, the largest 4-connected region (brute force: the loop's
+    pixel of most clearance by a scan), and the reachable area is the loop's. It was the room's
+    centre, and the run explored that room alone."""
+    from scipy import ndimage
+
+    from carexplore.sim.rosmap import ros_map_start, write_ros_map
+    from carexplore.sim.scenario import reachable_area_m2
+
+    res = 0.05
+    img = np.full((200, 300), 205, np.uint8)
+    loop = np.zeros(img.shape, bool)
+    loop[10:190, 10:34] = loop[10:190, 106:130] = True  # two 1.2 m wide legs, 9 m long
+    loop[10:34, 10:130] = loop[166:190, 10:130] = True  # joined top and bottom
+    room = np.zeros(img.shape, bool)
+    room[50:130, 180:260] = True  # 4 m x 4 m, walled off
+    img[ndimage.binary_dilation(loop | room, iterations=2)] = 0
+    img[loop | room] = 254
+    assert loop.sum() > room.sum()
+    write_ros_map(tmp_path, "glass", img, res, (0.0, 0.0), "test", "tests/test_world.py")
+    ros = load_ros_map(tmp_path / "glass.yaml")
+    x, y, yaw = ros_map_start(ros)
+    iy, ix = int((y - ros.origin_xy_m[1]) / res), int((x - ros.origin_xy_m[0]) / res)
+    oy, ox = int(round(-ros.origin_xy_m[1] / res)), int(round(-ros.origin_xy_m[0] / res))
+    assert loop[iy + oy, ix + ox] and yaw == 0.0  # in the loop (image rows are +y here)
+    blocked = np.argwhere(~np.pad(ros.free, 1, constant_values=False)) - 1
+
+    def clearance(c):
+        return float(np.min(np.hypot(*(blocked - c).T)))
+
+    best = max(clearance(c) for c in np.argwhere(loop)[::5] - (oy, ox))
+    assert clearance((iy, ix)) >= best - 1e-9
+    assert clearance((iy, ix)) < clearance(np.array([90, 220]) - (oy, ox))  # the room has more
+    area = reachable_area_m2(load_scenario(tmp_path / "glass.yaml"))
+    assert 0.8 * loop.sum() * res**2 < area <= loop.sum() * res**2  # the loop's, not the room's

@@ -379,10 +379,20 @@ def ros_map_walls(ros: RosMap) -> list[NDArray[np.float64]]:
 
 
 def ros_map_start(ros: RosMap) -> tuple[float, float, float]:
-    """The start pose used when none is given: the centre of the free pixel farthest from any
-    non-free pixel (most clearance, by Euclidean distance transform), facing +x (yaw 0)."""
+    """The start pose used when none is given: in the largest 4-connected region of floor, the
+    centre of the free pixel farthest from any non-free pixel (most clearance, by Euclidean
+    distance transform), facing +x (yaw 0).
+
+    The largest region, not the whole map: a SLAM map also holds free space the lidar saw
+    through glass or a gap the car cannot use. A closed room seen that way may have the most
+    clearance of the map, and a car started there explores only that room ("explored", 100% of
+    what it can reach)."""
+    labels, n = ndimage.label(ros.floor)  # the default structure is 4-connected
+    sizes = np.bincount(labels.ravel(), minlength=n + 1)
+    sizes[0] = 0
     padded = np.pad(ros.free, 1, constant_values=False)  # outside the image is not free
     clearance = ndimage.distance_transform_edt(padded)[1:-1, 1:-1]
+    clearance[labels != int(np.argmax(sizes))] = 0.0
     iy, ix = np.unravel_index(int(np.argmax(clearance)), clearance.shape)
     x0, y0 = ros.origin_xy_m
     return (x0 + (ix + 0.5) * ros.resolution_m, y0 + (iy + 0.5) * ros.resolution_m, 0.0)
