@@ -310,8 +310,10 @@ def _timing_lines(methods: dict[str, Any]) -> list[str]:
         "",
         "## MI evaluation cost (this machine vs the paper)",
         "",
-        "Pipeline µs = beam traversal + the independence walk + MI of the counted beams; "
-        "MI-only µs = the MI stage alone. The paper's per-beam figure (§VI.B, Xeon) is set "
+        "Pipeline µs = beam traversal + the independence walk + MI of the counted beams, per "
+        "location and per beam (all of a location's beams); MI-only µs = the MI stage alone, per "
+        "beam it evaluated (the counted ones, so it can exceed the pipeline's per-beam "
+        "figure). The paper's per-beam figure (§VI.B, Xeon) is set "
         "beside the MI-only number, its per-location figure (§VI.C, TX2) beside the pipeline "
         "number. Uniform-FSMI samples each beam at a constant step, so one cell can be counted "
         "twice.",
