@@ -640,3 +640,27 @@ def test_a_bare_maps_start_is_in_its_largest_region_of_floor(tmp_path):
     assert clearance((iy, ix)) < clearance(np.array([90, 220]) - (oy, ox))  # the room has more
     area = reachable_area_m2(load_scenario(tmp_path / "glass.yaml"))
     assert 0.8 * loop.sum() * res**2 < area <= loop.sum() * res**2  # the loop's, not the room's
+
+
+def test_the_unseen_map_generator_writes_its_documented_maps(tmp_path):
+    """`worlds/maps/make_unseen_maps.py` (the README's maps not in the repository) writes the
+    twelve maps its docstring tables, the same bytes on a second run, and each loads as a bare
+    map scenario (start, walls, area budget; the loader's checks pass)."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parent.parent / "worlds" / "maps" / "make_unseen_maps.py"
+    spec = importlib.util.spec_from_file_location("make_unseen_maps", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mod.main(tmp_path / "a")
+    mod.main(tmp_path / "b")
+    names = sorted(p.stem for p in (tmp_path / "a").glob("*.yaml"))
+    assert names == sorted([
+        "apt12", "apt12_clean", "floor16", "floor16_canvas", "floor16_specks", "hall20",
+        "hall28", "hall28_clean", "lab10", "office6", "office6_clean", "ring30"])
+    for name in names:
+        assert name in mod.__doc__
+        a = (tmp_path / "a" / f"{name}.pgm").read_bytes()
+        assert a == (tmp_path / "b" / f"{name}.pgm").read_bytes(), name
+        sc = load_scenario(tmp_path / "a" / f"{name}.yaml")
+        assert sc.robot.kind == "car" and sc.duration_s >= 180.0 and len(sc.walls) > 4, name
