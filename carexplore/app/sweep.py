@@ -131,18 +131,14 @@ def run_sweep(
 ) -> Outcome:
     """Run every world x method x trial as one task set, then write the per-world comparisons,
     sweep.json and sweep.md (status "partial" with the missing trials when some did not end)."""
-    from carexplore.sim.scenario import load_scenario
+    from carexplore.sim.scenario import load_scenario, name_clash
 
     scenarios = {w: load_scenario(w) for w in worlds}  # every world checked before any run
-    by_name: dict[str, list[str]] = {}
-    for w in worlds:  # the list as given: "lab,lab" is lab twice (the dict above holds it once)
-        by_name.setdefault(scenarios[w].name, []).append(w)
-    for name, ws in by_name.items():
-        if len(ws) < 2:
-            continue
-        if len({str(scenarios[w].source.resolve()) for w in ws}) < len(ws):
+    clash = name_clash(list(worlds), scenarios)  # the list as given: "lab,lab" is lab twice
+    if clash is not None:
+        name, ws, same_file = clash
+        if same_file:
             raise UserError(f"SCENARIO names a world twice ({', '.join(ws)}); list each once")
-        # Every map_saver writes map.yaml by default: two such files are two worlds named "map".
         raise UserError(
             f"SCENARIO: {', '.join(ws)} are all named {name!r}, so their run folders, "
             "comparisons and sweep rows would collide; rename the files, or give each a "

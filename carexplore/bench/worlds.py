@@ -123,19 +123,15 @@ def run(args: argparse.Namespace) -> int:
         fail("bench worlds", str(e))
     # Rows, order and budgets go by the scenario's name (what the runs report): a world given
     # as a path (`/maps/hall.yaml`) is named by its file ("hall").
-    names: dict[str, list[str]] = {}
-    for w in worlds:
-        names.setdefault(scenarios[w].name, []).append(w)
-    for name, ws in names.items():
-        if len({str(scenarios[w].source.resolve()) for w in ws}) < len(ws):
+    clash = scenario_mod.name_clash(worlds, scenarios)
+    if clash is not None:
+        name, ws, same_file = clash
+        if same_file:
             fail("bench worlds", f"--worlds names one world twice ({', '.join(ws)}); list it once")
-        if len(ws) > 1:
-            fail("bench worlds", f"--worlds: {', '.join(ws)} are all named {name!r}, so their "
-                 "rows would collide; rename the files, or give each a world TOML with its "
-                 "own `name`")
-    budgets = {
-        scenarios[w].name: budget_s(scenario_mod.reachable_area_m2(scenarios[w])) for w in worlds
-    }
+        fail("bench worlds", f"--worlds: {', '.join(ws)} are all named {name!r}, so their "
+             "rows would collide; rename the files, or give each a world TOML with its "
+             "own `name`")
+    budgets = {scenarios[w].name: scenario_mod.area_budget_s(scenarios[w]) for w in worlds}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     specs = [

@@ -380,6 +380,23 @@ def area_budget_s(scenario: Scenario) -> float:
     return max(MIN_BUDGET_S, BUDGET_S_PER_M2 * reachable_area_m2(scenario))
 
 
+def name_clash(
+    worlds: list[str], scenarios: dict[str, Scenario]
+) -> tuple[str, list[str], bool] | None:
+    """The first scenario name that two or more of `worlds` (as given; `scenarios[w]` is each
+    one loaded) share, the worlds that share it, and whether they are one file given twice
+    (`lab,lab`, or a name and its path) rather than different files of one name (every
+    map_saver writes `map.yaml`); None when every name is distinct. Run folders, comparisons
+    and table rows are keyed by the name, so the callers refuse a clash."""
+    by_name: dict[str, list[str]] = {}
+    for w in worlds:
+        by_name.setdefault(scenarios[w].name, []).append(w)
+    for name, ws in by_name.items():
+        if len(ws) > 1:
+            return name, ws, len({str(scenarios[w].source.resolve()) for w in ws}) < len(ws)
+    return None
+
+
 def _load_yaml_scenario(path: Path) -> Scenario:
     """A ROS map_server map alone: the car with the shipped car worlds' lidar noise
     (`CAR_LIDAR_NOISE_STD_M`) and log-odds floor (`CAR_LOGODDS_MIN`), the start of most
