@@ -248,11 +248,12 @@ def load_ros_map(path: str | Path) -> RosMap:
         if k not in meta:
             raise ScenarioError(f"{path}: {k}: missing (map_server needs {', '.join(_REQUIRED)})")
 
+    # parse_map_yaml has typed every value (numbers float, negate 0 or 1, image and mode text)
     def number(key: str, lo: float, hi: float) -> float:
         v = meta[key]
-        if isinstance(v, bool) or not isinstance(v, int | float) or not lo <= v <= hi:
+        if not lo <= v <= hi:
             raise ScenarioError(f"{path}: {key}: expected a number in [{lo:g}, {hi:g}], got {v!r}")
-        return float(v)
+        return v
 
     res = number("resolution", 1e-6, 1e6)
     occ_th = number("occupied_thresh", 0.0, 1.0)
@@ -261,21 +262,16 @@ def load_ros_map(path: str | Path) -> RosMap:
         raise ScenarioError(
             f"{path}: free_thresh: {free_th:g} must be < occupied_thresh {occ_th:g}")
     negate = meta.get("negate", 0)
-    if negate not in (0, 1):
-        raise ScenarioError(f"{path}: negate: expected 0 or 1, got {negate!r}")
     mode = meta.get("mode", "trinary")
     if mode not in ("trinary", "scale"):
         raise ScenarioError(f"{path}: mode: {mode!r} is not supported (use trinary or scale)")
     origin = meta["origin"]
-    if (not isinstance(origin, list) or len(origin) != 3
-            or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in origin)):
+    if len(origin) != 3:
         raise ScenarioError(f"{path}: origin: expected [x, y, yaw], got {origin!r}")
     if abs(origin[2]) > 1e-12:
         # Walls are axis-aligned pixel edges and world bounds are an axis-aligned box; map_server
         # itself ignores the yaw in most of ROS.
         raise ScenarioError(f"{path}: origin: yaw {origin[2]!r} is not supported (use 0)")
-    if not isinstance(meta["image"], str):
-        raise ScenarioError(f"{path}: image: expected a file name, got {meta['image']!r}")
     image_path = path.parent / meta["image"]
     beside = path.parent / Path(meta["image"]).name
     if not image_path.is_file() and Path(meta["image"]).is_absolute() and beside.is_file():
