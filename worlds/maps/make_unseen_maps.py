@@ -78,7 +78,8 @@ def hall20(out: Path) -> None:
     _write(out, "hall20", img, (-0.5, -0.5))
 
 
-def _render(out, name, size_m, solid_fn, rooms_fn, rot_deg, seed, speck):
+def _render(out, name, size_m, solid_fn, rooms_fn, rot_deg, seed, speck, marks_fn=None):
+    """`marks_fn`: occupied marks in free space (chair legs, a walker's dots), drawn last."""
     rng = np.random.default_rng(seed)
     w, h = int(size_m[0] / RES) + 40, int(size_m[1] / RES) + 40
     x = (np.arange(w) + 0.5) * RES - 1.0
@@ -95,6 +96,8 @@ def _render(out, name, size_m, solid_fn, rooms_fn, rot_deg, seed, speck):
     free = room & (dist > jit) & ~solid
     rim = ndimage.binary_dilation(solid, iterations=2) & ~solid & room
     free &= ~rim
+    marks = np.zeros_like(free) if marks_fn is None else marks_fn(U, V)
+    free &= ~marks
     img = np.full((h, w), UNK, np.uint8)
     img[free] = FREE
     wall = ndimage.binary_dilation(free, iterations=2) & ~free
@@ -102,6 +105,7 @@ def _render(out, name, size_m, solid_fn, rooms_fn, rot_deg, seed, speck):
     img[rim & (rng.random((h, w)) > 0.15)] = OCC
     img[solid] = UNK
     img[free & (rng.random((h, w)) < speck)] = UNK
+    img[marks] = OCC
     _write(out, name, img, (-1.0, -1.0))
     return img
 
@@ -119,48 +123,6 @@ def canvas(out: Path, name: str, img: np.ndarray) -> None:
     r, c = CANVAS_AT_PX
     big[r : r + img.shape[0], c : c + img.shape[1]] = img
     _write(out, name, big, (-1.0 - c * RES, -1.0 - r * RES))
-
-
-def lab10(out: Path) -> None:
-    """A cluttered 10 m x 8 m lab rotated 4 deg: a table island and a bench seen only from
-    outside (unknown interiors), eight chairs whose legs are 10 cm occupied blobs 0.45 m apart
-    (too close for the car to pass between), and the occupied dots a person walking through
-    the scan leaves in a SLAM map (posts to the simulator)."""
-    rng = np.random.default_rng(31)
-    size_m = (10.0, 8.0)
-    w, h = int(size_m[0] / RES) + 40, int(size_m[1] / RES) + 40
-    x = (np.arange(w) + 0.5) * RES - 1.0
-    y = (np.arange(h) + 0.5) * RES - 1.0
-    X, Y = np.meshgrid(x, y)
-    c = np.radians(4.0)
-    U = (X - 5.0) * np.cos(c) + (Y - 4.0) * np.sin(c) + 5.0
-    V = -(X - 5.0) * np.sin(c) + (Y - 4.0) * np.cos(c) + 4.0
-    room = _box(U, V, 0, 0, 10, 8)
-    solid = _box(U, V, 3.5, 3.2, 6.5, 4.6) | _box(U, V, 0.0, 6.9, 4.0, 8.0)  # table, bench
-    dist = ndimage.distance_transform_edt(room)
-    jit = ndimage.uniform_filter(rng.random((h, w)), size=5) * 3.0
-    free = room & (dist > jit) & ~solid
-    rim = ndimage.binary_dilation(solid, iterations=2) & ~solid & room
-    free &= ~rim
-    legs = np.zeros_like(room)
-    for cx, cy in [(3.0, 2.6), (4.6, 2.5), (6.2, 2.6), (7.1, 3.9), (5.4, 5.2), (3.8, 5.2),
-                   (8.6, 1.0), (1.0, 1.2)]:
-        for dx in (-0.225, 0.225):
-            for dy in (-0.225, 0.225):
-                legs |= _box(U, V, cx + dx - 0.05, cy + dy - 0.05, cx + dx + 0.05, cy + dy + 0.05)
-    trail = np.zeros_like(room)
-    for t in np.linspace(0.0, 1.0, 9):  # a walker's dots across the room, every ~0.9 m
-        px, py = 1.5 + 7.0 * t, 6.2 - 4.5 * t
-        trail |= (U - px) ** 2 + (V - py) ** 2 < 0.06**2
-    free &= ~legs & ~trail
-    img = np.full((h, w), UNK, np.uint8)
-    img[free] = FREE
-    wall = ndimage.binary_dilation(free, iterations=2) & ~free & ~legs & ~trail
-    img[wall] = OCC
-    img[rim & (rng.random((h, w)) > 0.15)] = OCC
-    img[solid] = UNK
-    img[legs | trail] = OCC
-    _write(out, "lab10", img, (-1.0, -1.0))
 
 
 def _box(U, V, x0, y0, x1, y1):
@@ -225,6 +187,30 @@ def _floor_solid(U, V):
     return s
 
 
+def _lab_rooms(U, V):
+    return _box(U, V, 0, 0, 10, 8)
+
+
+def _lab_solid(U, V):
+    return _box(U, V, 3.5, 3.2, 6.5, 4.6) | _box(U, V, 0.0, 6.9, 4.0, 8.0)  # table, bench
+
+
+def _lab_marks(U, V):
+    """lab10's occupied marks in free space: eight chairs whose legs are 10 cm blobs 0.45 m
+    apart (too close for the car to pass between), and the dots a person walking through the
+    scan leaves in a SLAM map (posts to the simulator)."""
+    marks = np.zeros(U.shape, dtype=bool)
+    for cx, cy in [(3.0, 2.6), (4.6, 2.5), (6.2, 2.6), (7.1, 3.9), (5.4, 5.2), (3.8, 5.2),
+                   (8.6, 1.0), (1.0, 1.2)]:
+        for dx in (-0.225, 0.225):
+            for dy in (-0.225, 0.225):
+                marks |= _box(U, V, cx + dx - 0.05, cy + dy - 0.05, cx + dx + 0.05, cy + dy + 0.05)
+    for t in np.linspace(0.0, 1.0, 9):  # a walker's dots across the room, every ~0.9 m
+        px, py = 1.5 + 7.0 * t, 6.2 - 4.5 * t
+        marks |= (U - px) ** 2 + (V - py) ** 2 < 0.06**2
+    return marks
+
+
 def _ring_rooms(U, V):
     r = _box(U, V, 0, 0, 30, 12)
     core = [_box(U, V, 1.75, 1.75, 28.25, 1.85), _box(U, V, 1.75, 10.15, 28.25, 10.25),
@@ -248,7 +234,7 @@ def _ring_solid(U, V):
 def main(out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
     hall20(out)
-    lab10(out)
+    _render(out, "lab10", (10, 8), _lab_solid, _lab_rooms, 4.0, 31, 0.0, _lab_marks)
     _render(out, "ring30", (30, 12), _ring_solid, _ring_rooms, 1.5, 41, 0.0)
     for speck, suffix in ((SPECKS, ""), (0.0, "_clean")):
         _render(out, f"apt12{suffix}", (12, 9), _apt_solid, _apt_rooms, 7.0, 11, speck)
