@@ -232,10 +232,11 @@ def markdown(doc: dict[str, Any], scenario: str) -> str:
         s for e in methods.values() for s in e["trials"] if s.get("stop_reason") != ENTROPY_STOP
     ]
     if budget:
-        why: dict[str, int] = {}
-        for s in budget:
-            why[str(s.get("stop_reason"))] = why.get(str(s.get("stop_reason")), 0) + 1
-        reasons = ", ".join(f"{k}: {v}" for k, v in why.items())
+        why: Counter[str] = Counter()
+        for e in methods.values():
+            why.update(e["stop_reasons"])
+        why.pop(ENTROPY_STOP, None)
+        reasons = _stops({"stop_reasons": why})
         lines += [
             "",
             f"Note: {len(budget)} of {sum(len(e['trials']) for e in methods.values())} runs "
