@@ -214,6 +214,12 @@ class PlannerConfig:
         "in reserve for the follower)", _ge(1.0),
     )
     check_resolution_m: float = _f(0.05, "motion validity-check step", _gt(0.0))
+    # Measured at seed 0, area budget (approx-fsmi / frontier, % known): hall28 98.8 / 80.5 ->
+    # 96.8 / 98.8, floor16 99.1 / 89.9 -> ? / 99.0, hall d90 174.2 / 154.9 -> 147.4 / 180.2 m.
+    shortcut_step_m: float = _f(
+        1.0, "step of OMPL's rope shortcutting of the tree path the car drives (the "
+        "PathSimplifier default); 0 drives the tree path as RRT* made it", _ge(0.0),
+    )
     # Decisions never depend on max_time_s: growth ends on node_limit, max_iterations or the
     # stall rule; a growth that hits the wall clock instead is counted in the summary's
     # `planner_time_caps` (the run is then not reproducible).

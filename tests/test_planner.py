@@ -457,6 +457,86 @@ def test_wall_is_crossed_only_through_the_gap(wall_tree: tuple[Planner, Tree]) -
         assert len(x) > 0 and np.all((x > 5.5) & (x < 7.0)), v
 
 
+def _arc_m(poses: np.ndarray) -> float:
+    return float(np.hypot(*np.diff(poses[:, :2], axis=0).T).sum())
+
+
+def test_shortcut_paths_are_valid_shorter_and_end_at_their_vertex(
+    wall_tree: tuple[Planner, Tree],
+) -> None:
+    """`shortcut_path` against truth: from the root to the vertex's exact pose; never longer
+    than the tree path, never shorter than the Reeds-Shepp distance (the shortest curve of
+    all); every pose's inflated box on free cells (brute force) and the wall crossed only
+    through its gap; gears as `path_to` gives them. Arc lengths are polylines at 2 mm."""
+    planner, tree = wall_tree
+    free = wall_map()
+    gain = []
+    for v in range(1, len(tree.poses), 3):
+        poses, gears = planner.shortcut_path(tree, v, free, ORIGIN, RES, step_m=0.002)
+        assert np.array_equal(poses[0], tree.poses[0])
+        assert np.allclose(poses[-1], tree.poses[v], atol=1e-9), v
+        assert len(gears) == len(poses) and set(np.unique(gears)) <= {-1, 1}
+        tree_m = _arc_m(planner.path_to(tree, v, step_m=0.002)[0])
+        short_m = _arc_m(poses)
+        rs_m = planner.rs_distance(tree.poses[0], tree.poses[v])
+        assert rs_m - 1e-3 <= short_m <= tree_m + 1e-9, v
+        gain.append(tree_m - short_m)
+        if tree_m - short_m > 1e-6:
+            coarse, _ = planner.shortcut_path(tree, v, free, ORIGIN, RES)
+            for p in coarse:
+                assert box_cells_free(free, p, planner.robot, planner.cfg.margin_m), (v, p)
+            crossing = (poses[:-1, 1] - 4.0) * (poses[1:, 1] - 4.0) <= 0
+            x = poses[:-1, 0][crossing]
+            assert np.all((x > 5.5) & (x < 7.0)), v
+    gain_a = np.array(gain)
+    # RRT*'s chains of random headings leave room: most multi-edge paths get shorter
+    multi = np.array([tree.parent[v] > 0 for v in range(1, len(tree.poses), 3)])
+    assert np.mean(gain_a[multi] > 1e-6) > 0.5
+    assert np.all(gain_a[~multi] == 0.0)  # one curve is the shortest already
+
+
+def test_shortcut_is_deterministic_and_off_at_step_zero(open_tree: tuple[Planner, Tree]) -> None:
+    planner, tree = open_tree
+    free = open_grid()
+    v = int(np.argmax(tree.cost_m))
+    a = planner.shortcut_path(tree, v, free, ORIGIN, RES)
+    b = planner.shortcut_path(tree, v, free, ORIGIN, RES)
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    assert _arc_m(a[0]) < _arc_m(planner.path_to(tree, v)[0])
+    off = dataclasses.replace(scenario(node_limit=150), planner=PlannerConfig(
+        node_limit=150, max_time_s=60.0, shortcut_step_m=0.0))
+    want = planner.path_to(tree, v)
+    got = Planner(off).shortcut_path(tree, v, free, ORIGIN, RES)
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+
+
+def test_shortcut_keeps_to_known_free_cells_and_the_start_exemption() -> None:
+    """The map behind the tree path is unknown: the shortcut may not cut through it. The start's
+    footprint, unknown, is exempted as in `grow` (the path starts where the car stands)."""
+    free = np.zeros((160, 160), dtype=bool)
+    free[60:100, 20:140] = True  # a 6 m x 2 m strip ...
+    free[20:100, 100:140] = True  # ... turning up into a 2 m x 4 m leg: an L
+    free[72:88, 28:44] = False  # unknown under the car
+    planner = Planner(scenario(node_limit=300))
+    start = np.array([1.8, 4.0, 0.0])
+    tree = planner.grow(free, ORIGIN, RES, start, seed=5)
+    far = np.flatnonzero(tree.poses[:, 1] < 2.0)
+    assert far.size  # the tree turned the corner
+    from carexplore.plan.footprint import _assume_free_under
+
+    exempt = _assume_free_under(
+        free, ORIGIN, RES, start, planner.footprint, planner.sweep_allowance_m
+    )
+    shorter = 0
+    for v in far[:12]:
+        poses, _ = planner.shortcut_path(tree, int(v), free, ORIGIN, RES)
+        shorter += _arc_m(poses) < _arc_m(planner.path_to(tree, int(v))[0]) - 1e-6
+        assert planner.is_valid_path(poses, free, ORIGIN, RES)
+        for p in poses:
+            assert box_cells_free(exempt, p, planner.robot, planner.cfg.margin_m), (v, p)
+    assert shorter > 0
+
+
 def test_start_on_unknown_cells_is_assumed_free() -> None:
     """The lidar is blind behind the car: cells under it may be unknown. grow takes the start's
     footprint as free, and is_valid_path exempts the path's first pose the same way."""

@@ -349,6 +349,16 @@ class Explorer:
         self.sink.log_tree(self.t_s, tree_strips(tree))
         return tree
 
+    def tree_path(self, tree: Tree, v: int) -> tuple[np.ndarray, np.ndarray]:
+        """(poses, gears) to drive to vertex `v` of `tree` (grown this replan, on the map as
+        it stands): the tree path shortened by rope shortcutting (`Planner.shortcut_path`)."""
+        assert self.planner is not None
+        g = self.grid
+        return self.planner.shortcut_path(
+            tree, v, self.planner_free(), g.origin_xy_m, g.resolution_m,
+            occupied_mask=g.occupied_mask(),
+        )
+
     def score(self, tree: Tree | StarTree) -> np.ndarray:
         """(V,) path MI of every vertex of `tree` with the run's method (timed and logged)."""
         score = score_tree(tree, self.grid, self.scenario, self.method)  # type: ignore[arg-type]

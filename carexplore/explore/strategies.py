@@ -426,7 +426,7 @@ class _TreeBase:
         v = self.reach.toward(ex, tree, routes, goal)
         if v <= 0:
             return _hop_or_wait(ex, self.reach, routes, goal, tree)
-        poses, gears = ex.planner.path_to(tree, v)
+        poses, gears = ex.tree_path(tree, v)
         return Decision(poses, gears, kind="global")
 
 
@@ -459,12 +459,12 @@ class TreeMI(_TreeBase):
             routes = routes_for(ex)
             goal = self.reach.choose(ex, routes, True)
             if goal is None or rate >= goal.rate:
-                poses, gears = ex.planner.path_to(tree, v)
+                poses, gears = ex.tree_path(tree, v)
                 # No viewpoint left: what local MI remains is noise on known cells.
                 return Decision(poses, gears, explored=goal is None, kind="local")
             u = self.reach.toward(ex, tree, routes, goal)
             if u > 0:
-                poses, gears = ex.planner.path_to(tree, u)
+                poses, gears = ex.tree_path(tree, u)
                 return Decision(poses, gears, kind="global")
             # No vertex heads for the better goal: a hop along its route, or wait for a new
             # tree rather than drive the weaker local path (measured, hall seed 0: 88.1% vs
@@ -505,7 +505,7 @@ class TreeFrontier(_TreeBase):
             cost_m=travel_cost_m(tree, cusp),
         )
         if v > 0:
-            poses, gears = ex.planner.path_to(tree, v)
+            poses, gears = ex.tree_path(tree, v)
             return Decision(poses, gears, kind="local")
         return self._global(ex, tree)
 

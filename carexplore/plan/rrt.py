@@ -177,9 +177,11 @@ def _window(
     res: float,
     poses: NDArray[np.float64],
     fp: Footprint,
+    pad_m: float = 0.0,
 ) -> tuple[slice, slice]:
     """The rows and columns of the map that decide `poses`' validity: every cell within a
-    disk's clearance need (plus two cells) of one of their disk centres, clipped to the map.
+    disk's clearance need (plus two cells, plus `pad_m`) of one of their disk centres, clipped
+    to the map.
     The validity rule on that window gives every pose the verdict it gets on the whole map: a
     blocked cell within the need of a disk centre lies inside it, and the window's edge lies
     beyond the need (the transform overrates clearance only near that edge). The loop checks
@@ -189,7 +191,7 @@ def _window(
     s = np.sin(poses[:, 2])
     xs = np.concatenate([poses[:, 0] + off * c for off in fp.offsets_m])
     ys = np.concatenate([poses[:, 1] + off * s for off in fp.offsets_m])
-    margin = _disk_need_m(fp, res, 0.0) + 2.0 * res  # [m] (the whole-cell need is the larger)
+    margin = _disk_need_m(fp, res, 0.0) + 2.0 * res + pad_m  # [m] (the whole-cell need is larger)
     ny, nx = free.shape
     ix0 = min(max(int(math.floor((xs.min() - margin - origin[0]) / res)), 0), nx)
     ix1 = min(max(int(math.ceil((xs.max() + margin - origin[0]) / res)) + 1, 0), nx)
@@ -503,16 +505,110 @@ class Planner:
             chain.append(u)
             u = int(tree.parent[u])
         chain.reverse()
-        out_p = [tree.poses[0][None, :].copy()]
+        lengths = [float(tree.cost_m[c] - tree.cost_m[int(tree.parent[c])]) for c in chain]
+        return self._dense(tree.poses[[0, *chain]], lengths, step_m)
+
+    def _dense(
+        self, waypoints: NDArray[np.float64], lengths: list[float], step_m: float
+    ) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
+        """`path_to`'s poses and gears along the Reeds-Shepp curves joining `waypoints` (W, 3),
+        curve k of length `lengths[k]`."""
+        out_p = [waypoints[0][None, :].copy()]
         out_g = [np.ones(1, dtype=np.int8)]
-        for c in chain:
-            p = int(tree.parent[c])
-            length = float(tree.cost_m[c] - tree.cost_m[p])
-            poses, gears = self._curves.edge(tree.poses[p], tree.poses[c], length, step_m)
+        for a, b, length in zip(waypoints[:-1], waypoints[1:], lengths, strict=True):
+            poses, gears = self._curves.edge(a, b, length, step_m)
             out_g[-1][-1] = gears[0]  # the junction pose leaves along this edge
             out_p.append(poses[1:])
             out_g.append(gears[1:])
         return np.concatenate(out_p), np.concatenate(out_g)
+
+    def shortcut_path(
+        self,
+        tree: Tree,
+        v: int,
+        free_mask: NDArray[np.bool_],
+        origin: NDArray[np.float64],
+        res: float,
+        *,
+        occupied_mask: NDArray[np.bool_] | None = None,
+        step_m: float = 0.05,
+    ) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
+        """The tree path root -> v (`path_to`) shortened by OMPL's rope shortcutting
+        (`PathSimplifier.ropeShortcutPath`, Petit & Desbiens 2021, step
+        `planner.shortcut_step_m`), on the map the tree was grown on: same end pose, poses and
+        gears as `path_to` gives them. The shortcut's motions are checked as RRT*'s are (every
+        `check_resolution_m`, disks widened by the sweep allowance, the start's footprint
+        exempted as in `grow`), then every pose with the plain rule, as `grow` re-checks its
+        edges; the tree path itself where that fails or is not shorter.
+
+        Why: 200 vertices with random headings make winding paths. RRT* rewires each vertex's
+        parent but cannot straighten a chain of curves (hall28, frontier, seed 0: the tree paths
+        driven were 198.6 m, their shortcuts 166.1 m)."""
+        dense, gears = self.path_to(tree, v, step_m)
+        if self.cfg.shortcut_step_m <= 0.0 or v == 0 or int(tree.parent[v]) == 0:
+            return dense, gears  # one Reeds-Shepp curve is the shortest already
+        chain = [int(v)]
+        while chain[-1] > 0:
+            chain.append(int(tree.parent[chain[-1]]))
+        chain.reverse()
+        free, origin_a, res_f = _check_grid(free_mask, origin, res)
+        blocked = _check_blocked(occupied_mask, free.shape)
+        fp = self.footprint
+        sweep = self.sweep_allowance_m
+        start = tree.poses[0]
+        # The validity grids cover the path's window widened by two turning radii (a turn's
+        # bulge) and nothing else: a shortcut curve leaving it is refused, never passed.
+        window = _window(free, origin_a, res_f, dense, fp, pad_m=2.0 * self.turning_radius_m)
+        g, g_rrt = _ok_grids(free, origin_a, res_f, fp, (0.0, sweep), window)
+        if not _poses_valid(start[None, :], g_rrt, fp)[0]:
+            free = _assume_free_under(free, origin_a, res_f, start, fp, sweep, blocked)
+            g, g_rrt = _ok_grids(free, origin_a, res_f, fp, (0.0, sweep), window)
+        ny, nx = free.shape
+        bounds = (
+            float(origin_a[0]),
+            float(origin_a[1]),
+            float(origin_a[0] + nx * res_f),
+            float(origin_a[1] + ny * res_f),
+        )
+        waypoints = self._rope(tree.poses[chain], g_rrt, bounds)
+        lengths = [
+            self._curves.distance(a, b) for a, b in zip(waypoints[:-1], waypoints[1:], strict=True)
+        ]
+        if not sum(lengths) < float(tree.cost_m[v]) - 1e-9:
+            return dense, gears
+        step = self.cfg.check_resolution_m
+        out = self._dense(waypoints, lengths, min(step, step_m))
+        if not (_poses_valid(out[0], g, fp).all() and np.allclose(waypoints[-1], tree.poses[v])):
+            return dense, gears
+        return out if step_m <= step else self._dense(waypoints, lengths, step_m)
+
+    def _rope(
+        self,
+        chain: NDArray[np.float64],
+        g: _OkGrid,
+        bounds: tuple[float, float, float, float],
+    ) -> NDArray[np.float64]:
+        """Waypoints (W, 3) of `chain`'s path after OMPL's rope shortcutting on grid `g`, ends
+        kept. Every OMPL object is local, as in `_rrtstar`; rope shortcutting is deterministic
+        (it draws no random numbers)."""
+        space = ob.ReedsSheppStateSpace(self.turning_radius_m)
+        b = ob.RealVectorBounds(2)
+        b.setLow(0, bounds[0])
+        b.setLow(1, bounds[1])
+        b.setHigh(0, bounds[2])
+        b.setHigh(1, bounds[3])
+        space.setBounds(b)
+        si = ob.SpaceInformation(space)
+        si.setStateValidityChecker(_make_checker(g, self.footprint, [0]))
+        si.setStateValidityCheckingResolution(self.cfg.check_resolution_m / si.getMaximumExtent())
+        si.setup()
+        path = og.PathGeometric(si)
+        state = si.allocState()  # Python's to free: si.freeState on it aborts (double free)
+        for pose in chain:
+            _set(state, pose)
+            path.append(state)  # appends a copy
+        og.PathSimplifier(si).ropeShortcutPath(path, self.cfg.shortcut_step_m)
+        return np.array([_get(path.getState(i)) for i in range(path.getStateCount())])
 
     def is_valid_path(
         self,
