@@ -214,11 +214,18 @@ class PlannerConfig:
         "in reserve for the follower)", _ge(1.0),
     )
     check_resolution_m: float = _f(0.05, "motion validity-check step", _gt(0.0))
-    # Measured at seed 0, area budget (approx-fsmi / frontier, % known): hall28 98.8 / 80.5 ->
-    # 96.8 / 98.8, floor16 99.1 / 89.9 -> ? / 99.0, hall d90 174.2 / 154.9 -> 147.4 / 180.2 m.
+    # Seed 0, area budget, frontier (% known): hall28 80.5 -> 98.8, floor16 89.9 -> 99.0, clean
+    # hall28 91.8 -> 97.0; the paths it drove on hall28 198.6 m as tree paths, 166.1 shortcut.
     shortcut_step_m: float = _f(
         1.0, "step of OMPL's rope shortcutting of the tree path the car drives (the "
         "PathSimplifier default); 0 drives the tree path as RRT* made it", _ge(0.0),
+    )
+    # With shortcuts but choosing on tree paths, approx-fsmi, seeds 0-4, specked office floor:
+    # 3 of 5 seeds >= 95% known (1 of 5 without shortcuts); re-scoring the best 8: 5 of 5.
+    rescore_paths: int = _f(
+        8, "MI rule: the paths this many best tree vertices by MI per metre are re-scored as "
+        "the car would drive them (shortcut, §VI.C's sampling) and the best of those is "
+        "driven; 0: chosen on the tree paths", _ge(0), "paths",
     )
     # Decisions never depend on max_time_s: growth ends on node_limit, max_iterations or the
     # stall rule; a growth that hits the wall clock instead is counted in the summary's

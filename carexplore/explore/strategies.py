@@ -42,7 +42,14 @@ from numpy.typing import NDArray
 
 from carexplore.plan.frontier import choose_frontier_vertex, clustered_frontier, line_of_sight
 from carexplore.plan.routes import GridRoutes, body_center_offset_m, fit_radius_m
-from carexplore.plan.tree import StarTree, Tree, cusp_cost_m, travel_cost_m
+from carexplore.plan.tree import (
+    StarTree,
+    Tree,
+    cusp_cost_m,
+    fan_tree,
+    path_samples,
+    travel_cost_m,
+)
 
 # [nats/m] a path or goal with less MI per metre than this carries nothing worth driving for
 MIN_INFO_PER_M = 1e-3
@@ -454,12 +461,15 @@ class TreeMI(_TreeBase):
         tree = ex.grow_tree()
         score = ex.score(tree)
         v, rate = ex.choose_vertex(tree, score)
-        self.local_rate = rate
+        drive = None
         if v > 0 and rate > MIN_INFO_PER_M:
+            drive, rate = self._as_driven(ex, tree, score, v, rate)
+        self.local_rate = rate
+        if drive is not None and rate > MIN_INFO_PER_M:
             routes = routes_for(ex)
             goal = self.reach.choose(ex, routes, True)
             if goal is None or rate >= goal.rate:
-                poses, gears = ex.tree_path(tree, v)
+                poses, gears = drive
                 # No viewpoint left: what local MI remains is noise on known cells.
                 return Decision(poses, gears, explored=goal is None, kind="local")
             u = self.reach.toward(ex, tree, routes, goal)
@@ -471,6 +481,33 @@ class TreeMI(_TreeBase):
             # 80.3% at 279 s; the same elsewhere).
             return _hop_or_wait(ex, self.reach, routes, goal, tree)
         return self._global(ex, tree)
+
+
+    def _as_driven(
+        self, ex: Any, tree: Tree, score: NDArray[np.float64], v: int, rate: float
+    ) -> tuple[tuple[NDArray, NDArray], float]:
+        """The local path to drive and its MI per metre. The `planner.rescore_paths` best
+        vertices by §VI.C's rate (MI per metre of tree path) are scored again along the paths
+        the car would drive to them (`Explorer.tree_path`: shortcut, so shorter, and sweeping
+        other cells), a scan every `mi.pose_spacing_m` as on the tree, per metre of that path
+        (at least `min_path_m`); the best of them is driven. With 0, vertex `v` at `rate`."""
+        k = ex.scenario.planner.rescore_paths
+        if k == 0:
+            return ex.tree_path(tree, v), rate
+        min_m = ex.scenario.planner.min_path_m
+        rates = np.where(
+            tree.cost_m >= min_m, score / np.maximum(tree.cost_m, 1e-9), -np.inf
+        )
+        top = np.argsort(-rates, kind="stable")[:k]
+        top = top[np.isfinite(rates[top])]
+        paths = [ex.tree_path(tree, int(u)) for u in top]
+        spacing = ex.scenario.mi.pose_spacing_m
+        samples = [path_samples(p, spacing) for p, _ in paths]
+        lengths = np.array([float(np.hypot(*np.diff(p[:, :2], axis=0).T).sum()) for p, _ in paths])
+        fan = fan_tree(tree.poses[0], samples, np.array([p[-1] for p, _ in paths]), lengths)
+        driven = ex.score(fan)[1:] / np.maximum(lengths, min_m)
+        b = int(np.argmax(driven))
+        return paths[b], float(driven[b])
 
 
 class TreeFrontier(_TreeBase):

@@ -128,3 +128,37 @@ def bfs_renumber(
     parent = np.where(par[order] >= 0, new[np.maximum(par[order], 0)], -1).astype(np.int64)
     poses[0] = start  # bit-exact root
     return poses, parent
+
+
+def path_samples(poses: NDArray[np.float64], spacing_m: float) -> NDArray[np.float64]:
+    """(k, 3) the poses of a dense path (K, 3) (`Planner.path_to`'s, at most a few cm apart)
+    every `spacing_m` of its polyline arc length, the root excluded: at each mark the first
+    pose at or past it (the sensor locations of §VI.C along a path that is not a tree's)."""
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(poses[:, :2], axis=0).T))])
+    marks = np.arange(spacing_m, s[-1] + 1e-9, spacing_m)
+    return poses[np.minimum(np.searchsorted(s, marks - 1e-9), len(poses) - 1)]
+
+
+def fan_tree(
+    root: NDArray[np.float64],
+    samples: list[NDArray[np.float64]],
+    ends: NDArray[np.float64],
+    lengths_m: NDArray[np.float64],
+) -> Tree:
+    """Paths from one root as a tree the scorer walks: the root, carrying its own pose as its
+    sample (as an RRT* tree's root does), and one leaf per path at `ends[i]`, its incoming edge
+    holding `samples[i]` (k_i, 3) in order, its cost `lengths_m[i]`. Each leaf's path MI is then
+    the MI of a scan at the root and at every sample, the independence rule across them all."""
+    n = len(samples)
+    counts = np.array([1] + [len(x) for x in samples], dtype=np.int64)
+    return Tree(
+        poses=np.vstack([root[None, :], np.asarray(ends, dtype=np.float64).reshape(n, 3)]),
+        parent=np.concatenate([[-1], np.zeros(n, np.int64)]).astype(np.int64),
+        cost_m=np.concatenate([[0.0], np.asarray(lengths_m, dtype=np.float64)]),
+        samples=np.concatenate([root[None, :], *samples]) if n else root[None, :].copy(),
+        sample_vertex=np.repeat(np.arange(n + 1, dtype=np.int64), counts),
+        vertex_samples_start=np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64),
+        vertex_samples_count=counts,
+        child_start=np.array([0] + [n] * (n + 1), dtype=np.int64),
+        child_index=np.arange(1, n + 1, dtype=np.int64),
+    )
