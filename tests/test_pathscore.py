@@ -337,3 +337,50 @@ def test_the_cached_form_equals_the_inline_form(method):
     npt.assert_array_equal(a.path_mi, b.path_mi)
     npt.assert_array_equal(a.counted, b.counted)
     assert a.mi_beams == b.mi_beams == int(a.counted.sum())
+
+
+def test_a_fan_of_tree_paths_scores_as_the_tree_does():
+    """`plan.tree.fan_tree`: each root -> v path of a real tree, laid out as one leaf of a fan
+    holding that path's samples in order, gets the tree's path MI (the same scans, the same
+    independence walk), to round-off; the fan is a tree the scorer accepts (`check_tree`)."""
+    from carexplore.plan.tree import fan_tree
+
+    size = 4.0
+    n = int(round(size / 0.05))
+    free = np.zeros((n, n), dtype=bool)
+    free[10:70, 10:70] = True
+    prob = np.full((n, n), 0.5)
+    prob[free] = FREE
+    prob[8:10, 8:72] = 1.0 - FREE
+    scenario = Scenario(
+        name="test", source=Path("."), bounds_m=(0.0, 0.0, size, size), walls=(),
+        start_pose=(2.0, 2.0, 0.0), planner=PlannerConfig(node_limit=40, max_time_s=60.0),
+    )
+    tree = Planner(scenario).grow(free, np.zeros(2), 0.05, np.array([2.0, 2.0, 0.3]), seed=4)
+    vs = [v for v in range(1, len(tree.poses)) if tree.parent[v] > 0][:12]
+    assert len(vs) >= 5
+    chains = []
+    for v in vs:
+        chain = [v]
+        while tree.parent[chain[-1]] > 0:
+            chain.append(int(tree.parent[chain[-1]]))
+        a = tree.vertex_samples_start
+        k = tree.vertex_samples_count
+        chains.append(np.concatenate([tree.samples[a[u]: a[u] + k[u]] for u in reversed(chain)]))
+    fan = fan_tree(tree.poses[0], chains, tree.poses[vs], tree.cost_m[vs])
+    scoring.check_tree(fan)
+    for method in ("approx-fsmi", "fsmi", "approx-csqmi"):
+        want = pathscore.score_paths(tree, prob, np.zeros(2), 0.05, scenario, method).path_mi
+        got = pathscore.score_paths(fan, prob, np.zeros(2), 0.05, scenario, method).path_mi
+        npt.assert_allclose(got[1:], want[vs], rtol=1e-10)
+        assert got[0] == want[0] and got.max() > 0.0
+
+
+def test_path_samples_are_spaced_along_the_path():
+    from carexplore.plan.tree import path_samples
+
+    s_m = np.linspace(0.0, 1.05, 22)  # a straight 1.05 m path, poses 5 cm apart
+    poses = np.column_stack([1.0 + s_m, np.full_like(s_m, 2.0), np.zeros_like(s_m)])
+    got = path_samples(poses, 0.2)
+    npt.assert_allclose(got[:, 0] - 1.0, [0.2, 0.4, 0.6, 0.8, 1.0], atol=1e-12)
+    assert len(path_samples(poses[:3], 0.2)) == 0  # shorter than one spacing: none

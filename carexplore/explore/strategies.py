@@ -482,7 +482,6 @@ class TreeMI(_TreeBase):
             return _hop_or_wait(ex, self.reach, routes, goal, tree)
         return self._global(ex, tree)
 
-
     def _as_driven(
         self, ex: Any, tree: Tree, score: NDArray[np.float64], v: int, rate: float
     ) -> tuple[tuple[NDArray, NDArray], float]:
@@ -505,6 +504,7 @@ class TreeMI(_TreeBase):
         samples = [path_samples(p, spacing) for p, _ in paths]
         lengths = np.array([float(np.hypot(*np.diff(p[:, :2], axis=0).T).sum()) for p, _ in paths])
         fan = fan_tree(tree.poses[0], samples, np.array([p[-1] for p, _ in paths]), lengths)
+        ex.time_methods_on(fan)  # `--time-methods` times every method on the same scans
         driven = ex.score(fan)[1:] / np.maximum(lengths, min_m)
         b = int(np.argmax(driven))
         return paths[b], float(driven[b])
