@@ -212,9 +212,8 @@ def test_cells_met_twice_by_constant_steps_are_walked():
     assert got.counted.all()
 
 
-def test_a_real_tree_on_an_open_map():
-    """A small RRT* tree from the planner (Reeds-Shepp samples every 0.2 m) on a known-free room
-    with walls and unknown space around it."""
+def _room_map() -> tuple[float, np.ndarray, np.ndarray]:
+    """A 4 m map of 0.05 m cells: a known-free room, a wall along its bottom, unknown around."""
     size = 4.0
     n = int(round(size / 0.05))
     free = np.zeros((n, n), dtype=bool)
@@ -222,6 +221,13 @@ def test_a_real_tree_on_an_open_map():
     prob = np.full((n, n), 0.5)
     prob[free] = FREE
     prob[8:10, 8:72] = 1.0 - FREE  # a wall along the bottom
+    return size, free, prob
+
+
+def test_a_real_tree_on_an_open_map():
+    """A small RRT* tree from the planner (Reeds-Shepp samples every 0.2 m) on a known-free room
+    with walls and unknown space around it."""
+    size, free, prob = _room_map()
     scenario = Scenario(
         name="test",
         source=Path("."),
@@ -345,13 +351,7 @@ def test_a_fan_of_tree_paths_scores_as_the_tree_does():
     independence walk), to round-off; the fan is a tree the scorer accepts (`check_tree`)."""
     from carexplore.plan.tree import fan_tree
 
-    size = 4.0
-    n = int(round(size / 0.05))
-    free = np.zeros((n, n), dtype=bool)
-    free[10:70, 10:70] = True
-    prob = np.full((n, n), 0.5)
-    prob[free] = FREE
-    prob[8:10, 8:72] = 1.0 - FREE
+    size, free, prob = _room_map()
     scenario = Scenario(
         name="test", source=Path("."), bounds_m=(0.0, 0.0, size, size), walls=(),
         start_pose=(2.0, 2.0, 0.0), planner=PlannerConfig(node_limit=40, max_time_s=60.0),

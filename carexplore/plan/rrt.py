@@ -271,17 +271,23 @@ def _get(state: object) -> tuple[float, float, float]:
     return state.getX(), state.getY(), state.getYaw()  # type: ignore[attr-defined]
 
 
+def _rs_space(turning_radius_m: float, bounds: tuple[float, float, float, float]) -> object:
+    """OMPL's Reeds-Shepp state space on the (xmin, ymin, xmax, ymax) rectangle [m]."""
+    space = ob.ReedsSheppStateSpace(turning_radius_m)
+    b = ob.RealVectorBounds(2)
+    b.setLow(0, bounds[0])
+    b.setLow(1, bounds[1])
+    b.setHigh(0, bounds[2])
+    b.setHigh(1, bounds[3])
+    space.setBounds(b)
+    return space
+
+
 class _Curves:
     """Reeds-Shepp distance and interpolation on OMPL's space (no callbacks held)."""
 
     def __init__(self, turning_radius_m: float, bounds: tuple[float, float, float, float]):
-        self.space = ob.ReedsSheppStateSpace(turning_radius_m)
-        b = ob.RealVectorBounds(2)
-        b.setLow(0, bounds[0])
-        b.setLow(1, bounds[1])
-        b.setHigh(0, bounds[2])
-        b.setHigh(1, bounds[3])
-        self.space.setBounds(b)
+        self.space = _rs_space(turning_radius_m, bounds)
         self.si = ob.SpaceInformation(self.space)
         self.a = self.si.allocState()
         self.b = self.si.allocState()
@@ -591,17 +597,7 @@ class Planner:
         """Waypoints (W, 3) of `chain`'s path after OMPL's rope shortcutting on grid `g`, ends
         kept. Every OMPL object is local, as in `_rrtstar`; rope shortcutting is deterministic
         (it draws no random numbers)."""
-        space = ob.ReedsSheppStateSpace(self.turning_radius_m)
-        b = ob.RealVectorBounds(2)
-        b.setLow(0, bounds[0])
-        b.setLow(1, bounds[1])
-        b.setHigh(0, bounds[2])
-        b.setHigh(1, bounds[3])
-        space.setBounds(b)
-        si = ob.SpaceInformation(space)
-        si.setStateValidityChecker(_make_checker(g, self.footprint, [0]))
-        si.setStateValidityCheckingResolution(self.cfg.check_resolution_m / si.getMaximumExtent())
-        si.setup()
+        si = self._space_information(g, bounds, [0])
         path = og.PathGeometric(si)
         state = si.allocState()  # Python's to free: si.freeState on it aborts (double free)
         for pose in chain:
@@ -736,6 +732,19 @@ class Planner:
 
     # -- internals ----------------------------------------------------------------------------
 
+    def _space_information(
+        self, g: _OkGrid, bounds: tuple[float, float, float, float], counter: list[int]
+    ) -> object:
+        """A set-up SpaceInformation: the Reeds-Shepp space on `bounds`, the validity callback
+        on `g` (calls counted in `counter`), motions checked every `check_resolution_m`."""
+        si = ob.SpaceInformation(_rs_space(self.turning_radius_m, bounds))
+        si.setStateValidityChecker(_make_checker(g, self.footprint, counter))
+        # A fraction of the space's maximum extent: RS motions are checked every check_resolution_m
+        # of arc length (validSegmentCount = ceil(RS distance / longest valid segment)).
+        si.setStateValidityCheckingResolution(self.cfg.check_resolution_m / si.getMaximumExtent())
+        si.setup()
+        return si
+
     def _rrtstar(
         self,
         g: _OkGrid,
@@ -752,20 +761,8 @@ class Planner:
         ou.RNG.setSeed(int(seed) % _OMPL_SEED_MOD + 1)
         ou.setLogLevel(level)
 
-        space = ob.ReedsSheppStateSpace(self.turning_radius_m)
-        b = ob.RealVectorBounds(2)
-        b.setLow(0, bounds[0])
-        b.setLow(1, bounds[1])
-        b.setHigh(0, bounds[2])
-        b.setHigh(1, bounds[3])
-        space.setBounds(b)
-        si = ob.SpaceInformation(space)
         counter = [0]
-        si.setStateValidityChecker(_make_checker(g, self.footprint, counter))
-        # A fraction of the space's maximum extent: RS motions are checked every check_resolution_m
-        # of arc length (validSegmentCount = ceil(RS distance / longest valid segment)).
-        si.setStateValidityCheckingResolution(cfg.check_resolution_m / si.getMaximumExtent())
-        si.setup()
+        si = self._space_information(g, bounds, counter)
         root = si.allocState()
         _set(root, start)
         pdef = ob.ProblemDefinition(si)
