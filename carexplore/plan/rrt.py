@@ -271,6 +271,15 @@ def _get(state: object) -> tuple[float, float, float]:
     return state.getX(), state.getY(), state.getYaw()  # type: ignore[attr-defined]
 
 
+def _grid_bounds(
+    free: NDArray[np.bool_], origin: NDArray[np.float64], res: float
+) -> tuple[float, float, float, float]:
+    """The grid's (xmin, ymin, xmax, ymax) [m]: the planner's state-space bounds."""
+    ny, nx = free.shape
+    x0, y0 = float(origin[0]), float(origin[1])
+    return (x0, y0, float(origin[0] + nx * res), float(origin[1] + ny * res))
+
+
 def _rs_space(turning_radius_m: float, bounds: tuple[float, float, float, float]) -> object:
     """OMPL's Reeds-Shepp state space on the (xmin, ymin, xmax, ymax) rectangle [m]."""
     space = ob.ReedsSheppStateSpace(turning_radius_m)
@@ -440,13 +449,7 @@ class Planner:
         start[2] = math.remainder(start[2], 2.0 * math.pi)  # exact for a yaw in range
         if start[2] >= math.pi:
             start[2] -= 2.0 * math.pi
-        ny, nx = free.shape
-        bounds = (
-            float(origin[0]),
-            float(origin[1]),
-            float(origin[0] + nx * res),
-            float(origin[1] + ny * res),
-        )
+        bounds = _grid_bounds(free, origin, res)
         if not (bounds[0] <= start[0] < bounds[2] and bounds[1] <= start[1] < bounds[3]):
             raise ValueError(
                 f"start_pose: ({start[0]:.3f}, {start[1]:.3f}) is outside the grid "
@@ -569,14 +572,7 @@ class Planner:
         if not _poses_valid(start[None, :], g_rrt, fp)[0]:
             free = _assume_free_under(free, origin_a, res_f, start, fp, sweep, blocked)
             g, g_rrt = _ok_grids(free, origin_a, res_f, fp, (0.0, sweep), window)
-        ny, nx = free.shape
-        bounds = (
-            float(origin_a[0]),
-            float(origin_a[1]),
-            float(origin_a[0] + nx * res_f),
-            float(origin_a[1] + ny * res_f),
-        )
-        waypoints = self._rope(tree.poses[chain], g_rrt, bounds)
+        waypoints = self._rope(tree.poses[chain], g_rrt, _grid_bounds(free, origin_a, res_f))
         lengths = [
             self._curves.distance(a, b) for a, b in zip(waypoints[:-1], waypoints[1:], strict=True)
         ]
