@@ -48,7 +48,7 @@ from carexplore.plan.footprint import footprint, stamp_footprint
 from carexplore.plan.frontier import line_of_sight
 from carexplore.plan.pathscore import PathScore
 from carexplore.plan.rrt import Planner
-from carexplore.plan.tree import StarTree, Tree
+from carexplore.plan.tree import StarTree, Tree, path_rates
 from carexplore.sim.lidar import Lidar
 from carexplore.sim.vehicle import make_follower
 from carexplore.sim.world import World
@@ -115,10 +115,9 @@ def score_tree_staged(
 
 def choose_vertex(tree: Tree, path_mi: np.ndarray, min_path_m: float) -> tuple[int, float]:
     """The vertex whose root path has the most MI per metre (§VI.C); (-1, 0) if none qualifies."""
-    ok = tree.cost_m >= min_path_m
-    if not np.any(ok):
+    if not np.any(tree.cost_m >= min_path_m):
         return -1, 0.0
-    rate = np.where(ok, path_mi / np.maximum(tree.cost_m, 1e-9), -np.inf)
+    rate = path_rates(tree, path_mi, min_path_m)
     v = int(np.argmax(rate))
     return v, float(rate[v])
 

@@ -45,8 +45,10 @@ from carexplore.plan.routes import GridRoutes, body_center_offset_m, fit_radius_
 from carexplore.plan.tree import (
     StarTree,
     Tree,
+    arc_length_m,
     cusp_cost_m,
     fan_tree,
+    path_rates,
     path_samples,
     travel_cost_m,
 )
@@ -494,15 +496,13 @@ class TreeMI(_TreeBase):
         if k == 0:
             return ex.tree_path(tree, v), rate
         min_m = ex.scenario.planner.min_path_m
-        rates = np.where(
-            tree.cost_m >= min_m, score / np.maximum(tree.cost_m, 1e-9), -np.inf
-        )
+        rates = path_rates(tree, score, min_m)
         top = np.argsort(-rates, kind="stable")[:k]
         top = top[np.isfinite(rates[top])]
         paths = [ex.tree_path(tree, int(u)) for u in top]
         spacing = ex.scenario.mi.pose_spacing_m
         samples = [path_samples(p, spacing) for p, _ in paths]
-        lengths = np.array([float(np.hypot(*np.diff(p[:, :2], axis=0).T).sum()) for p, _ in paths])
+        lengths = np.array([arc_length_m(p)[-1] for p, _ in paths])
         fan = fan_tree(tree.poses[0], samples, np.array([p[-1] for p, _ in paths]), lengths)
         ex.time_methods_on(fan)  # `--time-methods` times every method on the same scans
         driven = ex.score(fan)[1:] / np.maximum(lengths, min_m)

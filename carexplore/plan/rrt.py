@@ -276,8 +276,10 @@ def _grid_bounds(
 ) -> tuple[float, float, float, float]:
     """The grid's (xmin, ymin, xmax, ymax) [m]: the planner's state-space bounds."""
     ny, nx = free.shape
-    x0, y0 = float(origin[0]), float(origin[1])
-    return (x0, y0, float(origin[0] + nx * res), float(origin[1] + ny * res))
+    return (
+        float(origin[0]), float(origin[1]), float(origin[0] + nx * res),
+        float(origin[1] + ny * res),
+    )
 
 
 def _rs_space(turning_radius_m: float, bounds: tuple[float, float, float, float]) -> object:

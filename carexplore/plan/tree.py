@@ -130,11 +130,26 @@ def bfs_renumber(
     return poses, parent
 
 
+def path_rates(
+    tree: Tree, path_mi: NDArray[np.float64], min_path_m: float
+) -> NDArray[np.float64]:
+    """(V,) §VI.C's rate of each vertex: its path MI per metre of tree path, -inf for paths
+    shorter than `min_path_m` (the root's included)."""
+    return np.where(
+        tree.cost_m >= min_path_m, path_mi / np.maximum(tree.cost_m, 1e-9), -np.inf
+    )
+
+
+def arc_length_m(poses: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(K,) [m] the polyline arc length of a dense path (K, 3) at each of its poses, from 0."""
+    return np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(poses[:, :2], axis=0).T))])
+
+
 def path_samples(poses: NDArray[np.float64], spacing_m: float) -> NDArray[np.float64]:
     """(k, 3) the poses of a dense path (K, 3) (`Planner.path_to`'s, at most a few cm apart)
     every `spacing_m` of its polyline arc length, the root excluded: at each mark the first
     pose at or past it (the sensor locations of §VI.C along a path that is not a tree's)."""
-    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(poses[:, :2], axis=0).T))])
+    s = arc_length_m(poses)
     marks = np.arange(spacing_m, s[-1] + 1e-9, spacing_m)
     return poses[np.minimum(np.searchsorted(s, marks - 1e-9), len(poses) - 1)]
 
