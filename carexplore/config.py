@@ -260,6 +260,13 @@ class PlannerConfig:
         _ge(1),
         "cells",
     )
+    # Measured (README, "frontier clusters across scan-edge gaps"): 0 is the plain 8-connected
+    # clustering of before.
+    frontier_bridge_m: float = _f(
+        0.2, "frontier cells this close (a gap of cells grazed by a beam but not yet known "
+        "free, along a scan's edge) belong to one cluster; 0: 8-connected cells only",
+        _ge(0.0),
+    )
     goal_spacing_m: float = _f(0.25, "lattice spacing of the global goal candidates", _gt(0.0))
     stuck_s: float = _f(
         3.0, "a car that has not moved stuck_radius_m for this long recovers by retracing its "

@@ -342,6 +342,31 @@ def frontier_mask(free, unknown):
     return out
 
 
+def frontier_partition(mask, bridge_cells=0):
+    """The frontier clustering by its definition: two cells are in one cluster when a chain of
+    cells links them, each step at most 2 (bridge_cells // 2) + 1 cells apart along both axes
+    (plain 8-connectivity at bridge_cells < 2). Union-find over every pair; a set of
+    frozensets of (iy, ix)."""
+    cells = [tuple(c) for c in np.argwhere(mask)]
+    reach = 2 * (bridge_cells // 2) + 1
+    parent = list(range(len(cells)))
+
+    def root(i):
+        while parent[i] != i:
+            i = parent[i]
+        return i
+
+    for i, (ay, ax) in enumerate(cells):
+        for j in range(i):
+            by, bx = cells[j]
+            if max(abs(ay - by), abs(ax - bx)) <= reach:
+                parent[root(i)] = root(j)
+    groups = {}
+    for i, c in enumerate(cells):
+        groups.setdefault(root(i), set()).add(c)
+    return {frozenset(g) for g in groups.values()}
+
+
 def score_tree(tree, p, n, cells, beam_mi, beams_per_location, threshold):
     """(path_mi (V,), counted (S*A,)) walking every root-to-vertex path from scratch."""
     n_vertices = len(tree.parent)

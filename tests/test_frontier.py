@@ -11,9 +11,11 @@ import numpy as np
 import pytest
 
 from carexplore.config import PlannerConfig, Scenario
-from carexplore.plan.frontier import choose_frontier_vertex, frontier_clusters
+from carexplore.plan.frontier import choose_frontier_vertex, frontier_clusters, frontier_labels
 from carexplore.plan.rrt import Planner
 from carexplore.plan.tree import Tree, travel_cost_m
+
+from . import naive
 
 RES = 0.1  # [m]
 ORIGIN = np.array([-1.0, -2.0])
@@ -43,6 +45,45 @@ def hand_tree(
         child_start=np.r_[0, np.cumsum(counts)].astype(np.int64),
         child_index=kids[order].astype(np.int64),
     )
+
+
+def _partition(labels: np.ndarray) -> set[frozenset]:
+    return {
+        frozenset(map(tuple, np.argwhere(labels == k))) for k in np.unique(labels[labels > 0])
+    }
+
+
+@pytest.mark.parametrize("bridge", [0, 1, 2, 3, 4, 6])
+def test_bridged_clusters_match_the_brute_force_definition(bridge: int) -> None:
+    """`frontier_labels` against union-find over every pair of cells (tests/naive.py), on
+    sparse random masks where cells lie 1-6 cells apart; sizes count the cells alone."""
+    rng = np.random.default_rng(bridge)
+    for trial in range(20):
+        mask = rng.random((24, 30)) < rng.choice([0.03, 0.08, 0.2])
+        mask[0, :] |= trial == 0  # a full edge row: dilation must not leave the grid
+        labels, keep = frontier_labels(mask, 3, bridge)
+        assert np.array_equal(labels > 0, mask)
+        assert _partition(labels) == naive.frontier_partition(mask, bridge)
+        sizes = np.bincount(labels.ravel(), minlength=len(keep))
+        assert np.array_equal(keep[1:], sizes[1:] >= 3) and not keep[0]
+
+
+def test_a_scan_edge_broken_by_grazed_cells_is_one_cluster() -> None:
+    """The ring30 pattern: a staircase of 2-3 frontier cells per row, each run 2-4 cells from
+    the next (cells between were grazed by a beam: observed, not yet known free). 8-connected,
+    every piece is under the robot-sized minimum of 6 cells; bridged across 0.2 m, one
+    cluster of all of them."""
+    mask = np.zeros((12, 40), dtype=bool)
+    x = 0
+    for iy in range(10):
+        n = 2 + iy % 2
+        mask[iy, x : x + n] = True
+        x += n + 2 + iy % 3  # gaps of 2, 3, 4 cells along the staircase
+    assert frontier_clusters(mask, ORIGIN, 0.05, min_cluster_cells=6) == []
+    (one,) = frontier_clusters(mask, ORIGIN, 0.05, min_cluster_cells=6, bridge_cells=4)
+    assert one.n_cells == mask.sum()
+    with pytest.raises(ValueError, match="bridge_cells"):
+        frontier_labels(mask, 6, -1)
 
 
 def test_clusters_of_a_hand_made_mask() -> None:
