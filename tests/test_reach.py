@@ -523,54 +523,6 @@ def test_the_frontier_baseline_ranks_by_travel_time_when_asked(tmp_path, monkeyp
     assert np.array_equal(seen["cost"], tree.cost_m + scale * 1.0 * tree.cusps)
 
 
-@pytest.mark.parametrize("factor", [0.99, 1.01])
-def test_the_frontier_baseline_heads_for_a_viewpoint_nearer_than_its_tree_vertex(
-    tmp_path, monkeypatch, factor
-):
-    """Nearest is nearest: where the cheapest tree vertex in view of a frontier costs more than
-    the goal hysteresis x the nearest viewpoint's route distance (at least min_path_m), the
-    car heads for that viewpoint (a tree vertex toward it, a hop or a turn) and its patience
-    counts; at or under it, the vertex is driven and the goal is only weighed."""
-    sc, ex, routes = _corridor_known(tmp_path, "frontier")
-    nearest = GlobalReach().choose(ex, routes, by_mi=False, pursue=False)
-    bar = strategies._GOAL_HYSTERESIS * max(nearest.dist_m, sc.planner.min_path_m)
-    real = strategies.choose_frontier_vertex
-
-    def costlier(tree, *args, **kw):
-        v, choice = real(tree, *args, **kw)
-        assert v > 0
-        return v, dataclasses.replace(choice, cost_m=factor * bar)
-
-    monkeypatch.setattr(strategies, "choose_frontier_vertex", costlier)
-    d = ex.strategy.plan(ex)
-    reach = ex.strategy.reach
-    if factor < 1:
-        assert d.kind == "local" and not reach._pursuing
-    else:
-        assert d.kind in ("global", "hop", "turn") and reach._pursuing
-        assert reach.goal is not None and reach.goal.flat == nearest.flat
-
-
-def test_a_goal_only_weighed_against_local_paths_keeps_its_patience(tmp_path):
-    """Patience counts replans in a row that head for the goal: a goal that local paths beat for
-    longer than goal_patience_s is not given up when the car turns to it, one pursued that
-    long without progress is."""
-    sc, ex, routes = _corridor_known(tmp_path, "frontier")
-    patience = sc.planner.goal_patience_s
-    reach = GlobalReach()
-    goal = reach.choose(ex, routes, by_mi=False)
-    reach.forgo()
-    ex.t_s += 2 * patience
-    assert reach.choose(ex, routes, by_mi=False, pursue=False).flat == goal.flat  # no count
-    assert reach.choose(ex, routes, by_mi=False).flat == goal.flat  # pursued afresh
-    assert reach.unreachable == 0
-    ex.t_s += 0.5 * patience
-    assert reach.choose(ex, routes, by_mi=False).flat == goal.flat
-    ex.t_s += 0.6 * patience  # pursued for 1.1 x patience, the same route distance
-    assert reach.choose(ex, routes, by_mi=False) is None
-    assert reach.unreachable == 1 and ex.bad_goal.ravel()[goal.flat]
-
-
 def test_a_small_room_stops_as_explored_with_consistent_summary(tmp_path):
     sc = _scenario(tmp_path, SMALL_ROOM, "small_room")
     rows = _Rows()

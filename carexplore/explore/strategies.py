@@ -201,14 +201,9 @@ class GlobalReach:
         self._waits = 0
         self._first_wait_t = 0.0
         self.unreachable = 0  # goals given up for lack of progress
-        self._pursuing = False  # the last replan headed for self.goal (`pursue`, `forgo`)
 
-    def choose(
-        self, ex: Any, routes: GridRoutes, by_mi: bool, *, pursue: bool = True
-    ) -> Goal | None:
-        """The goal with the most MI per route metre (`by_mi`) or the nearest; None: none left.
-        With `pursue`, it becomes the goal the car heads for (`pursue`); without, it is only
-        weighed against a local choice, and its patience is not counted."""
+    def choose(self, ex: Any, routes: GridRoutes, by_mi: bool) -> Goal | None:
+        """The goal with the most MI per route metre (`by_mi`) or the nearest; None: none left."""
         sc = ex.scenario
         flat, poses = viewpoints(ex, routes, sc.planner.goal_spacing_m)
         if flat.size == 0:
@@ -230,21 +225,12 @@ class GlobalReach:
             if keep.size and _better(rate[best], rate[keep[0]]) is False:
                 best = int(keep[0])
         goal = Goal(int(flat[best]), poses[best], float(dist[best]), float(rate[best]))
-        if not pursue:
-            return goal
-        self.pursue(ex, goal)
-        return self.goal  # None where its patience ran out just now
+        self._track(ex, goal)
+        return self.goal
 
-    def forgo(self) -> None:
-        """This replan drives a local path instead: the goal's patience pauses (a later
-        pursuit of it counts afresh)."""
-        self._pursuing = False
-
-    def pursue(self, ex: Any, goal: Goal) -> None:
-        """Head for `goal`. Patience: a goal whose route distance has not shrunk by
-        `_PROGRESS_M` over `goal_patience_s` of replans in a row that headed for it is marked
-        unreachable (with its neighbourhood). Only those count: a goal merely weighed against
-        local paths was given up by their driving elsewhere."""
+    def _track(self, ex: Any, goal: Goal) -> None:
+        """Patience: a goal whose route distance has not shrunk by `_PROGRESS_M` for
+        `goal_patience_s` is marked unreachable (with its neighbourhood)."""
         prev = self.goal
         same = (
             prev is not None
@@ -255,11 +241,10 @@ class GlobalReach:
         )
         if not same:
             self._waits = 0
-        if not same or not self._pursuing or goal.dist_m < self._best_d - _PROGRESS_M:
+        if not same or goal.dist_m < self._best_d - _PROGRESS_M:
             self._best_d = goal.dist_m
             self._since_t = ex.t_s
         self.goal = goal
-        self._pursuing = True
         if ex.t_s - self._since_t > ex.scenario.planner.goal_patience_s:
             self._give_up(ex, goal)
 
@@ -492,15 +477,11 @@ class TreeMI(_TreeBase):
         self.local_rate = rate
         if drive is not None and rate > MIN_INFO_PER_M:
             routes = routes_for(ex)
-            goal = self.reach.choose(ex, routes, True, pursue=False)
+            goal = self.reach.choose(ex, routes, True)
             if goal is None or rate >= goal.rate:
-                self.reach.forgo()
                 poses, gears = drive
                 # No viewpoint left: what local MI remains is noise on known cells.
                 return Decision(poses, gears, explored=goal is None, kind="local")
-            self.reach.pursue(ex, goal)
-            if self.reach.goal is None:  # given up just now: the local path, then
-                return Decision(*drive, kind="local")
             u = self.reach.toward(ex, tree, routes, goal)
             if u > 0:
                 poses, gears = ex.tree_path(tree, u)
@@ -555,7 +536,7 @@ class TreeFrontier(_TreeBase):
         cusp = sc.planner.frontier_cusp_scale * cusp_cost_m(
             r.max_speed_mps, r.max_reverse_mps, r.max_accel_mps2
         )
-        v, choice = choose_frontier_vertex(
+        v, _ = choose_frontier_vertex(
             tree,
             ex.frontier_targets(),
             g.origin_xy_m,
@@ -570,28 +551,8 @@ class TreeFrontier(_TreeBase):
             cost_m=travel_cost_m(tree, cusp),
         )
         if v > 0:
-            # The tree spans the known map, so its cheapest vertex in view of a frontier may be
-            # far back while a frontier lies just past the tree's sparse tip (the unseen 30 m
-            # ring, seed 0, 126 s: a 34 m path back along the corridor, a frontier 2 m ahead by
-            # route). Nearest is nearest: the route's viewpoint wins when it is nearer by the
-            # goal hysteresis (route distances run shorter than Reeds-Shepp paths), counted as
-            # at least `min_path_m` away, as the tree's vertices are.
-            routes = routes_for(ex)
-            goal = self.reach.choose(ex, routes, False, pursue=False)
-            near_m = math.inf if goal is None else max(goal.dist_m, sc.planner.min_path_m)
-            if not _GOAL_HYSTERESIS * near_m < choice.cost_m:
-                self.reach.forgo()
-                poses, gears = ex.tree_path(tree, v)
-                return Decision(poses, gears, kind="local")
-            self.reach.pursue(ex, goal)
-            if self.reach.goal is None:  # given up just now
-                poses, gears = ex.tree_path(tree, v)
-                return Decision(poses, gears, kind="local")
-            u = self.reach.toward(ex, tree, routes, goal)
-            if u > 0:
-                poses, gears = ex.tree_path(tree, u)
-                return Decision(poses, gears, kind="global")
-            return _hop_or_wait(ex, self.reach, routes, goal, tree)
+            poses, gears = ex.tree_path(tree, v)
+            return Decision(poses, gears, kind="local")
         return self._global(ex, tree)
 
 
