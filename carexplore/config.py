@@ -260,12 +260,15 @@ class PlannerConfig:
         _ge(1),
         "cells",
     )
-    # Measured (README, "frontier clusters across scan-edge gaps"): 0 is the plain 8-connected
-    # clustering of before.
+    # Measured (README, "This round: frontier clusters across grazed cells"); at 0.2 m frontier
+    # lost coverage over seeds (a gap bridged across a wall counts the inside of an obstacle).
     frontier_bridge_m: float = _f(
-        0.2, "frontier cells this close (a gap of cells grazed by a beam but not yet known "
-        "free, along a scan's edge) belong to one cluster; 0: 8-connected cells only",
-        _ge(0.0),
+        0.0, "frontier cells this close belong to one cluster, whatever lies between them; 0: "
+        "8-connected cells (and frontier_link_grazed) only", _ge(0.0),
+    )
+    frontier_link_grazed: bool = _f(
+        True, "frontier cells joined by cells that a beam grazed (observed, leaning free, not "
+        "yet known free: a scan's edge) belong to one cluster",
     )
     goal_spacing_m: float = _f(0.25, "lattice spacing of the global goal candidates", _gt(0.0))
     stuck_s: float = _f(

@@ -342,12 +342,13 @@ def frontier_mask(free, unknown):
     return out
 
 
-def frontier_partition(mask, bridge_cells=0):
-    """The frontier clustering by its definition: two cells are in one cluster when a chain of
-    cells links them, each step at most 2 (bridge_cells // 2) + 1 cells apart along both axes
-    (plain 8-connectivity at bridge_cells < 2). Union-find over every pair; a set of
-    frozensets of (iy, ix)."""
-    cells = [tuple(c) for c in np.argwhere(mask)]
+def frontier_partition(mask, bridge_cells=0, links=None):
+    """The frontier clustering by its definition: two frontier cells are in one cluster when a
+    chain of frontier or `links` cells joins them, each step at most 2 (bridge_cells // 2) + 1
+    cells apart along both axes (plain 8-connectivity at bridge_cells < 2). Union-find over
+    every pair; a set of frozensets of the frontier cells (iy, ix)."""
+    chain = mask if links is None else (mask | links)
+    cells = [tuple(c) for c in np.argwhere(chain)]
     reach = 2 * (bridge_cells // 2) + 1
     parent = list(range(len(cells)))
 
@@ -363,7 +364,8 @@ def frontier_partition(mask, bridge_cells=0):
                 parent[root(i)] = root(j)
     groups = {}
     for i, c in enumerate(cells):
-        groups.setdefault(root(i), set()).add(c)
+        if mask[c]:
+            groups.setdefault(root(i), set()).add(c)
     return {frozenset(g) for g in groups.values()}
 
 

@@ -56,14 +56,16 @@ def _partition(labels: np.ndarray) -> set[frozenset]:
 @pytest.mark.parametrize("bridge", [0, 1, 2, 3, 4, 6])
 def test_bridged_clusters_match_the_brute_force_definition(bridge: int) -> None:
     """`frontier_labels` against union-find over every pair of cells (tests/naive.py), on
-    sparse random masks where cells lie 1-6 cells apart; sizes count the cells alone."""
+    sparse random masks where cells lie 1-6 cells apart, with random link cells in every other
+    trial; labels and sizes are of the frontier cells alone."""
     rng = np.random.default_rng(bridge)
     for trial in range(20):
         mask = rng.random((24, 30)) < rng.choice([0.03, 0.08, 0.2])
         mask[0, :] |= trial == 0  # a full edge row: dilation must not leave the grid
-        labels, keep = frontier_labels(mask, 3, bridge)
+        links = (rng.random(mask.shape) < 0.15) & ~mask if trial % 2 else None
+        labels, keep = frontier_labels(mask, 3, bridge, links)
         assert np.array_equal(labels > 0, mask)
-        assert _partition(labels) == naive.frontier_partition(mask, bridge)
+        assert _partition(labels) == naive.frontier_partition(mask, bridge, links)
         sizes = np.bincount(labels.ravel(), minlength=len(keep))
         assert np.array_equal(keep[1:], sizes[1:] >= 3) and not keep[0]
 
@@ -71,17 +73,35 @@ def test_bridged_clusters_match_the_brute_force_definition(bridge: int) -> None:
 def test_a_scan_edge_broken_by_grazed_cells_is_one_cluster() -> None:
     """The ring30 pattern: a staircase of 2-3 frontier cells per row, each run 2-4 cells from
     the next (cells between were grazed by a beam: observed, not yet known free). 8-connected,
-    every piece is under the robot-sized minimum of 6 cells; bridged across 0.2 m, one
-    cluster of all of them."""
-    mask = np.zeros((12, 40), dtype=bool)
+    every piece is under the robot-sized minimum of 6 cells; bridged across 0.2 m, or linked
+    through the grazed cells between them, one cluster of all of them."""
+    mask = np.zeros((12, 70), dtype=bool)
     x = 0
     for iy in range(10):
         n = 2 + iy % 2
         mask[iy, x : x + n] = True
         x += n + 2 + iy % 3  # gaps of 2, 3, 4 cells along the staircase
+    assert mask[:10].any(axis=1).all()
     assert frontier_clusters(mask, ORIGIN, 0.05, min_cluster_cells=6) == []
     (one,) = frontier_clusters(mask, ORIGIN, 0.05, min_cluster_cells=6, bridge_cells=4)
     assert one.n_cells == mask.sum()
+    # The same through the grazed cells alone: those in each gap of the staircase's rows.
+    grazed = np.zeros_like(mask)
+    for iy in range(10):
+        run = np.flatnonzero(mask[iy])
+        nxt = np.flatnonzero(mask[iy + 1]) if iy < 9 else run
+        grazed[iy, run[-1] + 1 : nxt[0]] = True
+    (one,) = frontier_clusters(mask, ORIGIN, 0.05, min_cluster_cells=6, links=grazed)
+    assert one.n_cells == mask.sum()
+    # A wall between two pieces is not a link: with the gap cells of row 4 occupied instead
+    # of grazed, the staircase splits there.
+    grazed[4] = False
+    two = frontier_clusters(mask, ORIGIN, 0.05, min_cluster_cells=6, links=grazed)
+    assert sorted(c.n_cells for c in two) == sorted(
+        [int(mask[:5].sum()), int(mask[5:].sum())]
+    )
+    with pytest.raises(ValueError, match="links"):
+        frontier_labels(mask, 6, 0, np.zeros((3, 3), bool))
     with pytest.raises(ValueError, match="bridge_cells"):
         frontier_labels(mask, 6, -1)
 

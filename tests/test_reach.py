@@ -523,6 +523,50 @@ def test_the_frontier_baseline_ranks_by_travel_time_when_asked(tmp_path, monkeyp
     assert np.array_equal(seen["cost"], tree.cost_m + scale * 1.0 * tree.cusps)
 
 
+@pytest.mark.parametrize(("bridge_m", "link"), [(0.0, True), (0.2, False), (0.27, True)])
+def test_the_frontier_clustering_settings_reach_both_rules(tmp_path, monkeypatch, bridge_m, link):
+    """planner.frontier_bridge_m reaches the frontier baseline's vertex choice and the global
+    goals' clusters as a whole number of the map's cells (0.05 m here), rounded down;
+    planner.frontier_link_grazed as the grazed cells (observed, leaning free, not known free),
+    or None."""
+    sc = _scenario(tmp_path, SMALL_ROOM, "small_room")
+    sc = dataclasses.replace(
+        sc,
+        planner=dataclasses.replace(
+            sc.planner, frontier_bridge_m=bridge_m, frontier_link_grazed=link
+        ),
+    )
+    ex = Explorer(sc, "frontier", 0, duration_s=1.0)
+    ex.start()
+    g = ex.grid
+    grazed = (g.logodds < 0) & ~g.free_mask()
+    assert grazed.any()  # one scan leaves cells it only grazed
+    seen = []
+    real_choose, real_clustered = strategies.choose_frontier_vertex, strategies.clustered_frontier
+
+    def check(kind, bridge, links):
+        assert (links is None) == (not link)
+        if link:
+            assert np.array_equal(links, grazed)
+        seen.append((kind, bridge))
+
+    def choose(tree, *args, **kw):
+        check("vertex", kw["bridge_cells"], kw["links"])
+        return real_choose(tree, *args, **kw)
+
+    def clustered(mask, min_cells, bridge, links):
+        check("goals", bridge, links)
+        return real_clustered(mask, min_cells, bridge, links)
+
+    monkeypatch.setattr(strategies, "choose_frontier_vertex", choose)
+    monkeypatch.setattr(strategies, "clustered_frontier", clustered)
+    ex.strategy.plan(ex)
+    strategies.viewpoints(ex, routes_for(ex), sc.planner.goal_spacing_m)
+    cells = {0.0: 0, 0.2: 4, 0.27: 5}[bridge_m]
+    assert ("vertex", cells) in seen and ("goals", cells) in seen
+    assert {b for _, b in seen} == {cells}
+
+
 def test_a_small_room_stops_as_explored_with_consistent_summary(tmp_path):
     sc = _scenario(tmp_path, SMALL_ROOM, "small_room")
     rows = _Rows()

@@ -324,6 +324,17 @@ class Explorer:
         near_free[:, :-1] |= free[:, 1:]
         return (g.logodds == 0.0) & ~self._given_up & near_free
 
+    def frontier_links(self) -> np.ndarray | None:
+        """(ny, nx) bool cells that join frontier targets into one cluster
+        (`plan.frontier.frontier_labels`), or None with `planner.frontier_link_grazed` off:
+        cells a beam grazed, observed and leaning free (log-odds below 0) but not yet known
+        free. Along a scan's edge they sit between the known-free cells and the never-observed
+        ones and break the targets' line into pieces; cells of a wall lean occupied."""
+        if not self.scenario.planner.frontier_link_grazed:
+            return None
+        g = self.grid
+        return (g.logodds < 0.0) & ~g.free_mask()
+
     def plan_pose(self) -> np.ndarray:
         """(3,) the pose a plan starts from: the robot's, or during a plan ahead
         (`_plan_ahead`) the end of the path it is about to finish."""

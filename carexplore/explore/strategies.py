@@ -143,7 +143,10 @@ def viewpoints(ex: Any, routes: GridRoutes, spacing_m: float) -> tuple[NDArray, 
     at each, heading its lidar at the nearest live frontier cell: (flat (C,), poses (C,3))."""
     targets = ex.frontier_targets()
     big = clustered_frontier(
-        targets, ex.scenario.planner.frontier_min_cluster_cells, bridge_cells(ex.scenario)
+        targets,
+        ex.scenario.planner.frontier_min_cluster_cells,
+        bridge_cells(ex.scenario),
+        ex.frontier_links(),
     )
     flat, poses = _viewpoints_of(ex, routes, spacing_m, big)
     if flat.size == 0 and (targets & ~big).any():
@@ -544,6 +547,7 @@ class TreeFrontier(_TreeBase):
             reach_m=sc.planner.frontier_reach_m,
             min_cluster_cells=sc.planner.frontier_min_cluster_cells,
             bridge_cells=bridge_cells(sc),
+            links=ex.frontier_links(),
             fov_rad=sc.sensor.fov_rad,
             sensor_offset_m=sc.sensor.mount_x_m,
             preferred_cost_m=sc.planner.min_path_m,

@@ -2,7 +2,8 @@
 
 Frontier cells are known-free cells with an unknown 4-neighbour (`OccupancyGrid.frontier_mask`),
 or for the car the unknown cells beside them (`Explorer.frontier_targets`). They are clustered by
-8-connectivity, across gaps of up to `bridge_cells` cells (`frontier_labels`), and clusters
+8-connectivity, through `links` cells and across gaps of up to `bridge_cells` cells
+(`frontier_labels`), and clusters
 smaller than a minimum size are dropped (single cells flicker with sensor noise). The robot
 drives to the nearest cluster by *path length*: of the planner's tree vertices from which some
 cluster would be in view (a cluster cell within `reach_m`, and inside the sensor's field of view
@@ -61,30 +62,41 @@ def _check_mask(
 
 
 def frontier_labels(
-    frontier_mask: NDArray[np.bool_], min_cluster_cells: int, bridge_cells: int = 0
+    frontier_mask: NDArray[np.bool_],
+    min_cluster_cells: int,
+    bridge_cells: int = 0,
+    links: NDArray[np.bool_] | None = None,
 ) -> tuple[NDArray[np.int32], NDArray[np.int64]]:
     """The frontier clustering: scipy.ndimage.label of the frontier cells by 8-connectivity,
-    where a gap of up to `bridge_cells` cells between two frontier cells (along a row, a
-    column or a diagonal) still joins them.
+    where a chain of `links` cells ((ny, nx) bool; not frontier cells themselves) and a gap of
+    up to `bridge_cells` cells between two frontier cells (along a row, a column or a
+    diagonal) still join them.
     Returns (labels (ny, nx), 0 = not frontier, k = cluster k; keep (n+1,) bool, which labels
     have at least `min_cluster_cells` frontier cells (keep[0] is False)).
 
-    Why bridge: the car's frontier cells are the never-observed side of the frontier
+    Why: the car's frontier cells are the never-observed side of the frontier
     (`Explorer.frontier_targets`), and along the edge of a scan single cells that one beam
-    grazed (observed, not yet known free) break that line into pieces of 1-4 cells, each
-    under the robot-sized minimum (the unseen 30 m ring, frontier, seed 0, 83 s: a 1.3 m
-    frontier of 45 cells in 17 pieces, none counted, so the car drove 38 m back to an older
-    one). Each cell is dilated by bridge_cells // 2 before labelling, which joins cells up to
+    grazed (observed, leaning free, not yet known free) break that line into pieces of 1-4
+    cells, each under the robot-sized minimum (the unseen 30 m ring, frontier, seed 0, 83 s: a
+    1.3 m frontier of 45 cells in 17 pieces, none counted, so the car drove 38 m back to an
+    older one). `links` = those grazed cells (`Explorer.frontier_links`) joins exactly such
+    pieces. `bridge_cells` joins any pieces that close, a wall between them or not: each cell
+    is dilated by bridge_cells // 2 before labelling, which joins cells up to
     2 (bridge_cells // 2) + 1 apart (Chebyshev: an odd gap is bridged as the even one below
-    it); the labels and sizes are of the frontier cells alone."""
+    it). The labels and sizes are of the frontier cells alone."""
     if not (isinstance(min_cluster_cells, int | np.integer) and min_cluster_cells >= 1):
         raise ValueError(f"min_cluster_cells: expected an integer >= 1, got {min_cluster_cells!r}")
     if not (isinstance(bridge_cells, int | np.integer) and bridge_cells >= 0):
         raise ValueError(f"bridge_cells: expected an integer >= 0, got {bridge_cells!r}")
     mask = np.asarray(frontier_mask, dtype=bool)
     grown = mask
+    if links is not None:
+        links = np.asarray(links, dtype=bool)
+        if links.shape != mask.shape:
+            raise ValueError(f"links: expected shape {mask.shape}, got {links.shape}")
+        grown = mask | links
     if bridge_cells >= 2:
-        grown = ndi.binary_dilation(mask, structure=_EIGHT, iterations=int(bridge_cells) // 2)
+        grown = ndi.binary_dilation(grown, structure=_EIGHT, iterations=int(bridge_cells) // 2)
     labels, n = ndi.label(grown, structure=_EIGHT)
     labels[~mask] = 0
     sizes = np.bincount(labels.ravel(), minlength=n + 1)
@@ -94,12 +106,15 @@ def frontier_labels(
 
 
 def clustered_frontier(
-    frontier_mask: NDArray[np.bool_], min_cluster_cells: int, bridge_cells: int = 0
+    frontier_mask: NDArray[np.bool_],
+    min_cluster_cells: int,
+    bridge_cells: int = 0,
+    links: NDArray[np.bool_] | None = None,
 ) -> NDArray[np.bool_]:
     """(ny, nx) bool: the frontier cells that belong to a cluster of >= `min_cluster_cells`
     (`frontier_labels`)."""
     labels, keep = frontier_labels(
-        np.asarray(frontier_mask, dtype=bool), min_cluster_cells, bridge_cells
+        np.asarray(frontier_mask, dtype=bool), min_cluster_cells, bridge_cells, links
     )
     return keep[labels]
 
@@ -110,11 +125,12 @@ def frontier_clusters(
     resolution_m: float,
     min_cluster_cells: int = 1,
     bridge_cells: int = 0,
+    links: NDArray[np.bool_] | None = None,
 ) -> list[FrontierCluster]:
     """Clusters of frontier cells (`frontier_labels`) with at least `min_cluster_cells` cells,
     in scipy.ndimage.label order (row-major by each cluster's first cell)."""
     mask, origin, res = _check_mask(frontier_mask, origin_xy_m, resolution_m)
-    labels, keep = frontier_labels(mask, min_cluster_cells, bridge_cells)
+    labels, keep = frontier_labels(mask, min_cluster_cells, bridge_cells, links)
     n = len(keep) - 1
     if n == 0:
         return []
@@ -188,6 +204,7 @@ def choose_frontier_vertex(
     reach_m: float,
     min_cluster_cells: int,
     bridge_cells: int = 0,
+    links: NDArray[np.bool_] | None = None,
     fov_rad: float | None = None,
     sensor_offset_m: float = 0.0,
     min_cost_m: float = 0.0,
@@ -214,7 +231,7 @@ def choose_frontier_vertex(
     if fov_rad is not None and not (0 < fov_rad <= 2 * math.pi):
         raise ValueError(f"fov_rad: expected 0 < fov <= 2 pi [rad], got {fov_rad!r}")
     clusters = frontier_clusters(
-        frontier_mask, origin_xy_m, resolution_m, min_cluster_cells, bridge_cells
+        frontier_mask, origin_xy_m, resolution_m, min_cluster_cells, bridge_cells, links
     )
     none = (-1, FrontierChoice(-1, math.inf, clusters))
     poses = np.asarray(tree.poses, dtype=np.float64)
