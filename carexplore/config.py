@@ -260,8 +260,8 @@ class PlannerConfig:
         _ge(1),
         "cells",
     )
-    # Measured (README, "This round: frontier clusters across grazed cells"); at 0.2 m frontier
-    # lost coverage over seeds (a gap bridged across a wall counts the inside of an obstacle).
+    # Measured (README, "This round: frontier clusters through grazed cells"): at 0.2 m the
+    # frontier baseline lost coverage over seeds on the specked office floor and ring30.
     frontier_bridge_m: float = _f(
         0.0, "frontier cells this close belong to one cluster, whatever lies between them; 0: "
         "8-connected cells (and frontier_link_grazed) only", _ge(0.0),

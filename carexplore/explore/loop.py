@@ -329,7 +329,7 @@ class Explorer:
         (`plan.frontier.frontier_labels`), or None with `planner.frontier_link_grazed` off:
         cells a beam grazed, observed and leaning free (log-odds below 0) but not yet known
         free. Along a scan's edge they sit between the known-free cells and the never-observed
-        ones and break the targets' line into pieces; cells of a wall lean occupied."""
+        ones and break the targets' line into pieces; a wall's cells mostly lean occupied."""
         if not self.scenario.planner.frontier_link_grazed:
             return None
         g = self.grid

@@ -3,12 +3,11 @@
 Frontier cells are known-free cells with an unknown 4-neighbour (`OccupancyGrid.frontier_mask`),
 or for the car the unknown cells beside them (`Explorer.frontier_targets`). They are clustered by
 8-connectivity, through `links` cells and across gaps of up to `bridge_cells` cells
-(`frontier_labels`), and clusters
-smaller than a minimum size are dropped (single cells flicker with sensor noise). The robot
-drives to the nearest cluster by *path length*: of the planner's tree vertices from which some
-cluster would be in view (a cluster cell within `reach_m`, and inside the sensor's field of view
-when one is given), the one with the smallest tree cost is chosen, so the same planner and path
-follower drive to it.
+(`frontier_labels`), and clusters smaller than a minimum size are dropped (single cells flicker
+with sensor noise). The robot drives to the nearest cluster by *path length*: of the planner's
+tree vertices from which some cluster would be in view (a cluster cell within `reach_m`, and
+inside the sensor's field of view when one is given), the one with the smallest tree cost is
+chosen, so the same planner and path follower drive to it.
 
 Pure functions on arrays; the grid class is not needed (pass the mask, origin and resolution).
 `frontier_labels` is the one clustering: `frontier_clusters`, `clustered_frontier` (the ground
