@@ -270,6 +270,15 @@ class PlannerConfig:
         True, "frontier cells joined by cells that a beam grazed (observed, leaning free, not "
         "yet known free: a scan's edge) belong to one cluster",
     )
+    frontier_nearer_viewpoint: bool = _f(
+        True, "the frontier baseline on the car heads for the nearest viewpoint by route when it "
+        "is nearer (by the goal hysteresis and frontier_nearer_saving_m) than its cheapest tree "
+        "vertex that sees a frontier",
+    )
+    frontier_nearer_saving_m: float = _f(
+        3.0, "the least route saving [m] for which frontier_nearer_viewpoint heads for the "
+        "viewpoint", _ge(0.0),
+    )
     goal_spacing_m: float = _f(0.25, "lattice spacing of the global goal candidates", _gt(0.0))
     stuck_s: float = _f(
         3.0, "a car that has not moved stuck_radius_m for this long recovers by retracing its "

@@ -567,6 +567,69 @@ def test_the_frontier_clustering_settings_reach_both_rules(tmp_path, monkeypatch
     assert {b for _, b in seen} == {cells}
 
 
+@pytest.mark.parametrize(
+    ("factor", "enabled", "short"),
+    [(0.99, True, 0.0), (1.01, True, 0.0), (1.01, False, 0.0), (1.01, True, -0.01)],
+)
+def test_the_frontier_baseline_heads_for_a_viewpoint_nearer_than_its_tree_vertex(
+    tmp_path, monkeypatch, factor, enabled, short
+):
+    """Nearest is nearest (planner.frontier_nearer_viewpoint): where the cheapest tree vertex in
+    view of a frontier costs more than the goal hysteresis x the nearest viewpoint's route
+    distance (at least min_path_m), and at least frontier_nearer_saving_m more, the car heads
+    for that viewpoint (a tree vertex toward it, a hop or a turn), which becomes its goal;
+    otherwise, or with the rule off, the vertex is driven and the viewpoint was only weighed
+    (no goal, no patience counted)."""
+    sc, ex, routes = _corridor_known(tmp_path, "frontier")
+    nearest = GlobalReach().choose(ex, routes, by_mi=False, track=False)
+    assert nearest is not None
+    near_m = max(nearest.dist_m, sc.planner.min_path_m)
+    bar = strategies._GOAL_HYSTERESIS * near_m
+    # the saving the rule asks for: just what this cost saves (short = 0) or 1 cm more
+    saving_m = factor * bar - near_m - short
+    ex.scenario = dataclasses.replace(
+        sc,
+        planner=dataclasses.replace(
+            sc.planner, frontier_nearer_viewpoint=enabled, frontier_nearer_saving_m=saving_m
+        ),
+    )
+    real = strategies.choose_frontier_vertex
+    picked = {}
+
+    def costlier(tree, *args, **kw):
+        v, choice = real(tree, *args, **kw)
+        assert v > 0
+        picked["pose"] = tree.poses[v].copy()
+        return v, dataclasses.replace(choice, cost_m=factor * bar)
+
+    monkeypatch.setattr(strategies, "choose_frontier_vertex", costlier)
+    d = ex.strategy.plan(ex)
+    reach = ex.strategy.reach
+    if factor < 1 or not enabled or short < 0:
+        assert d.kind == "local" and reach.goal is None
+        assert np.allclose(d.poses[-1], picked["pose"])
+    else:
+        assert d.kind in ("global", "hop", "turn")
+        assert reach.goal is not None and reach.goal.flat == nearest.flat
+
+
+def test_a_goal_only_weighed_is_not_tracked(tmp_path):
+    """choose(track=False) returns the goal without making it the goal or counting patience;
+    pursue() then tracks it, and patience runs out goal_patience_s after its pursuit began
+    without progress."""
+    sc, ex, routes = _corridor_known(tmp_path, "frontier")
+    patience = sc.planner.goal_patience_s
+    reach = GlobalReach()
+    weighed = reach.choose(ex, routes, by_mi=False, track=False)
+    assert weighed is not None and reach.goal is None
+    ex.t_s += 2 * patience
+    reach.pursue(ex, weighed)
+    assert reach.goal is not None and reach.unreachable == 0
+    ex.t_s += 1.1 * patience  # the same route distance
+    assert reach.choose(ex, routes, by_mi=False) is None
+    assert reach.unreachable == 1 and ex.bad_goal.ravel()[weighed.flat]
+
+
 def test_a_small_room_stops_as_explored_with_consistent_summary(tmp_path):
     sc = _scenario(tmp_path, SMALL_ROOM, "small_room")
     rows = _Rows()

@@ -21,6 +21,9 @@ checked by the planner's validity rule (`route_hop`). When no hop is valid eithe
 within a hop's reach and the car faces away from the way to it, it turns round on the spot with
 a multi-point turn of checked full-lock arcs (`turn_toward`, `plan.turn`).
 Each replan scores the local tree again, so the car returns to local MI as soon as it is better.
+The frontier baseline also heads for the nearest viewpoint while its cheapest seeing vertex is
+farther by the goal hysteresis and at least `frontier_nearer_saving_m` (the tree spans the known
+map and is sparse at its tips, so that vertex can lie rooms back; `frontier_nearer_viewpoint`).
 
 "Explored": no viewpoint is reachable (every frontier cell is unreachable for the footprint, or
 was given up after the lidar faced it from within reach with a clear line of sight, or its goal
@@ -205,8 +208,12 @@ class GlobalReach:
         self._first_wait_t = 0.0
         self.unreachable = 0  # goals given up for lack of progress
 
-    def choose(self, ex: Any, routes: GridRoutes, by_mi: bool) -> Goal | None:
-        """The goal with the most MI per route metre (`by_mi`) or the nearest; None: none left."""
+    def choose(
+        self, ex: Any, routes: GridRoutes, by_mi: bool, *, track: bool = True
+    ) -> Goal | None:
+        """The goal with the most MI per route metre (`by_mi`) or the nearest; None: none left.
+        Without `track` it is only weighed (not made the goal, its patience not counted):
+        `pursue` it to head for it."""
         sc = ex.scenario
         flat, poses = viewpoints(ex, routes, sc.planner.goal_spacing_m)
         if flat.size == 0:
@@ -228,10 +235,12 @@ class GlobalReach:
             if keep.size and _better(rate[best], rate[keep[0]]) is False:
                 best = int(keep[0])
         goal = Goal(int(flat[best]), poses[best], float(dist[best]), float(rate[best]))
-        self._track(ex, goal)
-        return self.goal
+        if not track:
+            return goal
+        self.pursue(ex, goal)
+        return self.goal  # None where its patience ran out just now
 
-    def _track(self, ex: Any, goal: Goal) -> None:
+    def pursue(self, ex: Any, goal: Goal) -> None:
         """Patience: a goal whose route distance has not shrunk by `_PROGRESS_M` for
         `goal_patience_s` is marked unreachable (with its neighbourhood)."""
         prev = self.goal
@@ -539,7 +548,7 @@ class TreeFrontier(_TreeBase):
         cusp = sc.planner.frontier_cusp_scale * cusp_cost_m(
             r.max_speed_mps, r.max_reverse_mps, r.max_accel_mps2
         )
-        v, _ = choose_frontier_vertex(
+        v, choice = choose_frontier_vertex(
             tree,
             ex.frontier_targets(),
             g.origin_xy_m,
@@ -554,6 +563,28 @@ class TreeFrontier(_TreeBase):
             sight_mask=ex.planner_free(),
             cost_m=travel_cost_m(tree, cusp),
         )
+        if v > 0 and sc.planner.frontier_nearer_viewpoint:
+            # The tree spans the known map, so its cheapest vertex in view of a frontier may be
+            # far back while a frontier lies just past the tree's sparse tip (the unseen office
+            # floor, seed 0, 65 s: a 14.4 m tree path to the next room, the door of an unvisited
+            # one 5 m away by route). Nearest is nearest: the route's viewpoint wins when it is
+            # nearer by the goal hysteresis (route distances run shorter than Reeds-Shepp
+            # paths), counted as at least `min_path_m` away, as the tree's vertices are.
+            routes = routes_for(ex)
+            goal = self.reach.choose(ex, routes, False, track=False)
+            near_m = math.inf if goal is None else max(goal.dist_m, sc.planner.min_path_m)
+            cost_m = float(choice.cost_m)
+            if (
+                _GOAL_HYSTERESIS * near_m < cost_m
+                and cost_m - near_m >= sc.planner.frontier_nearer_saving_m
+            ):
+                self.reach.pursue(ex, goal)
+                if self.reach.goal is not None:  # else given up just now: the vertex, then
+                    u = self.reach.toward(ex, tree, routes, goal)
+                    if u > 0:
+                        poses, gears = ex.tree_path(tree, u)
+                        return Decision(poses, gears, kind="global")
+                    return _hop_or_wait(ex, self.reach, routes, goal, tree)
         if v > 0:
             poses, gears = ex.tree_path(tree, v)
             return Decision(poses, gears, kind="local")
