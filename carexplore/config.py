@@ -275,6 +275,10 @@ class PlannerConfig:
         "is nearer (by the goal hysteresis and frontier_nearer_saving_m) than its cheapest tree "
         "vertex that sees a frontier",
     )
+    # Measured with frontier, seed 0, area budget (explored % on the unseen office floor / its
+    # specked copy / the specked 28 m hall / ring30): 0 m 76.2 / 95.5 / 98.2 / 79.0, 1.5 m
+    # 100 / 93.2 / 99.6 / 82.4, 3 m 100 / 90.5 / 99.6 / 86.5, 6 m 87.8 / 79.3 / 100 / 83.6;
+    # the rule off 89.8 / 89.2 / 92.1 / 83.6.
     frontier_nearer_saving_m: float = _f(
         3.0, "the least route saving [m] for which frontier_nearer_viewpoint heads for the "
         "viewpoint", _ge(0.0),
