@@ -569,7 +569,9 @@ class TreeFrontier(_TreeBase):
             # floor, seed 0, 65 s: a 14.4 m tree path to the next room, the door of an unvisited
             # one 5 m away by route). Nearest is nearest: the route's viewpoint wins when it is
             # nearer by the goal hysteresis (route distances run shorter than Reeds-Shepp
-            # paths), counted as at least `min_path_m` away, as the tree's vertices are.
+            # paths), counted as at least `min_path_m` away, as the tree's vertices are, and by
+            # at least `frontier_nearer_saving_m`: without that floor the car chased viewpoints
+            # 0.1-1.6 m away (the far edges of corner scans) and that floor fell to 76.2%.
             routes = routes_for(ex)
             goal = self.reach.choose(ex, routes, False, track=False)
             near_m = math.inf if goal is None else max(goal.dist_m, sc.planner.min_path_m)
