@@ -664,3 +664,30 @@ def test_the_unseen_map_generator_writes_its_documented_maps(tmp_path):
         assert a == (tmp_path / "b" / f"{name}.pgm").read_bytes(), name
         sc = load_scenario(tmp_path / "a" / f"{name}.yaml")
         assert sc.robot.kind == "car" and sc.duration_s >= 180.0 and len(sc.walls) > 4, name
+
+
+def test_the_held_out_maps_load_and_keep_their_plans_inside_the_image(tmp_path):
+    """`make_unseen_maps.py --held-out` writes its five rotated re-renders, each loads as a
+    bare map scenario, and no rotated plan reaches its image's border: no free pixel lies within
+    2 px of it, so the 2 px wall drawn round the free space is whole and no room opens onto
+    the edge of the grid (the closest, lab10_r11, has its wall 2 px inside)."""
+    import importlib.util
+
+    import numpy as np
+    from PIL import Image
+
+    path = Path(__file__).resolve().parent.parent / "worlds" / "maps" / "make_unseen_maps.py"
+    spec = importlib.util.spec_from_file_location("make_unseen_maps", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mod.held_out(tmp_path)
+    names = sorted(p.stem for p in tmp_path.glob("*.yaml"))
+    assert names == ["apt12_r8", "floor16_r5", "hall28_r2", "lab10_r11", "office6_r15"]
+    for name in names:
+        img = np.asarray(Image.open(tmp_path / f"{name}.pgm"))
+        free = img == mod.FREE
+        border = np.ones_like(free)
+        border[2:-2, 2:-2] = False
+        assert free.any() and not (free & border).any(), name
+        sc = load_scenario(tmp_path / f"{name}.yaml")
+        assert sc.robot.kind == "car" and len(sc.walls) > 4, name

@@ -1,6 +1,8 @@
 """Writes the test maps that are *not* shipped worlds (the README's "Maps not in the repository"
 table): `uv run python worlds/maps/make_unseen_maps.py OUT_DIR`, then e.g.
 `uv run run.py OUT_DIR/hall28.yaml --method approx-fsmi,frontier --no-record`.
+With `--held-out` it writes five other maps instead (`held_out`: five of these layouts at other
+rotations and noise seeds), for checks on maps that no setting was chosen on.
 
 Nothing in `worlds/` or the tests uses them: they stand for the real ROS map_server maps the
 project is tried on. Like `make_slam_map.py`: 0.05 m pixels, map_server's trinary convention,
@@ -247,5 +249,20 @@ def main(out: Path) -> None:
     print(f"wrote {len(list(out.glob('*.yaml')))} maps to {out}")
 
 
+def held_out(out: Path) -> None:
+    """Five of the layouts above at other rotations and noise seeds, never used to choose a
+    setting (the README's held-out table): new staircases, jitter, rim gaps and specks on
+    known plans. Each rotation keeps the rotated plan, walls included, inside its image."""
+    out.mkdir(parents=True, exist_ok=True)
+    _render(out, "apt12_r8", (12, 9), _apt_solid, _apt_rooms, -8.0, 101, SPECKS)
+    _render(out, "hall28_r2", (28, 14), _hall_solid, _hall_rooms, -2.0, 102, 0.0)
+    _render(out, "floor16_r5", (16, 10), _floor_solid, _floor_rooms, -5.0, 103, 0.0)
+    _render(out, "lab10_r11", (10, 8), _lab_solid, _lab_rooms, 11.0, 104, 0.0, _lab_marks)
+    _render(out, "office6_r15", (6, 5), _off_solid, _off_rooms, 15.0, 105, SPECKS)
+    print(f"wrote {len(list(out.glob('*.yaml')))} maps to {out}")
+
+
 if __name__ == "__main__":
-    main(Path(sys.argv[1] if len(sys.argv) > 1 else "unseen_maps"))
+    args = [a for a in sys.argv[1:] if a != "--held-out"]
+    target = Path(args[0] if args else "unseen_maps")
+    held_out(target) if "--held-out" in sys.argv[1:] else main(target)
