@@ -283,6 +283,10 @@ class PlannerConfig:
         3.0, "the least route saving [m] for which frontier_nearer_viewpoint heads for the "
         "viewpoint", _ge(0.0),
     )
+    viewpoint_fits: bool = _f(
+        True, "a car's viewpoint counts only where its footprint, facing the frontier, passes "
+        "the planner's validity rule on the known-free cells (off: where a disk fits)",
+    )
     goal_spacing_m: float = _f(0.25, "lattice spacing of the global goal candidates", _gt(0.0))
     stuck_s: float = _f(
         3.0, "a car that has not moved stuck_radius_m for this long recovers by retracing its "

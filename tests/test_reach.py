@@ -911,3 +911,21 @@ def test_routes_keep_off_unknown_space_next_to_the_swept_trajectory():
     while not ex.done:
         ex.step()
     assert ex.world.collisions == 0
+
+
+def test_viewpoint_fits_keeps_only_car_poses_that_pass_the_validity_rule(tmp_path):
+    """planner.viewpoint_fits: the viewpoints kept are those whose car pose, facing its
+    frontier, passes the planner's validity rule on the planner's free cells; without it some
+    poses by the corridor's unknown end put the car's nose into the unknown."""
+    sc, ex, routes = _corridor_known(tmp_path, "frontier")
+    sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, viewpoint_fits=False))
+    ex.scenario = sc
+    flat, poses = viewpoints(ex, routes, sc.planner.goal_spacing_m)
+    g = ex.grid
+    valid = ex.planner.poses_valid(poses, ex.planner_free(), g.origin_xy_m, g.resolution_m)
+    assert flat.size and valid.any() and not valid.all()
+    ex.scenario = dataclasses.replace(
+        sc, planner=dataclasses.replace(sc.planner, viewpoint_fits=True)
+    )
+    kept, kept_poses = viewpoints(ex, routes, sc.planner.goal_spacing_m)
+    assert np.array_equal(kept, flat[valid]) and np.allclose(kept_poses, poses[valid])

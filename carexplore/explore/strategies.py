@@ -192,7 +192,15 @@ def _viewpoints_of(
         yaw = np.zeros_like(yaw)
     off = body_center_offset_m(sc.robot)
     xy = centre - off * np.column_stack([np.cos(yaw), np.sin(yaw)])
-    return flat, np.column_stack([xy, yaw])
+    poses = np.column_stack([xy, yaw])
+    if sc.robot.kind != "ground" and sc.planner.viewpoint_fits:
+        # A disk that fits is not a car that fits facing the frontier: by a wall, the pose that
+        # faces a frontier cell behind it puts the car's nose in the wall (the held-out office
+        # floor at -5 deg, frontier, seed 1: 39 s at 67% known chasing two such poses).
+        g = ex.grid
+        fits = ex.planner.poses_valid(poses, ex.planner_free(), g.origin_xy_m, g.resolution_m)
+        flat, poses = flat[fits], poses[fits]
+    return flat, poses
 
 
 class GlobalReach:
