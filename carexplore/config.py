@@ -283,9 +283,12 @@ class PlannerConfig:
         3.0, "the least route saving [m] for which frontier_nearer_viewpoint heads for the "
         "viewpoint", _ge(0.0),
     )
+    # Opt-in. Measured on, seed 0, every shipped car world and unseen map: frontier
+    # floor16_specks 90.5 -> 97.8%, ring30 86.5 -> 93.0%, but floor16 100 -> 89.4%, and
+    # approx-fsmi floor16_specks 98.2 -> 88.4% (README "This round").
     viewpoint_fits: bool = _f(
-        True, "a car's viewpoint counts only where its footprint, facing the frontier, passes "
-        "the planner's validity rule on the known-free cells (off: where a disk fits)",
+        False, "opt-in: a car's viewpoint counts only where its footprint, facing the frontier, "
+        "passes the planner's validity rule on the known-free cells (off: where a disk fits)",
     )
     goal_spacing_m: float = _f(0.25, "lattice spacing of the global goal candidates", _gt(0.0))
     stuck_s: float = _f(

@@ -11,9 +11,9 @@ Global reach (the car). When the local tree has nothing worth driving for — it
 less MI per metre than the best distant goal, or no vertex qualifies — the car picks a goal
 beyond it: a *viewpoint*, a known-free cell that fits the car (`plan.routes`) from which a live
 frontier target (a never-observed cell next to known-free space, `Explorer.frontier_targets`)
-lies within `frontier_reach_m` in sight, faced by the lidar; with `viewpoint_fits` (on), the
-car's footprint in that pose must pass the planner's validity rule. MI methods rank viewpoints by
-the MI of a scan there per metre of grid-Dijkstra route (§VI.B's rule); the frontier baseline
+lies within `frontier_reach_m` in sight, faced by the lidar; with `viewpoint_fits` (opt-in), the
+car's footprint in that pose must pass the planner's validity rule. MI methods rank viewpoints
+by the MI of a scan there per metre of grid-Dijkstra route (§VI.B's rule); the frontier baseline
 takes the nearest. The car then drives the RRT* vertex that brings it closest to the goal along
 the route (tree cost + route distance left): every driven edge is a checked Reeds-Shepp curve.
 When no vertex makes progress (a doorway that the tree's uniform samples rarely land in), the
