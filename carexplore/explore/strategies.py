@@ -580,7 +580,7 @@ class TreeFrontier(_TreeBase):
             # nearer by the goal hysteresis (route distances run shorter than Reeds-Shepp
             # paths), counted as at least `min_path_m` away, as the tree's vertices are, and by
             # at least `frontier_nearer_saving_m`: without that floor the car chased viewpoints
-            # 0.1-1.6 m away (the far edges of corner scans) and that floor fell to 76.2%.
+            # 0.1-1.6 m away (the far edges of corner scans) and the office floor fell to 76.2%.
             routes = routes_for(ex)
             goal = self.reach.choose(ex, routes, False, track=False)
             near_m = math.inf if goal is None else max(goal.dist_m, sc.planner.min_path_m)
