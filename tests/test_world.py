@@ -642,16 +642,22 @@ def test_a_bare_maps_start_is_in_its_largest_region_of_floor(tmp_path):
     assert 0.8 * loop.sum() * res**2 < area <= loop.sum() * res**2  # the loop's, not the room's
 
 
-def test_the_unseen_map_generator_writes_its_documented_maps(tmp_path):
-    """`worlds/maps/make_unseen_maps.py` (the README's maps not in the repository) writes the
-    twelve maps its docstring tables, the same bytes on a second run, and each loads as a bare
-    map scenario (start, walls, area budget; the loader's checks pass)."""
+def _unseen_maps_module():
+    """`worlds/maps/make_unseen_maps.py`, a script outside the package, loaded as a module."""
     import importlib.util
 
     path = Path(__file__).resolve().parent.parent / "worlds" / "maps" / "make_unseen_maps.py"
     spec = importlib.util.spec_from_file_location("make_unseen_maps", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
+    return mod
+
+
+def test_the_unseen_map_generator_writes_its_documented_maps(tmp_path):
+    """`worlds/maps/make_unseen_maps.py` (the README's maps not in the repository) writes the
+    twelve maps its docstring tables, the same bytes on a second run, and each loads as a bare
+    map scenario (start, walls, area budget; the loader's checks pass)."""
+    mod = _unseen_maps_module()
     mod.main(tmp_path / "a")
     mod.main(tmp_path / "b")
     names = sorted(p.stem for p in (tmp_path / "a").glob("*.yaml"))
@@ -671,15 +677,9 @@ def test_the_held_out_maps_load_and_keep_their_plans_inside_the_image(tmp_path):
     bare map scenario, and no rotated plan reaches its image's border: no free pixel lies within
     2 px of it, so the 2 px wall drawn round the free space is whole and no room opens onto
     the edge of the grid (the closest, lab10_r11, has its wall 2 px inside)."""
-    import importlib.util
-
-    import numpy as np
     from PIL import Image
 
-    path = Path(__file__).resolve().parent.parent / "worlds" / "maps" / "make_unseen_maps.py"
-    spec = importlib.util.spec_from_file_location("make_unseen_maps", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = _unseen_maps_module()
     mod.held_out(tmp_path)
     names = sorted(p.stem for p in tmp_path.glob("*.yaml"))
     assert names == ["apt12_r8", "floor16_r5", "hall28_r2", "lab10_r11", "office6_r15"]

@@ -432,6 +432,21 @@ def turn_toward(ex: Any, routes: GridRoutes, goal: Goal) -> tuple[NDArray, NDArr
     )
 
 
+def _nearer_wins(sc: Any, near_m: float, cost_m: float) -> bool:
+    """Whether a viewpoint `near_m` away by route beats a tree vertex that costs `cost_m` for the
+    frontier baseline (`planner.frontier_nearer_viewpoint`): nearer by the goal hysteresis (route
+    distances run shorter than Reeds-Shepp paths), the viewpoint counted as at least
+    `min_path_m` away, as the tree's vertices are, and by at least `frontier_nearer_saving_m`:
+    without that floor the car chased viewpoints 0.1-1.6 m away (the far edges of corner scans)
+    and the unseen office floor fell to 76.2%. Never true for a larger `near_m` where false for a
+    smaller one."""
+    near_m = max(near_m, sc.planner.min_path_m)
+    return (
+        _GOAL_HYSTERESIS * near_m < cost_m
+        and cost_m - near_m >= sc.planner.frontier_nearer_saving_m
+    )
+
+
 def _better(a: float, b: float) -> bool:
     """Whether rate a beats rate b by the hysteresis factor (rates may be negative distances)."""
     if b >= 0:
@@ -572,23 +587,16 @@ class TreeFrontier(_TreeBase):
             sight_mask=ex.planner_free(),
             cost_m=travel_cost_m(tree, cusp),
         )
-        if v > 0 and sc.planner.frontier_nearer_viewpoint:
+        cost_m = float(choice.cost_m)
+        # A vertex that even a viewpoint at `min_path_m` would not beat skips the route Dijkstra.
+        if v > 0 and sc.planner.frontier_nearer_viewpoint and _nearer_wins(sc, 0.0, cost_m):
             # The tree spans the known map, so its cheapest vertex in view of a frontier may be
             # far back while a frontier lies just past the tree's sparse tip (the unseen office
             # floor, seed 0, 65 s: a 14.4 m tree path to the next room, the door of an unvisited
-            # one 5 m away by route). Nearest is nearest: the route's viewpoint wins when it is
-            # nearer by the goal hysteresis (route distances run shorter than Reeds-Shepp
-            # paths), counted as at least `min_path_m` away, as the tree's vertices are, and by
-            # at least `frontier_nearer_saving_m`: without that floor the car chased viewpoints
-            # 0.1-1.6 m away (the far edges of corner scans) and the office floor fell to 76.2%.
+            # one 5 m away by route). Nearest is nearest: the route's viewpoint wins then.
             routes = routes_for(ex)
             goal = self.reach.choose(ex, routes, False, track=False)
-            near_m = math.inf if goal is None else max(goal.dist_m, sc.planner.min_path_m)
-            cost_m = float(choice.cost_m)
-            if (
-                _GOAL_HYSTERESIS * near_m < cost_m
-                and cost_m - near_m >= sc.planner.frontier_nearer_saving_m
-            ):
+            if goal is not None and _nearer_wins(sc, goal.dist_m, cost_m):
                 self.reach.pursue(ex, goal)
                 if self.reach.goal is not None:  # else given up just now: the vertex, then
                     u = self.reach.toward(ex, tree, routes, goal)
