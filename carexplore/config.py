@@ -291,6 +291,13 @@ class PlannerConfig:
         "passes the planner's validity rule on the known-free cells (off: where a disk fits)",
     )
     goal_spacing_m: float = _f(0.25, "lattice spacing of the global goal candidates", _gt(0.0))
+    # Opt-in. Measured at 8, seed 0, approx-fsmi: hall28 d90 110.9 -> 96.9 m, but warehouse
+    # 28.9 -> 50.7 m and apt12 45.3 -> 52.2 m, farther than frontier (README "After 155b051").
+    goal_headings: int = _f(
+        1, "MI methods on the car score a scan at each global-goal viewpoint at this many "
+        "lidar headings, evenly spread from the one facing its nearest frontier cell, and keep "
+        "the best (1: that heading only)", _ge(1), "headings",
+    )
     stuck_s: float = _f(
         3.0, "a car that has not moved stuck_radius_m for this long recovers by retracing its "
         "own trajectory", _gt(0.0),

@@ -929,3 +929,44 @@ def test_viewpoint_fits_keeps_only_car_poses_that_pass_the_validity_rule(tmp_pat
     )
     kept, kept_poses = viewpoints(ex, routes, sc.planner.goal_spacing_m)
     assert np.array_equal(kept, flat[valid]) and np.allclose(kept_poses, poses[valid])
+
+
+@pytest.mark.parametrize("headings", [1, 8])
+def test_mi_goals_are_scored_at_their_best_lidar_heading(tmp_path, headings):
+    """planner.goal_headings: each viewpoint's gain is the MI of a scan there at the best of
+    `headings` evenly spread lidar headings (the first faces its nearest frontier cell), checked
+    against scoring every heading of every viewpoint alone; the body centre stays on the cell."""
+    sc, ex, routes = _corridor_known(tmp_path, "approx-fsmi")
+    sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, goal_headings=headings))
+    ex.scenario = sc
+    flat, poses = viewpoints(ex, routes, sc.planner.goal_spacing_m)
+    dist = routes.dist_m.ravel()[flat]
+    got_poses, got_gain = strategies._scan_gains(ex, poses, dist)
+    root = ex.plan_pose().copy()
+    off = strategies.body_center_offset_m(sc.robot)
+
+    def centre(p):
+        return p[:, :2] + off * np.column_stack([np.cos(p[:, 2]), np.sin(p[:, 2])])
+
+    def alone(p, d):
+        return ex.score(strategies.StarTree.build(root, p[None, :], np.array([d])))[1]
+
+    facing = np.array([alone(p, d) for p, d in zip(poses, dist, strict=True)])
+    best = np.full(len(poses), -np.inf)
+    for j in range(headings):
+        yaw = poses[:, 2] + 2.0 * math.pi * j / headings
+        c = centre(poses)
+        turned = np.column_stack([c - off * np.column_stack([np.cos(yaw), np.sin(yaw)]), yaw])
+        best = np.maximum(best, [alone(p, d) for p, d in zip(turned, dist, strict=True)])
+    assert np.allclose(got_gain, best, rtol=1e-9, atol=1e-12)
+    assert np.allclose(centre(got_poses), centre(poses), atol=1e-9)
+    if headings == 1:
+        assert np.array_equal(got_poses, poses)
+    else:
+        assert np.all(got_gain >= facing - 1e-12)
+        assert np.any(got_gain > facing + 1e-6)  # some viewpoint sees more turned
+    goal = GlobalReach().choose(ex, routes, by_mi=True)
+    i = int(np.flatnonzero(flat == goal.flat)[0])
+    assert np.allclose(goal.pose, got_poses[i]) and goal.rate == pytest.approx(
+        got_gain[i] / max(dist[i], sc.planner.min_path_m)
+    )

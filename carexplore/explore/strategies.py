@@ -13,7 +13,8 @@ beyond it: a *viewpoint*, a known-free cell that fits the car (`plan.routes`) fr
 frontier target (a never-observed cell next to known-free space, `Explorer.frontier_targets`)
 lies within `frontier_reach_m` in sight, faced by the lidar; with `viewpoint_fits` (opt-in), the
 car's footprint in that pose must pass the planner's validity rule. MI methods rank viewpoints
-by the MI of a scan there per metre of grid-Dijkstra route (§VI.B's rule); the frontier baseline
+by the MI of a scan there per metre of grid-Dijkstra route (§VI.B's rule; with `goal_headings`
+above 1, opt-in, the scan at the best of that many lidar headings); the frontier baseline
 takes the nearest. The car then drives the RRT* vertex that brings it closest to the goal along
 the route (tree cost + route distance left): every driven edge is a checked Reeds-Shepp curve.
 When no vertex makes progress (a doorway that the tree's uniform samples rarely land in), the
@@ -204,6 +205,51 @@ def _viewpoints_of(
     return flat, poses
 
 
+def _scan_gains(
+    ex: Any, poses: NDArray[np.float64], dist_m: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The MI of one scan at each viewpoint (§VI.B's gain), at the best of
+    `planner.goal_headings` lidar headings: (poses (C, 3) at those headings, gains (C,)).
+
+    The headings are spread evenly round the circle from the one facing the viewpoint's nearest
+    frontier cell (the first, kept on ties); the body centre stays on the viewpoint cell. Opt-in
+    (default 1, that heading alone): measured with 8, seed 0, approx-fsmi drove farther to 90%
+    than frontier on warehouse and apt12 (README "After 155b051"), though a lidar narrower than a
+    full turn sees what it faces (on ring30 at 13.8 s the viewpoint beside the start room's
+    unseen pocket faced a fragment of the scan's edge)."""
+    sc = ex.scenario
+    k = sc.planner.goal_headings
+    if sc.robot.kind == "ground" or sc.sensor.fov_rad >= 2 * math.pi:
+        k = 1  # the heading sees nothing new
+    tree_poses = poses
+    if k > 1:
+        off = body_center_offset_m(sc.robot)
+        yaw0 = poses[:, 2]
+        centre = poses[:, :2] + off * np.column_stack([np.cos(yaw0), np.sin(yaw0)])
+        yaw = np.angle(np.exp(1j * (yaw0[None, :] + 2.0 * math.pi * np.arange(k)[:, None] / k)))
+        cand = np.empty((k, len(poses), 3))
+        cand[..., 0] = centre[None, :, 0] - off * np.cos(yaw)
+        cand[..., 1] = centre[None, :, 1] - off * np.sin(yaw)
+        cand[..., 2] = yaw
+        cand[0] = poses  # bit for bit the frontier-facing pose
+        tree_poses = cand.reshape(-1, 3)
+    tree = StarTree.build(ex.plan_pose().copy(), tree_poses, np.tile(dist_m, k))
+    ex.time_methods_on(tree)
+    gain = ex.score(tree)[1:]
+    if k == 1:
+        return poses, gain
+    gain = gain.reshape(k, -1)
+    if sc.planner.viewpoint_fits:
+        g = ex.grid
+        fits = ex.planner.poses_valid(
+            tree_poses, ex.planner_free(), g.origin_xy_m, g.resolution_m
+        ).reshape(k, -1)
+        gain = np.where(fits, gain, -np.inf)  # the first heading passed it already
+    best = np.argmax(gain, axis=0)  # the first maximum: the frontier-facing heading on ties
+    col = np.arange(len(poses))
+    return cand[best, col], gain[best, col]
+
+
 class GlobalReach:
     """Chooses distant goals (viewpoints) and the tree vertex that heads for them."""
 
@@ -230,9 +276,7 @@ class GlobalReach:
             return None
         dist = routes.dist_m.ravel()[flat]
         if by_mi:
-            tree = StarTree.build(ex.plan_pose().copy(), poses, dist)
-            ex.time_methods_on(tree)
-            gain = ex.score(tree)[1:]
+            poses, gain = _scan_gains(ex, poses, dist)
             rate = gain / np.maximum(dist, sc.planner.min_path_m)
             if not np.max(rate) > MIN_INFO_PER_M:  # occluded frontiers: visit them to give up
                 rate = -dist
