@@ -220,7 +220,7 @@ def _scan_gains(
     sc = ex.scenario
     k = sc.planner.goal_headings
     if sc.robot.kind == "ground" or sc.sensor.fov_rad >= 2 * math.pi:
-        k = 1  # the heading sees nothing new
+        k = 1  # a full-turn lidar sees the same at every heading; ground poses keep yaw 0
     tree_poses = poses
     if k > 1:
         off = body_center_offset_m(sc.robot)
