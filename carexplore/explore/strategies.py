@@ -192,9 +192,7 @@ def _viewpoints_of(
     yaw = np.arctan2(target[:, 1] - centre[:, 1], target[:, 0] - centre[:, 0])
     if sc.robot.kind == "ground":
         yaw = np.zeros_like(yaw)
-    off = body_center_offset_m(sc.robot)
-    xy = centre - off * np.column_stack([np.cos(yaw), np.sin(yaw)])
-    poses = np.column_stack([xy, yaw])
+    poses = _poses_at(centre, yaw, body_center_offset_m(sc.robot))
     if sc.robot.kind != "ground" and sc.planner.viewpoint_fits:
         # A disk that fits is not a car that fits facing the frontier: by a wall, the pose that
         # faces a frontier cell behind it puts the car's nose in the wall (the held-out office
@@ -203,6 +201,21 @@ def _viewpoints_of(
         fits = ex.planner.poses_valid(poses, ex.planner_free(), g.origin_xy_m, g.resolution_m)
         flat, poses = flat[fits], poses[fits]
     return flat, poses
+
+
+def _body_centres(poses: NDArray[np.float64], off_m: float) -> NDArray[np.float64]:
+    """(..., 2) the body centre of each car pose (..., 3): `off_m` ahead of its rear axle."""
+    yaw = poses[..., 2]
+    return poses[..., :2] + off_m * np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)
+
+
+def _poses_at(
+    centre: NDArray[np.float64], yaw: NDArray[np.float64], off_m: float
+) -> NDArray[np.float64]:
+    """(..., 3) the car poses whose body centres are `centre` (..., 2) at headings `yaw` (...):
+    the inverse of `_body_centres`."""
+    xy = centre - off_m * np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)
+    return np.concatenate([xy, yaw[..., None]], axis=-1)
 
 
 def _scan_gains(
@@ -224,13 +237,9 @@ def _scan_gains(
     tree_poses = poses
     if k > 1:
         off = body_center_offset_m(sc.robot)
-        yaw0 = poses[:, 2]
-        centre = poses[:, :2] + off * np.column_stack([np.cos(yaw0), np.sin(yaw0)])
-        yaw = np.angle(np.exp(1j * (yaw0[None, :] + 2.0 * math.pi * np.arange(k)[:, None] / k)))
-        cand = np.empty((k, len(poses), 3))
-        cand[..., 0] = centre[None, :, 0] - off * np.cos(yaw)
-        cand[..., 1] = centre[None, :, 1] - off * np.sin(yaw)
-        cand[..., 2] = yaw
+        turns = 2.0 * math.pi * np.arange(k)[:, None] / k
+        yaw = np.angle(np.exp(1j * (poses[None, :, 2] + turns)))
+        cand = _poses_at(_body_centres(poses, off)[None], yaw, off)
         cand[0] = poses  # bit for bit the frontier-facing pose
         tree_poses = cand.reshape(-1, 3)
     tree = StarTree.build(ex.plan_pose().copy(), tree_poses, np.tile(dist_m, k))
@@ -239,12 +248,12 @@ def _scan_gains(
     if k == 1:
         return poses, gain
     gain = gain.reshape(k, -1)
-    if sc.planner.viewpoint_fits:
+    if sc.planner.viewpoint_fits:  # the first heading passed the rule in `_viewpoints_of`
         g = ex.grid
         fits = ex.planner.poses_valid(
-            tree_poses, ex.planner_free(), g.origin_xy_m, g.resolution_m
-        ).reshape(k, -1)
-        gain = np.where(fits, gain, -np.inf)  # the first heading passed it already
+            tree_poses[len(poses) :], ex.planner_free(), g.origin_xy_m, g.resolution_m
+        ).reshape(k - 1, -1)
+        gain[1:] = np.where(fits, gain[1:], -np.inf)
     best = np.argmax(gain, axis=0)  # the first maximum: the frontier-facing heading on ties
     col = np.arange(len(poses))
     return cand[best, col], gain[best, col]
@@ -355,9 +364,8 @@ class GlobalReach:
         sc = ex.scenario
         frame = ex.frame
         to_goal = routes.distances_from(goal.flat).ravel()
-        off = body_center_offset_m(sc.robot)
         p = tree.poses
-        centre = p[:, :2] + off * np.column_stack([np.cos(p[:, 2]), np.sin(p[:, 2])])
+        centre = _body_centres(p, body_center_offset_m(sc.robot))
         d = to_goal[frame.flat_of_xy(centre[:, 0], centre[:, 1])]
         d_root = d[0] if math.isfinite(d[0]) else goal.dist_m
         ok = np.isfinite(d) & (d <= d_root - _PROGRESS_M)

@@ -265,4 +265,7 @@ def held_out(out: Path) -> None:
 if __name__ == "__main__":
     args = [a for a in sys.argv[1:] if a != "--held-out"]
     target = Path(args[0] if args else "unseen_maps")
-    held_out(target) if "--held-out" in sys.argv[1:] else main(target)
+    if "--held-out" in sys.argv[1:]:
+        held_out(target)
+    else:
+        main(target)
