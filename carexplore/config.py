@@ -227,6 +227,17 @@ class PlannerConfig:
         "the car would drive them (shortcut, §VI.C's sampling) and the best of those is "
         "driven; 0: chosen on the tree paths", _ge(0), "paths",
     )
+    # explore.strategies `TreeMI`: after the map is complete the MI of the known cells does not
+    # vanish (cells by noisy walls and chair legs stay short of certain): an unseen cafe, seed 0,
+    # was 100% known at 86 s and the car drove local paths at 0.1-0.3 nats/m until the budget
+    # ended, while a viewpoint beside a counter's unseen corner (0.01 nats/m) waited; the run
+    # never stopped as "explored". 0 turns the rule off.
+    stall_s: float = _f(
+        10.0, "MI rule: when the map has gained less than stall_m2 of known cells over this long, "
+        "local MI is taken for noise and the car heads for the best global goal (0: off)",
+        _ge(0.0),
+    )
+    stall_m2: float = _f(0.1, "the known area the map must gain in stall_s", _ge(0.0))
     # Decisions never depend on max_time_s: growth ends on node_limit, max_iterations or the
     # stall rule; a growth that hits the wall clock instead is counted in the summary's
     # `planner_time_caps` (the run is then not reproducible).

@@ -970,3 +970,63 @@ def test_mi_goals_are_scored_at_their_best_lidar_heading(tmp_path, headings):
     assert np.allclose(goal.pose, got_poses[i]) and goal.rate == pytest.approx(
         got_gain[i] / max(dist[i], sc.planner.min_path_m)
     )
+
+
+# -- a map that has stopped growing (planner.stall_s, stall_m2) -----------------------------------
+
+
+def test_the_map_stalls_when_it_knows_less_than_stall_m2_of_new_free_floor_in_stall_s(tmp_path):
+    """`Explorer.map_stalled` against cells counted by hand: a car standing still stops adding
+    known-free cells once its scans saturate; the map then stalls `stall_s` later, stays stalled
+    while fewer than stall_m2 / cell area cells are newly known free, and not at that count."""
+    sc = _scenario(tmp_path, SMALL_ROOM, "small_room")
+    ex = Explorer(sc, "approx-fsmi", 0, duration_s=60.0)
+    ex.start()
+    p, g = sc.planner, ex.grid
+    period = 1.0 / sc.sensor.rate_hz
+    still = []
+    while ex.t_s < 3.0 * p.stall_s:
+        ex._advance_time(period, 0.0, 0.0)  # a scan each step, the car not moving
+        still.append((ex.t_s, ex.map_stalled()))
+    assert not any(s for t, s in still if t < p.stall_s - 1e-9)  # never before stall_s
+    assert still[-1][1]
+    need = math.ceil(p.stall_m2 / g.resolution_m**2 - 1e-9)  # cells that lift the stall
+    unseen = np.flatnonzero((ex.truth_free & ~g.free_mask()).ravel())
+    assert unseen.size >= need
+    g.logodds.ravel()[unseen[: need - 1]] = g.map_cfg.logodds_min
+    ex._advance_time(period, 0.0, 0.0)
+    assert ex.map_stalled()  # one cell short
+    g.logodds.ravel()[unseen[need - 1]] = g.map_cfg.logodds_min
+    ex._advance_time(period, 0.0, 0.0)
+    assert not ex.map_stalled()
+    ex.scenario = dataclasses.replace(sc, planner=dataclasses.replace(p, stall_s=0.0))
+    ex._advance_time(3.0 * p.stall_s, 0.0, 0.0)
+    assert not ex.map_stalled()  # the rule is off
+
+
+@pytest.mark.parametrize("stalled", [False, True])
+def test_on_a_stalled_map_the_mi_car_heads_for_its_goal_over_a_richer_local_path(
+    tmp_path, monkeypatch, stalled
+):
+    """The MI rule drives the local path when it beats the best goal's rate; on a stalled map
+    (`Explorer.map_stalled`) that local MI is noise on known cells, and it heads for the goal
+    instead: a path whose end is nearer the goal by route."""
+    sc, ex, routes = _corridor_known(tmp_path, "approx-fsmi")
+    st = strategies.TreeMI()
+    real = GlobalReach.choose
+
+    def weak(self, ex_, routes_, by_mi, *, track=True):
+        g = real(self, ex_, routes_, by_mi, track=track)
+        return None if g is None else dataclasses.replace(g, rate=1e-2)  # below any local path
+
+    monkeypatch.setattr(GlobalReach, "choose", weak)
+    monkeypatch.setattr(ex, "map_stalled", lambda: stalled)
+    d = st.plan(ex)
+    assert d.poses is not None and not d.explored
+    if not stalled:
+        assert d.kind == "local" and st.local_rate > 1e-2
+        return
+    assert d.kind in ("global", "hop")
+    goal = st.reach.goal
+    d_at = _route_to(ex, routes, goal.flat)
+    assert d_at(d.poses[-1]) < d_at(d.poses[0]) - 0.2

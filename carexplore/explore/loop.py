@@ -213,6 +213,11 @@ class Explorer:
         self._anchor_xy = self.world.pose[:2].copy()
         self._anchor_t = 0.0
         self.last_decision: Decision | None = None
+        # cells ever known free, and (t [s], their count) per scan over the last stall_s: first
+        # sightings only. Counted with known-occupied cells, the cafe's complete map gained
+        # 0.12 m^2 per 10 s (median): range noise marks cells behind the walls, one by one.
+        self._ever_known = np.zeros(self.grid.shape, dtype=bool)
+        self._known_log: deque[tuple[float, int]] = deque()
         self._t_log: list[float] = []
         self._d_log: list[float] = []
         self._f_log: list[float] = []
@@ -256,6 +261,11 @@ class Explorer:
         )
         self.entropy = self.grid.entropy()
         self.explored = self.grid.known_fraction(self.truth_free)
+        self._ever_known |= self.grid.free_mask()
+        self._known_log.append((self.t_s, int(np.count_nonzero(self._ever_known))))
+        window = self.scenario.planner.stall_s
+        while len(self._known_log) > 1 and self._known_log[1][0] <= self.t_s - window:
+            self._known_log.popleft()
         self.sink.log_lidar(self.t_s, scan.points_xy[~scan.is_max])
         self._next_scan_s = self.t_s + 1.0 / self.scenario.sensor.rate_hz
 
@@ -334,6 +344,19 @@ class Explorer:
             return None
         g = self.grid
         return (g.logodds < 0.0) & ~g.free_mask()
+
+    def map_stalled(self) -> bool:
+        """Whether less than `planner.stall_m2` of cells were known free for the first time over
+        the last `planner.stall_s` (the map's own count, not the truth); never before the run
+        is that old, never with stall_s = 0."""
+        p = self.scenario.planner
+        if p.stall_s <= 0.0 or not self._known_log:
+            return False
+        t0, n0 = self._known_log[0]
+        if t0 > self.t_s - p.stall_s + 1e-9:
+            return False
+        n1 = self._known_log[-1][1]
+        return (n1 - n0) * self.grid.resolution_m**2 < p.stall_m2
 
     def plan_pose(self) -> np.ndarray:
         """(3,) the pose a plan starts from: the robot's, or during a plan ahead

@@ -566,7 +566,9 @@ class TreeMI(_TreeBase):
         if drive is not None and rate > MIN_INFO_PER_M:
             routes = routes_for(ex)
             goal = self.reach.choose(ex, routes, True)
-            if goal is None or rate >= goal.rate:
+            # A map that has stopped growing: what local MI remains is noise on known cells, and
+            # the goals left are where the frontier still is (`planner.stall_s`).
+            if goal is None or (rate >= goal.rate and not ex.map_stalled()):
                 poses, gears = drive
                 # No viewpoint left: what local MI remains is noise on known cells.
                 return Decision(poses, gears, explored=goal is None, kind="local")
