@@ -1030,3 +1030,32 @@ def test_on_a_stalled_map_the_mi_car_heads_for_its_goal_over_a_richer_local_path
     goal = st.reach.goal
     d_at = _route_to(ex, routes, goal.flat)
     assert d_at(d.poses[-1]) < d_at(d.poses[0]) - 0.2
+
+
+def test_a_recovery_that_cannot_move_gives_its_steps_back_and_the_car_waits(tmp_path):
+    """A retrace blocked at its first step (the next recovery finds the car where it began)
+    gives the trajectory steps it took back to the history, and the wedged car waits
+    `planner.stuck_s` without moving or recovering again, instead of a recovery every control
+    step; after the wait it plans again."""
+    sc = _scenario(tmp_path, SMALL_ROOM, "small_room")
+    ex = Explorer(sc, "approx-fsmi", 0, duration_s=60.0)
+    while ex.path_length_m < 2.0 * sc.planner.retrace_m:
+        ex.step()
+    before = [(p.copy(), gear, m) for p, gear, m in ex._history]
+    n0 = ex.recoveries
+    ex._recover()
+    assert len(ex._history) < len(before) and ex._recovering
+    ex._recover()  # blocked: the car has not moved
+    after = list(ex._history)
+    assert len(after) == len(before)
+    for a, b in zip(after, before, strict=True):
+        assert np.array_equal(a[0], b[0]) and a[1:] == b[1:]
+    assert ex._path is None
+    pose, t0, replans = ex.world.pose.copy(), ex.t_s, ex.replans
+    assert ex._wait_until_s == pytest.approx(t0 + sc.planner.stuck_s)
+    while ex.t_s < ex._wait_until_s:
+        ex.step()
+        assert np.array_equal(ex.world.pose, pose) and ex.replans == replans
+    assert ex.recoveries == n0 + 2
+    ex.step()
+    assert ex.replans == replans + 1  # the wait is over: it plans again from where it stands

@@ -57,6 +57,9 @@ from carexplore.sim.world import World
 _BACKOFF_SPEED_MPS = 0.3
 # [m] how far a blind back-off reverses (the lidar does not see behind the car: keep it short)
 _BACKOFF_M = 0.3
+# [m] a car that drove less than this since the last recovery began did not move: that recovery
+# was blocked at its first step
+_STILL_M = 0.01
 # [s] simulated time between two map logs to the sink
 _MAP_LOG_PERIOD_S = 1.0
 # Replans in a row that must find no reachable frontier before the run stops as "explored"
@@ -212,6 +215,11 @@ class Explorer:
         self._history_m = 0.0
         self._anchor_xy = self.world.pose[:2].copy()
         self._anchor_t = 0.0
+        # the last recovery: the distance driven when it began and the history steps its
+        # retrace took; the time a wedged car waits until
+        self._rec_at_m = -math.inf
+        self._rec_popped: list[tuple[np.ndarray, int, float]] = []
+        self._wait_until_s = -math.inf
         self.last_decision: Decision | None = None
         # cells ever known free, and (t [s], their count) per scan over the last stall_s: first
         # sightings only. Counted with known-occupied cells, the cafe's complete map gained
@@ -549,11 +557,33 @@ class Explorer:
     def _recover(self) -> None:
         """Retrace the driven trajectory in the opposite gear for up to `planner.retrace_m`
         (every pose of it was collision-free); with no trajectory yet, back off blindly and
-        slowly for `_BACKOFF_M`. Counted in `recoveries`."""
+        slowly for `_BACKOFF_M`. Counted in `recoveries`.
+
+        A recovery that did not move the car at all (the next one finds it where this one
+        began: its first step was blocked) gives its retraced steps back to the history (else
+        the next retrace would start with an unchecked jump to a pose a retrace further back),
+        and the car, wedged, waits `planner.stuck_s` and plans again from where it is, rather
+        than backing into a wall at every control step. Slow blind creeps in the other gear and
+        at either lock were tried: with the map's bare-body test they rarely passed, without it
+        they touched walls the lidar had not seen (12 contacts in that run instead of 1)."""
         self.recoveries += 1
         self._anchor_xy = self.world.pose[:2].copy()
         self._anchor_t = self.t_s
         pose = self.world.pose
+        still = self.path_length_m - self._rec_at_m < _STILL_M
+        if still:
+            for e in reversed(self._rec_popped):  # the retrace never began: its steps are due
+                self._history.append(e)
+                self._history_m += e[2]
+        self._rec_popped = []
+        self._rec_at_m = self.path_length_m
+        if still:
+            # Wedged (a car across a 1.2 m corridor of an unseen office grid, its nose at one
+            # wall: a blind back-off into the other wall at every control step, 1815 recoveries
+            # in 180 s): wait, then plan again from here.
+            self._path = None
+            self._wait_until_s = self.t_s + self.scenario.planner.stuck_s
+            return
         # history[k] = (pose after step k, gear of step k, its length): backing from pose k to
         # pose k-1 reverses step k.
         poses, gears, run = [pose], [], 0.0
@@ -569,7 +599,9 @@ class Explorer:
             # The retraced steps leave the history (and the manoeuvre adds none), so a second
             # recovery backs further along the original trajectory instead of undoing this one.
             for _ in range(len(poses) - 1):
-                self._history_m -= self._history.pop()[2]
+                e = self._history.pop()
+                self._history_m -= e[2]
+                self._rec_popped.append(e)
             self._set_path(np.asarray(poses), np.asarray(gears, dtype=np.int8), recovering=True)
             return
         back = np.array([pose[0], pose[1], pose[2]])
@@ -606,6 +638,9 @@ class Explorer:
             and self.entropy < sc.stop_entropy_fraction * self.entropy_initial
         ):
             self._stop("entropy below threshold")
+            return
+        if self.t_s < self._wait_until_s:  # wedged (`_recover`)
+            self._advance_time(sc.robot.control_dt_s, 0.0, 0.0)
             return
         if self._path is None or self.follower.done:
             # A plan ahead of the path's end holds only while the path was driven to its end.
