@@ -231,13 +231,14 @@ class PlannerConfig:
     # vanish (cells by noisy walls and chair legs stay short of certain): an unseen cafe, seed 0,
     # was 100% known at 86 s and the car drove local paths at 0.1-0.3 nats/m until the budget
     # ended, while a viewpoint beside a counter's unseen corner (0.01 nats/m) waited; the run
-    # never stopped as "explored". 0 turns the rule off.
+    # never stopped as "explored". While it explores, 10 s windows there gained at least
+    # 0.008 m^2 (p10 1.0 m^2); once complete, 0 (median). 0 turns the rule off.
     stall_s: float = _f(
-        10.0, "MI rule: when the map has gained less than stall_m2 of known cells over this long, "
-        "local MI is taken for noise and the car heads for the best global goal (0: off)",
-        _ge(0.0),
+        10.0, "MI rule: when less than stall_m2 of cells were known free for the first time over "
+        "this long, local MI is taken for noise and the car heads for the best global goal "
+        "(0: off)", _ge(0.0),
     )
-    stall_m2: float = _f(0.1, "the known area the map must gain in stall_s", _ge(0.0))
+    stall_m2: float = _f(0.1, "the newly known free area that ends a stall", _ge(0.0), "m^2")
     # Decisions never depend on max_time_s: growth ends on node_limit, max_iterations or the
     # stall rule; a growth that hits the wall clock instead is counted in the summary's
     # `planner_time_caps` (the run is then not reproducible).

@@ -551,7 +551,8 @@ def _hop_or_wait(
 
 
 class TreeMI(_TreeBase):
-    """§VI.C: the RRT* path with the most MI per metre, or a distant goal when that is better."""
+    """§VI.C: the RRT* path with the most MI per metre, or a distant goal when that is better
+    or when the map has stopped growing (`Explorer.map_stalled`)."""
 
     by_mi = True
 

@@ -2,7 +2,8 @@
 table): `uv run python worlds/maps/make_unseen_maps.py OUT_DIR`, then e.g.
 `uv run run.py OUT_DIR/hall28.yaml --method approx-fsmi,frontier --no-record`.
 With `--held-out` it writes five other maps instead (`held_out`: five of these layouts at other
-rotations and noise seeds), for checks on maps that no setting was chosen on.
+rotations and noise seeds), for checks on maps that no setting was chosen on; with `--families`,
+five maps of layout families the others do not have (`families`, the second table).
 
 Nothing in `worlds/` or the tests uses them: they stand for the real ROS map_server maps the
 project is tried on. Like `make_slam_map.py`: 0.05 m pixels, map_server's trinary convention,
@@ -30,6 +31,19 @@ yaw_deg = 0` (0.3 m from the desk, facing it), and `worlds/maps/slam_room.yaml` 
 |  | eight chairs (10 cm legs 0.45 m apart), a walker's occupied dots |
 | ring30 | a 30 m x 12 m building rotated 1.5 deg: a 1.75 m corridor all round a core of four |
 |  | rooms, each with one 0.9 m door (two off the bottom corridor, two off the top) and a table |
+
+`--families` (`families`; made after 7841eab, no setting chosen on them before it):
+
+| file | what |
+| --- | --- |
+| maze20 | a 20 m x 14 m grid of 1.2 m corridors (0.9-1.2 m after the jitter) round eight solid |
+|  | blocks, rotated 2.5 deg, two dead ends, a 0.3 m post in one junction; specks |
+| maze20w | the same grid with 1.5 m corridors and no post |
+| wing16 | an 8 m square room, a round room (3 m radius) off it through a 1 m door and a 3.2 m |
+|  | wide wing at 45 deg; a round table, a round pillar, a box |
+| cafe14 | a 14 m x 10 m open plan rotated -3 deg: eleven tables, a counter, 25 chairs' legs |
+| fan8 | an 8 m x 6 m room whose 1 m door opens onto space the SLAM run never entered: the rays |
+|  | through it left a fan of free pixels (1-pixel lines at its far end) in the unknown |
 """
 
 import sys
@@ -262,10 +276,132 @@ def held_out(out: Path) -> None:
     print(f"wrote {len(list(out.glob('*.yaml')))} maps to {out}")
 
 
+def _grid_rooms(U, V, blocks, stubs):
+    r = _box(U, V, 0, 0, 20, 14)
+    for b in (*blocks, *stubs):
+        r &= ~_box(U, V, *b)
+    return r
+
+
+def _maze_rooms(U, V):
+    """A corridor grid: eight solid blocks between 1.2 m corridors, two stubs closed off."""
+    blocks = [(1.2, 1.2, 6.0, 4.0), (7.2, 1.2, 12.0, 4.0), (13.2, 1.2, 18.8, 4.0),
+              (1.2, 5.2, 4.0, 8.8), (5.2, 5.2, 12.0, 8.8), (13.2, 5.2, 18.8, 8.8),
+              (1.2, 10.0, 9.0, 12.8), (10.2, 10.0, 18.8, 12.8)]
+    return _grid_rooms(U, V, blocks, [(18.8, 4.0, 20, 5.2), (0, 8.8, 1.2, 10.0)])
+
+
+def _maze_wide_rooms(U, V):
+    """The same grid with 1.5 m corridors."""
+    blocks = [(1.5, 1.5, 5.85, 3.85), (7.35, 1.5, 11.85, 3.85), (13.35, 1.5, 18.5, 3.85),
+              (1.5, 5.35, 3.85, 8.65), (5.35, 5.35, 11.85, 8.65), (13.35, 5.35, 18.5, 8.65),
+              (1.5, 10.15, 8.85, 12.5), (10.35, 10.15, 18.5, 12.5)]
+    return _grid_rooms(U, V, blocks, [(18.5, 3.85, 20, 5.35), (0, 8.65, 1.5, 10.15)])
+
+
+def _maze_solid(U, V):
+    return (U - 12.6) ** 2 + (V - 9.4) ** 2 < 0.15**2  # a post in a junction
+
+
+def _no_solid(U, V):
+    return np.zeros(U.shape, dtype=bool)
+
+
+def _wing_rooms(U, V):
+    main = _box(U, V, 0, 0, 8, 8)
+    c = np.cos(np.pi / 4)  # a wing at 45 deg from the main room's top-right corner
+    a, b = c * ((U - 8) + (V - 8)), c * ((V - 8) - (U - 8))
+    wing = (a > -1.5) & (a < 7.0) & (b > -1.6) & (b < 1.6)
+    rnd = (U - 3.5) ** 2 + (V - 12.0) ** 2 < 3.0**2  # a round room above the main one
+    door = _box(U, V, 3.0, 7.8, 4.0, 9.2)
+    return main | wing | rnd | door
+
+
+def _wing_solid(U, V):
+    s = (U - 4) ** 2 + (V - 4) ** 2 < 1.0**2  # a round table
+    s |= (U - 3.5) ** 2 + (V - 12.0) ** 2 < 0.5**2  # a pillar in the round room
+    s |= _box(U, V, 0.6, 0.6, 2.0, 1.4)
+    return s
+
+
+def _cafe_rooms(U, V):
+    return _box(U, V, 0, 0, 14, 10)
+
+
+def _cafe_solid(U, V):
+    rng = np.random.default_rng(7)
+    s = np.zeros(U.shape, dtype=bool)
+    for i in range(4):
+        for j in range(3):
+            cx = 2.0 + 3.3 * i + rng.uniform(-0.3, 0.3)
+            cy = 2.0 + 3.0 * j + rng.uniform(-0.3, 0.3)
+            if (i, j) != (0, 0):
+                s |= _box(U, V, cx - 0.5, cy - 0.4, cx + 0.5, cy + 0.4)  # tables
+    s |= _box(U, V, 12.0, 0.0, 14.0, 3.0)  # a counter in a corner
+    return s
+
+
+def _cafe_marks(U, V):
+    rng = np.random.default_rng(8)
+    m = np.zeros(U.shape, dtype=bool)
+    for _ in range(25):  # chairs' legs, 8 cm dots 0.4 m apart
+        cx, cy = rng.uniform(0.5, 11.5), rng.uniform(0.5, 9.5)
+        for dx in (-0.2, 0.2):
+            for dy in (-0.2, 0.2):
+                m |= (U - cx - dx) ** 2 + (V - cy - dy) ** 2 < 0.04**2
+    return m
+
+
+def fan8(out: Path) -> None:
+    """An 8 m x 6 m room whose 1 m door opens onto space the SLAM run never entered: 60 rays
+    from inside the room through the door left free pixels beyond it, a solid wedge near the
+    door and 1-pixel lines at its far end, in the unknown."""
+    rng = np.random.default_rng(9)
+    w, h = int(16 / RES), int(8 / RES)
+    x = (np.arange(w) + 0.5) * RES - 1.0
+    y = (np.arange(h) + 0.5) * RES - 1.0
+    X, Y = np.meshgrid(x, y)
+    room = _box(X, Y, 0, 0, 8, 6) | _box(X, Y, 7.9, 2.5, 8.3, 3.5)
+    dist = ndimage.distance_transform_edt(room)
+    jit = ndimage.uniform_filter(rng.random((h, w)), size=5) * 3.0
+    free = room & (dist > jit)
+    solid = _box(X, Y, 3, 2, 5, 3.5)
+    rim = ndimage.binary_dilation(solid, iterations=2) & ~solid
+    free &= ~solid & ~rim
+    rays = np.zeros_like(free)
+    for ang in np.radians(np.linspace(-12, 12, 60)):
+        for r in np.arange(3.3, 10.0, RES / 2):
+            ix = int((5.0 + r * np.cos(ang) + 1.0) / RES)
+            iy = int((3.0 + r * np.sin(ang) + 1.0) / RES)
+            if 0 <= ix < w and 0 <= iy < h:
+                rays[iy, ix] = True
+    free |= rays & (X > 8.2)
+    img = np.full((h, w), UNK, np.uint8)
+    img[free] = FREE
+    img[ndimage.binary_dilation(free, iterations=2) & ~free & ~(X > 8.25)] = OCC
+    img[rim & (rng.random((h, w)) > 0.15)] = OCC
+    img[solid] = UNK
+    _write(out, "fan8", img, (-1.0, -1.0))
+
+
+def families(out: Path) -> None:
+    """Five maps of layout families the others lack (a corridor grid, non-rectilinear rooms,
+    an open plan, a SLAM ray fan), for checks on maps that no setting was chosen on."""
+    out.mkdir(parents=True, exist_ok=True)
+    _render(out, "maze20", (20, 14), _maze_solid, _maze_rooms, 2.5, 201, SPECKS)
+    _render(out, "maze20w", (20, 14), _no_solid, _maze_wide_rooms, 2.5, 201, SPECKS)
+    _render(out, "wing16", (16, 16), _wing_solid, _wing_rooms, 0.0, 202, 0.0)
+    _render(out, "cafe14", (14, 10), _cafe_solid, _cafe_rooms, -3.0, 203, SPECKS, _cafe_marks)
+    fan8(out)
+    print(f"wrote {len(list(out.glob('*.yaml')))} maps to {out}")
+
+
 if __name__ == "__main__":
-    args = [a for a in sys.argv[1:] if a != "--held-out"]
+    args = [a for a in sys.argv[1:] if a not in ("--held-out", "--families")]
     target = Path(args[0] if args else "unseen_maps")
     if "--held-out" in sys.argv[1:]:
         held_out(target)
+    elif "--families" in sys.argv[1:]:
+        families(target)
     else:
         main(target)
