@@ -571,19 +571,19 @@ class Explorer:
         self._anchor_t = self.t_s
         pose = self.world.pose
         still = self.path_length_m - self._rec_at_m < _STILL_M
+        self._rec_at_m = self.path_length_m
         if still:
             for e in reversed(self._rec_popped):  # the retrace never began: its steps are due
                 self._history.append(e)
                 self._history_m += e[2]
-        self._rec_popped = []
-        self._rec_at_m = self.path_length_m
-        if still:
+            self._rec_popped = []
             # Wedged (a car across a 1.2 m corridor of an unseen office grid, its nose at one
             # wall: a blind back-off into the other wall at every control step, 1815 recoveries
             # in 180 s): wait, then plan again from here.
             self._path = None
             self._wait_until_s = self.t_s + self.scenario.planner.stuck_s
             return
+        self._rec_popped = []
         # history[k] = (pose after step k, gear of step k, its length): backing from pose k to
         # pose k-1 reverses step k.
         poses, gears, run = [pose], [], 0.0
