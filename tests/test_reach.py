@@ -1059,3 +1059,41 @@ def test_a_recovery_that_cannot_move_gives_its_steps_back_and_the_car_waits(tmp_
     assert ex.recoveries == n0 + 2
     ex.step()
     assert ex.replans == replans + 1  # the wait is over: it plans again from where it stands
+
+
+def test_a_retrace_cut_short_gives_back_the_steps_the_car_did_not_drive(tmp_path):
+    """A retrace interrupted halfway (a contact, an abort, a replan) leaves the car partway
+    along the steps it took out of the history: they go back up to where the car stands, so
+    the next retrace starts from the car's pose with no jump to where the first one ended; a
+    retrace driven to its end gives nothing back."""
+    sc = _scenario(tmp_path, SMALL_ROOM, "small_room")
+    ex = Explorer(sc, "approx-fsmi", 0, duration_s=60.0)
+    while ex.path_length_m < 2.0 * sc.planner.retrace_m:
+        ex.step()
+    before = [(p.copy(), gear, m) for p, gear, m in ex._history]
+    step_max = max(m for _, _, m in before)
+    ex._recover()
+    taken = len(before) - len(ex._history)
+    assert taken >= 4 and ex._recovering
+    start_m = ex.path_length_m
+    while ex.path_length_m - start_m < 0.5 * sc.planner.retrace_m:
+        ex.step()
+        assert ex._recovering and not ex.follower.done
+    ex._recover()  # cut short halfway
+    poses = ex._path
+    assert poses is not None and ex._recovering
+    # the second retrace begins where the car stands and steps to the pose one step back
+    assert np.hypot(*(poses[1, :2] - poses[0, :2])) <= 2.0 * step_max
+    assert np.allclose(poses[0], ex.world.pose)
+    assert any(np.array_equal(poses[1], b[0]) for b in before)
+    # the history is the one before, cut where the second retrace ends
+    kept = list(ex._history)
+    assert 0 < len(kept) < len(before) - taken
+    for a, b in zip(kept, before, strict=False):
+        assert np.array_equal(a[0], b[0]) and a[1:] == b[1:]
+    # driven to its end, a retrace gives nothing back
+    while not ex.follower.done:
+        ex.step()
+        assert ex._path is not None and ex._recovering
+    ex._settle_retrace()
+    assert len(ex._history) == len(kept) and not ex._rec_popped

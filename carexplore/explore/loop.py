@@ -67,6 +67,9 @@ _MAP_LOG_PERIOD_S = 1.0
 _EXPLORED_CONFIRMATIONS = 3
 # [m] the driven trajectory is kept this far back (retrace recoveries use its end)
 _HISTORY_M = 5.0
+# [m per rad] a heading difference's weight, against distance, in finding where along a cut-short
+# retrace the car stands (a trajectory may pass one place twice, in other headings)
+_RETRACE_YAW_M = 0.25
 
 
 class Sink(Protocol):
@@ -439,6 +442,8 @@ class Explorer:
     def _set_path(
         self, poses: np.ndarray, gears: Any, *, recovering: bool, blind: bool = False
     ) -> None:
+        if not recovering:
+            self._settle_retrace()
         self.follower.set_path(poses, gears)
         self._path = poses
         self._recovering = recovering
@@ -572,18 +577,14 @@ class Explorer:
         pose = self.world.pose
         still = self.path_length_m - self._rec_at_m < _STILL_M
         self._rec_at_m = self.path_length_m
+        self._settle_retrace()
         if still:
-            for e in reversed(self._rec_popped):  # the retrace never began: its steps are due
-                self._history.append(e)
-                self._history_m += e[2]
-            self._rec_popped = []
             # Wedged (a car across a 1.2 m corridor of an unseen office grid, its nose at one
             # wall: a blind back-off into the other wall at every control step, 1815 recoveries
             # in 180 s): wait, then plan again from here.
             self._path = None
             self._wait_until_s = self.t_s + self.scenario.planner.stuck_s
             return
-        self._rec_popped = []
         # history[k] = (pose after step k, gear of step k, its length): backing from pose k to
         # pose k-1 reverses step k.
         poses, gears, run = [pose], [], 0.0
@@ -611,6 +612,30 @@ class Explorer:
             [back[0] + s * math.cos(back[2]), back[1] + s * math.sin(back[2]), np.full(n, back[2])]
         )
         self._set_path(line, -np.ones(n, dtype=np.int8), recovering=True, blind=True)
+
+    def _settle_retrace(self) -> None:
+        """Give the history back the steps of the last retrace that the car did not drive, so
+        that it ends where the car is. A retrace takes its steps out when it begins; one cut
+        short (a contact, an abort, a replan) left the car partway along them, and the next
+        retrace began with an unchecked jump from the car to where those steps ended (a
+        1.2 m corridor grid: 1.75 m across a wall's corner, a contact). The car is taken to be
+        at the retraced pose nearest to it (a retrace is one `planner.retrace_m` long)."""
+        popped, self._rec_popped = self._rec_popped, []
+        if not popped:
+            return
+        # popped[i] is the step that ended at the retrace's pose i; the retrace's last pose is
+        # where the history now ends.
+        ends = [e[0] for e in popped] + ([self._history[-1][0]] if self._history else [])
+        x, y, th = (float(v) for v in self.world.pose)
+        cost = [
+            math.hypot(p[0] - x, p[1] - y)
+            + _RETRACE_YAW_M * abs(math.remainder(p[2] - th, math.tau))
+            for p in ends
+        ]
+        j = int(np.argmin(cost))
+        for e in reversed(popped[j:]):
+            self._history.append(e)
+            self._history_m += e[2]
 
     # -- the loop -------------------------------------------------------------------------
     def _stop(self, reason: str) -> None:
