@@ -1097,3 +1097,31 @@ def test_a_retrace_cut_short_gives_back_the_steps_the_car_did_not_drive(tmp_path
         assert ex._path is not None and ex._recovering
     ex._settle_retrace()
     assert len(ex._history) == len(kept) and not ex._rec_popped
+
+
+@pytest.mark.parametrize(
+    ("offset", "retraces"),
+    [((0.02, 0.0, 0.0), True), ((0.08, 0.0, 0.0), False), ((0.0, 0.0, math.radians(15.0)), False)],
+)
+def test_off_its_trajectory_the_car_waits_instead_of_a_kinked_retrace(tmp_path, offset, retraces):
+    """A recovery that finds the car more than 5 cm or 10 deg from its trajectory's last pose
+    (after a retrace it did not track) does not retrace from there, where the first step would
+    be a kink the follower takes at full lock: it waits `planner.stuck_s`, as a wedged car does.
+    Nearer, it retraces from where it stands."""
+    sc = _scenario(tmp_path, SMALL_ROOM, "small_room")
+    ex = Explorer(sc, "approx-fsmi", 0, duration_s=60.0)
+    while ex.path_length_m < 2.0 * sc.planner.retrace_m:
+        ex.step()
+    n = len(ex._history)
+    last = ex._history[-1][0].copy()
+    c, s = math.cos(last[2]), math.sin(last[2])
+    # `offset` along and across the heading, and in yaw
+    along, across, yaw = offset
+    ex.world.set_pose(last + np.array([along * c - across * s, along * s + across * c, yaw]))
+    ex._recover()
+    if retraces:
+        assert ex._recovering and ex._path is not None and len(ex._history) < n
+        assert np.allclose(ex._path[0], ex.world.pose)
+    else:
+        assert ex._path is None and len(ex._history) == n
+        assert ex._wait_until_s == pytest.approx(ex.t_s + sc.planner.stuck_s)

@@ -70,6 +70,9 @@ _HISTORY_M = 5.0
 # [m per rad] a heading difference's weight, against distance, in finding where along a cut-short
 # retrace the car stands (a trajectory may pass one place twice, in other headings)
 _RETRACE_YAW_M = 0.25
+# [m], [rad] a car this near its trajectory's last pose retraces it from where it stands
+_TRAIL_M = 0.05
+_TRAIL_RAD = math.radians(10.0)
 
 
 class Sink(Protocol):
@@ -564,11 +567,11 @@ class Explorer:
         (every pose of it was collision-free); with no trajectory yet, back off blindly and
         slowly for `_BACKOFF_M`. Counted in `recoveries`.
 
-        A recovery that did not move the car at all (the next one finds it where this one
-        began: its first step was blocked) gives its retraced steps back to the history (else
-        the next retrace would start with an unchecked jump to a pose a retrace further back),
-        and the car, wedged, waits `planner.stuck_s` and plans again from where it is, rather
-        than backing into a wall at every control step. Slow blind creeps in the other gear and
+        The steps of the last retrace the car did not drive go back to the history first
+        (`_settle_retrace`). A recovery that did not move the car at all (the next one finds it
+        where this one began: its first step was blocked) gets them all back, and the car,
+        wedged, waits `planner.stuck_s` and plans again from where it is, rather than backing
+        into a wall at every control step. Slow blind creeps in the other gear and
         at either lock were tried: with the map's bare-body test they rarely passed, without it
         they touched walls the lidar had not seen (12 contacts in that run instead of 1)."""
         self.recoveries += 1
@@ -582,6 +585,13 @@ class Explorer:
             # Wedged (a car across a 1.2 m corridor of an unseen office grid, its nose at one
             # wall: a blind back-off into the other wall at every control step, 1815 recoveries
             # in 180 s): wait, then plan again from here.
+            self._path = None
+            self._wait_until_s = self.t_s + self.scenario.planner.stuck_s
+            return
+        if self._history and self._off_trail(self._history[-1][0]):
+            # Off the trajectory after a retrace it did not track: a retrace from here would
+            # begin with a kink that the follower takes at full lock (the shipped corridor,
+            # frontier: 0.15 m and 17 deg off, a corner 1.4 cm from a wall swung into it).
             self._path = None
             self._wait_until_s = self.t_s + self.scenario.planner.stuck_s
             return
@@ -636,6 +646,14 @@ class Explorer:
         for e in reversed(popped[j:]):
             self._history.append(e)
             self._history_m += e[2]
+
+    def _off_trail(self, p: np.ndarray) -> bool:
+        """Whether the car stands farther than `_TRAIL_M` or `_TRAIL_RAD` from pose `p`."""
+        x, y, th = (float(v) for v in self.world.pose)
+        return (
+            math.hypot(p[0] - x, p[1] - y) > _TRAIL_M
+            or abs(math.remainder(p[2] - th, math.tau)) > _TRAIL_RAD
+        )
 
     # -- the loop -------------------------------------------------------------------------
     def _stop(self, reason: str) -> None:
