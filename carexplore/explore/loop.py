@@ -571,8 +571,9 @@ class Explorer:
         (`_settle_retrace`). A recovery that did not move the car at all (the next one finds it
         where this one began: its first step was blocked) gets them all back, and the car,
         wedged, waits `planner.stuck_s` and plans again from where it is, rather than backing
-        into a wall at every control step. Slow blind creeps in the other gear and
-        at either lock were tried: with the map's bare-body test they rarely passed, without it
+        into a wall at every control step. So does a car more than `_TRAIL_M` or `_TRAIL_RAD`
+        off its trajectory's last pose. Slow blind creeps in the other gear and at either lock
+        were tried: with the map's bare-body test they rarely passed, without it
         they touched walls the lidar had not seen (12 contacts in that run instead of 1)."""
         self.recoveries += 1
         self._anchor_xy = self.world.pose[:2].copy()
