@@ -582,17 +582,12 @@ class Explorer:
         still = self.path_length_m - self._rec_at_m < _STILL_M
         self._rec_at_m = self.path_length_m
         self._settle_retrace()
-        if still:
-            # Wedged (a car across a 1.2 m corridor of an unseen office grid, its nose at one
-            # wall: a blind back-off into the other wall at every control step, 1815 recoveries
-            # in 180 s): wait, then plan again from here.
-            self._path = None
-            self._wait_until_s = self.t_s + self.scenario.planner.stuck_s
-            return
-        if self._history and self._off_trail(self._history[-1][0]):
-            # Off the trajectory after a retrace it did not track: a retrace from here would
-            # begin with a kink that the follower takes at full lock (the shipped corridor,
-            # frontier: 0.15 m and 17 deg off, a corner 1.4 cm from a wall swung into it).
+        # Wedged (a car across a 1.2 m corridor of an unseen office grid, its nose at one wall:
+        # a blind back-off into the other wall at every control step, 1815 recoveries in 180 s),
+        # or off the trajectory after a retrace it did not track (a retrace from there begins
+        # with a kink the follower takes at full lock: the shipped corridor, frontier, 0.15 m
+        # and 17 deg off, a corner 1.4 cm from a wall swung into it): wait, then plan again.
+        if still or (self._history and self._off_trail(self._history[-1][0])):
             self._path = None
             self._wait_until_s = self.t_s + self.scenario.planner.stuck_s
             return
@@ -637,24 +632,21 @@ class Explorer:
         # popped[i] is the step that ended at the retrace's pose i; the retrace's last pose is
         # where the history now ends.
         ends = [e[0] for e in popped] + ([self._history[-1][0]] if self._history else [])
-        x, y, th = (float(v) for v in self.world.pose)
-        cost = [
-            math.hypot(p[0] - x, p[1] - y)
-            + _RETRACE_YAW_M * abs(math.remainder(p[2] - th, math.tau))
-            for p in ends
-        ]
-        j = int(np.argmin(cost))
+        gaps = [self._gap_to(p) for p in ends]
+        j = int(np.argmin([d + _RETRACE_YAW_M * dyaw for d, dyaw in gaps]))
         for e in reversed(popped[j:]):
             self._history.append(e)
             self._history_m += e[2]
 
+    def _gap_to(self, p: np.ndarray) -> tuple[float, float]:
+        """([m], [rad] >= 0) from the car's pose to pose `p`: distance, heading difference."""
+        x, y, th = (float(v) for v in self.world.pose)
+        return math.hypot(p[0] - x, p[1] - y), abs(math.remainder(p[2] - th, math.tau))
+
     def _off_trail(self, p: np.ndarray) -> bool:
         """Whether the car stands farther than `_TRAIL_M` or `_TRAIL_RAD` from pose `p`."""
-        x, y, th = (float(v) for v in self.world.pose)
-        return (
-            math.hypot(p[0] - x, p[1] - y) > _TRAIL_M
-            or abs(math.remainder(p[2] - th, math.tau)) > _TRAIL_RAD
-        )
+        d, dyaw = self._gap_to(p)
+        return d > _TRAIL_M or dyaw > _TRAIL_RAD
 
     # -- the loop -------------------------------------------------------------------------
     def _stop(self, reason: str) -> None:
