@@ -1125,3 +1125,115 @@ def test_off_its_trajectory_the_car_waits_instead_of_a_kinked_retrace(tmp_path, 
     else:
         assert ex._path is None and len(ex._history) == n
         assert ex._wait_until_s == pytest.approx(ex.t_s + sc.planner.stuck_s)
+
+
+def _box_hits(pose: np.ndarray, cells: np.ndarray, robot, res: float) -> bool:
+    """Brute force: whether the bare car box at `pose` overlaps a cell square of `cells`
+    ((K, 2) row, column on a grid with origin (0, 0)), sampled 6 x 6 per square."""
+    x_min, x_max = -robot.rear_overhang_m, robot.length_m - robot.rear_overhang_m
+    half_w = 0.5 * robot.width_m
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    u, v = np.meshgrid(np.linspace(0, res, 6), np.linspace(0, res, 6))
+    for cy, cx in cells:
+        px, py = cx * res + u.ravel() - pose[0], cy * res + v.ravel() - pose[1]
+        bx, by = c * px + s * py, -s * px + c * py
+        if ((bx > x_min) & (bx < x_max) & (np.abs(by) < half_w)).any():
+            return True
+    return False
+
+
+def _grazing_wall_pose(planner, occ, res, x=1.0, yaw=0.0):
+    """The pose at `x`, heading `yaw`, nearest the wall of `occ` (rows y < 0.5 m) that
+    `Planner.escape` leaves; the rule rejects it, and 5 mm nearer the wall it is not left."""
+    origin = np.zeros(2)
+    for y in np.arange(0.5, 1.5, 0.005):
+        p = np.array([x, y, yaw])
+        if planner.escape(~occ, origin, res, p, occupied_mask=occ) is not None:
+            assert not planner.poses_valid(p[None, :], ~occ, origin, res)[0]
+            return p
+    raise AssertionError("no grazing pose")
+
+
+def test_escape_leaves_a_pose_the_rule_rejects_by_a_curve_the_bare_body_clears(tmp_path):
+    """`Planner.escape` from a car 1-5 cm from a wall (the margin rejects it, every tree is its
+    root alone): the curve starts at the car, no pose of it puts the bare box on an occupied
+    cell (brute force) or on an unknown one, it ends at a pose the rule accepts, within the
+    escape's reach; from a pose the bare body already fails, or with no room, None."""
+    from carexplore.plan.rrt import _ESCAPE_DETOUR, _ESCAPE_REACH_M, Planner
+
+    sc = _scenario(tmp_path, SMALL_ROOM, "small_room")
+    planner, robot, res = Planner(sc), sc.robot, 0.05
+    occ = np.zeros((60, 60), bool)
+    occ[:10, :] = True  # a wall below y = 0.5 m
+    free = ~occ
+    for yaw in (0.0, 0.4, -0.3):
+        start = _grazing_wall_pose(planner, occ, res, yaw=yaw)
+        # within 5 cm of the wall's cells (the margin), as the corridor's car was
+        assert planner.body_clear(start[None, :], occ, np.zeros(2), res)
+        way = planner.escape(free, np.zeros(2), res, start, occupied_mask=occ)
+        assert way is not None
+        poses, gears = way
+        assert np.allclose(poses[0], start) and len(gears) == len(poses)
+        assert planner.poses_valid(poses[-1:], free, np.zeros(2), res)[0]
+        assert not planner.poses_valid(poses[:1], free, np.zeros(2), res)[0]
+        walls = np.argwhere(occ[:12])  # the wall's top rows: the only cells within reach
+        assert not any(_box_hits(p, walls, robot, res) for p in poses)
+        length = float(np.hypot(*np.diff(poses[:, :2], axis=0).T).sum())
+        assert length <= _ESCAPE_DETOUR * _ESCAPE_REACH_M + 1e-9
+    # the bare body on the wall: no escape
+    touching = np.array([1.0, 0.5 + 0.5 * robot.width_m - 0.02, 0.0])
+    assert not planner.body_clear(touching[None, :], occ, np.zeros(2), res)
+    assert planner.escape(free, np.zeros(2), res, touching, occupied_mask=occ) is None
+    # a pocket the car's length fills, the margin rejecting it everywhere: no escape
+    pocket = np.ones((60, 60), bool)
+    pocket[20:27, 10:30] = False  # 1.0 m x 0.35 m of free floor
+    start = np.array([0.5 + robot.rear_overhang_m + 0.03, 1.175, 0.0])
+    assert planner.escape(~pocket, np.zeros(2), res, start, occupied_mask=pocket) is None
+    # ... nor where the pocket's surroundings are unknown rather than occupied
+    nothing = np.zeros_like(pocket)
+    assert planner.escape(~pocket, np.zeros(2), res, start, occupied_mask=nothing) is None
+
+
+def test_off_its_trajectory_by_a_wall_the_car_escapes_instead_of_waiting(tmp_path):
+    """A recovery that finds the car off its trajectory with a wall within the margin (the
+    shipped corridor, frontier: it waited there from 126 s to the budget's end, 95.6% known)
+    drives `Planner.escape`'s curve: counted in `escapes` and `recoveries`, driven without
+    contact, its steps added to the history, and the car plans a tree again from its end."""
+    sc = _scenario(tmp_path, SMALL_ROOM, "small_room")
+    ex = Explorer(sc, "frontier", 0, duration_s=60.0)
+    while ex.path_length_m < 2.0 * sc.planner.retrace_m:
+        ex.step()
+    g = ex.grid
+    occ = g.occupied_mask()
+    # along the bottom wall (y = 0), facing east, the nearest to it that an escape leaves
+    pose = None
+    for y in np.arange(0.15, 0.6, 0.005):
+        p = np.array([1.5, y, 0.0])
+        if ex.planner.escape(ex.planner_free(), g.origin_xy_m, g.resolution_m, p,
+                             occupied_mask=occ) is not None:
+            pose = p
+            break
+    assert pose is not None and pose[1] < 0.4
+    assert not ex.planner.poses_valid(pose[None, :], ex.planner_free(), g.origin_xy_m,
+                                      g.resolution_m)[0]
+    ex.world.set_pose(pose)
+    ex._path = None
+    assert ex._off_trail(ex._history[-1][0])
+    n, rec = len(ex._history), ex.recoveries
+    ex._recover()
+    assert ex.escapes == 1 and ex.recoveries == rec + 1 and ex._escaping and ex._recovering
+    assert ex._path is not None and np.allclose(ex._path[0], pose)
+    end = ex._path[-1].copy()
+    while not ex.follower.done:
+        ex.step()
+        assert ex._escaping
+    assert ex.world.collisions == 0
+    assert len(ex._history) > n
+    g = ex.grid
+    assert ex.planner.poses_valid(ex.world.pose[None, :], ex.planner_free(), g.origin_xy_m,
+                                  g.resolution_m)[0]
+    assert np.hypot(*(ex.world.pose[:2] - end[:2])) < sc.robot.goal_tolerance_m
+    replans = ex.replans
+    ex.step()
+    assert ex.replans == replans + 1 and len(ex.grow_tree().poses) > 1
+    assert ex.summary()["escapes"] == 1

@@ -44,6 +44,7 @@ COLUMNS = (
     "path_aborts",
     "stop_reason",
     "wall_s",
+    "escapes",  # recoveries that drove `Planner.escape`'s curve (appended: scripts read by name)
 )
 
 
@@ -176,6 +177,7 @@ def run(args: argparse.Namespace) -> int:
                 "path_aborts": s["path_aborts"],
                 "stop_reason": s["stop_reason"],
                 "wall_s": s["wall_time_s"],
+                "escapes": s.get("escapes", 0),
             }
         )
     text = table(rows)

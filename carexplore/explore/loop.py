@@ -216,6 +216,8 @@ class Explorer:
         self._pending: Decision | None = None  # a plan ahead that waits for the path's end
         self._joint: tuple[np.ndarray, int] | None = None  # (old end pose, gear) of an extension
         self._blind = False  # ... and a blind one (no trajectory to retrace): slow
+        self._escaping = False  # ... and a checked way out (`Planner.escape`): driven history
+        self.escapes = 0  # recoveries that drove `Planner.escape`'s curve instead of waiting
         self._explored_count = 0
         self._history: deque[tuple[np.ndarray, int, float]] = deque()  # (pose, gear, step m)
         self._history_m = 0.0
@@ -443,7 +445,13 @@ class Explorer:
             self.turns += 1
 
     def _set_path(
-        self, poses: np.ndarray, gears: Any, *, recovering: bool, blind: bool = False
+        self,
+        poses: np.ndarray,
+        gears: Any,
+        *,
+        recovering: bool,
+        blind: bool = False,
+        escaping: bool = False,
     ) -> None:
         if not recovering:
             self._settle_retrace()
@@ -451,6 +459,7 @@ class Explorer:
         self._path = poses
         self._recovering = recovering
         self._blind = blind
+        self._escaping = escaping
         self._ahead_done = False
         self._pending = None
         self._joint = None
@@ -588,6 +597,8 @@ class Explorer:
         # with a kink the follower takes at full lock: the shipped corridor, frontier, 0.15 m
         # and 17 deg off, a corner 1.4 cm from a wall swung into it): wait, then plan again.
         if still or (self._history and self._off_trail(self._history[-1][0])):
+            if self._escape():
+                return
             self._path = None
             self._wait_until_s = self.t_s + self.scenario.planner.stuck_s
             return
@@ -618,6 +629,28 @@ class Explorer:
             [back[0] + s * math.cos(back[2]), back[1] + s * math.sin(back[2]), np.full(n, back[2])]
         )
         self._set_path(line, -np.ones(n, dtype=np.int8), recovering=True, blind=True)
+
+    def _escape(self) -> bool:
+        """Where the planner's rule rejects the pose the car stands at (a known obstacle within
+        `planner.margin_m`: every tree is the root alone), drive `Planner.escape`'s checked curve
+        to the nearest pose it accepts, instead of waiting. Its steps join the history: they are
+        driven, collision-free trajectory as any path's are. False where the rule accepts the
+        pose (a plan can leave it) or no curve is found."""
+        if self.planner is None:
+            return False
+        g = self.grid
+        free = self.planner_free()
+        pose = self.world.pose.copy()
+        if self.planner.poses_valid(pose[None, :], free, g.origin_xy_m, g.resolution_m)[0]:
+            return False
+        way = self.planner.escape(
+            free, g.origin_xy_m, g.resolution_m, pose, occupied_mask=g.occupied_mask()
+        )
+        if way is None:
+            return False
+        self.escapes += 1
+        self._set_path(way[0], way[1], recovering=True, escaping=True)
+        return True
 
     def _settle_retrace(self) -> None:
         """Give the history back the steps of the last retrace that the car did not drive, so
@@ -763,7 +796,7 @@ class Explorer:
         self.path_length_m += step
         if step > 0.0:
             self._stamp_swept(after)
-        if step > 0.0 and not self._recovering:
+        if step > 0.0 and (self._escaping or not self._recovering):
             self._history.append((after.copy(), 1 if speed > 0 else -1, step))
             self._history_m += step
             while self._history and self._history_m - self._history[0][2] > _HISTORY_M:
@@ -823,6 +856,7 @@ class Explorer:
                 float(self.truth_free.sum()) * self.scenario.map.resolution_m**2, 4),
             **coverage_metrics(self._t_log, self._d_log, self._f_log),
             "recoveries": self.recoveries,
+            "escapes": self.escapes,
             "path_aborts": self.path_aborts,
             "turns": self.turns,
             "planner_time_caps": self.planner_time_caps,

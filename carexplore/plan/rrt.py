@@ -69,6 +69,18 @@ ou.setLogLevel(ou.LOG_WARN)
 
 _OMPL_SEED_MOD = 2**32 - 1  # OMPL seeds are uint32 and 0 is refused: seed -> seed % MOD + 1
 _STALL_ITERATIONS = 2000  # RRT* iterations without a new vertex before growth gives up
+# `Planner.escape`: targets every _ESCAPE_STEP_M [m] within _ESCAPE_REACH_M [m] of the car, at
+# its heading and these offsets [rad]; at most _ESCAPE_TRIES curves checked, none longer than
+# _ESCAPE_DETOUR x the reach
+_ESCAPE_REACH_M = 0.6
+_ESCAPE_STEP_M = 0.05
+_ESCAPE_YAWS_RAD = np.radians([0.0, -15.0, 15.0, -30.0, 30.0, -45.0, 45.0])
+_ESCAPE_TRIES = 400
+_ESCAPE_DETOUR = 2.0
+# [m] `Planner.escape` checks its curve this often: the sweep allowance shrinks with the step
+# (0.027 m at check_resolution_m = 0.05 m, 0.005 m here), and a car 1-3 cm from a wall needs
+# the body's clearance, not the allowance, to decide
+_ESCAPE_CHECK_M = 0.01
 # Halvings of the two-step bracket holding a gear change: the cusp is located to 1/1000 of a
 # step (0.05 mm at the 0.05 m check step, on 0.05 m cells). 24 halvings (~1e-7 of an edge) were
 # 60% of the tree assembly's OMPL calls.
@@ -712,6 +724,65 @@ class Planner:
             self.cfg.check_resolution_m,
             lambda p: _poses_valid(p, g, fp),
         )
+
+    def escape(
+        self,
+        free_mask: NDArray[np.bool_],
+        origin: NDArray[np.float64],
+        res: float,
+        start_pose: Pose2,
+        *,
+        occupied_mask: NDArray[np.bool_],
+    ) -> tuple[NDArray[np.float64], NDArray[np.int8]] | None:
+        """A way out for a car the validity rule rejects where it stands (a known obstacle
+        within `margin_m` of its body, so `grow` returns the root alone and no hop or turn
+        leaves it): the shortest Reeds-Shepp curve, within `_ESCAPE_REACH_M`, to a pose the rule
+        accepts on `free_mask` with no start exemption (with `goal_tolerance_m` and the sweep
+        allowance to spare, so that a tree grows where the car stops), along which the bare body (no
+        `margin_m`; checked every `_ESCAPE_CHECK_M` with the sweep allowance for that step, so
+        the continuous motion is covered) stays on
+        free cells; the start's footprint counts as free, known obstacles excepted, as in
+        `grow`. (poses, gears) as `rs_path` gives them, or None. Half the margin was tried: on
+        the shipped corridor the car it was for (a box's corner 0.29 m from its rear axle)
+        failed it where it stood.
+        OMPL has no planner for "reach any valid state": a goal region sampled by RRT would
+        draw from the same few valid poses, so the targets are a lattice, nearest first."""
+        free, origin_a, res_f = _check_grid(free_mask, origin, res)
+        blocked = _check_blocked(occupied_mask, free.shape)
+        start = _check_poses(np.asarray(start_pose, np.float64).reshape(1, -1), "start_pose")[0]
+        reach = _ESCAPE_REACH_M
+        step = _ESCAPE_STEP_M
+        k = int(round(reach / step))
+        dx, dy = np.meshgrid(np.arange(-k, k + 1) * step, np.arange(-k, k + 1) * step)
+        near = np.hypot(dx, dy).ravel() <= reach
+        xs, ys = start[0] + dx.ravel()[near], start[1] + dy.ravel()[near]
+        yaws = start[2] + _ESCAPE_YAWS_RAD
+        targets = np.column_stack(
+            [np.repeat(xs, len(yaws)), np.repeat(ys, len(yaws)), np.tile(yaws, len(xs))]
+        )
+        fp = self.footprint
+        # Where the follower stops (within goal_tolerance_m of the end), a tree must grow:
+        # RRT*'s start needs the sweep allowance too (`grow`).
+        extra = self.robot.goal_tolerance_m + self.sweep_allowance_m
+        window = _window(free, origin_a, res_f, targets, fp, extra)
+        ok = _poses_valid(targets, _ok_grids(free, origin_a, res_f, fp, (extra,), window)[0], fp)
+        targets = targets[ok]
+        if len(targets) == 0:
+            return None
+        dist = np.array([self._curves.distance(start, t) for t in targets])
+        body = self._body
+        sweep = self.sweep_allowance_m * _ESCAPE_CHECK_M / self.cfg.check_resolution_m
+        pad = reach + max(abs(o) for o in body.offsets_m) + sweep
+        window = _window(free, origin_a, res_f, start[None, :], body, pad)
+        assumed = _assume_free_under(free, origin_a, res_f, start, body, sweep, blocked)
+        g = _ok_grids(assumed, origin_a, res_f, body, (sweep,), window)[0]
+        for i in np.argsort(dist, kind="stable")[:_ESCAPE_TRIES]:
+            if dist[i] > _ESCAPE_DETOUR * reach:
+                break
+            poses, gears = self._curves.edge(start, targets[i], dist[i], _ESCAPE_CHECK_M)
+            if _poses_valid(poses, g, body).all():
+                return poses, gears
+        return None
 
     def rs_distance(self, a: Pose2, b: Pose2) -> float:
         """[m] Reeds-Shepp path length from pose a to pose b."""
