@@ -1127,62 +1127,93 @@ def test_off_its_trajectory_the_car_waits_instead_of_a_kinked_retrace(tmp_path, 
         assert ex._wait_until_s == pytest.approx(ex.t_s + sc.planner.stuck_s)
 
 
-def _box_hits(pose: np.ndarray, cells: np.ndarray, robot, res: float) -> bool:
-    """Brute force: whether the bare car box at `pose` overlaps a cell square of `cells`
-    ((K, 2) row, column on a grid with origin (0, 0)), sampled 6 x 6 per square."""
+def _box_distance(pose: np.ndarray, cells: np.ndarray, robot, res: float) -> float:
+    """Brute force: the distance [m] from the bare car box at `pose` to the nearest cell square
+    of `cells` ((K, 2) row, column on a grid with origin (0, 0)), 0 where one overlaps it; each
+    square sampled every res / 40 over its area (overlap) and its edges (distance)."""
     x_min, x_max = -robot.rear_overhang_m, robot.length_m - robot.rear_overhang_m
     half_w = 0.5 * robot.width_m
     c, s = np.cos(pose[2]), np.sin(pose[2])
-    u, v = np.meshgrid(np.linspace(0, res, 6), np.linspace(0, res, 6))
+    u = np.linspace(0.0, res, 41)
+    uu, vv = np.meshgrid(u, u)
+    best = np.inf
     for cy, cx in cells:
-        px, py = cx * res + u.ravel() - pose[0], cy * res + v.ravel() - pose[1]
+        px, py = cx * res + uu.ravel() - pose[0], cy * res + vv.ravel() - pose[1]
         bx, by = c * px + s * py, -s * px + c * py
-        if ((bx > x_min) & (bx < x_max) & (np.abs(by) < half_w)).any():
-            return True
-    return False
+        dx = np.maximum(np.maximum(x_min - bx, bx - x_max), 0.0)
+        dy = np.maximum(np.abs(by) - half_w, 0.0)
+        best = min(best, float(np.hypot(dx, dy).min()))
+    return best
+
+
+def test_box_clearance_is_a_lower_bound_of_the_brute_force_distance_and_exact_on_overlap():
+    """`footprint.box_clearance`: <= 0 exactly where the bare box overlaps a cell square, never
+    more than the brute-force distance (2.5 mm sampling allowed), and equal to it for a square
+    straight beside an axis-aligned box."""
+    from carexplore.config import RobotConfig
+    from carexplore.plan.footprint import box_clearance, footprint
+
+    robot, res = RobotConfig(), 0.05
+    box = footprint(robot, 0.0).box_m
+    rng = np.random.default_rng(5)
+    cells = rng.integers(0, 30, size=(6, 2))
+    xy = (cells[:, ::-1] + 0.5) * res
+    overlaps = 0
+    for _ in range(150):
+        pose = np.array([rng.uniform(0.3, 1.2), rng.uniform(0.3, 1.2), rng.uniform(-np.pi, np.pi)])
+        bound = float(box_clearance(pose[None, :], box, xy, 0.5 * res)[0])
+        true = _box_distance(pose, cells, robot, res)
+        assert bound <= true + res / 40 + 1e-9, (pose, bound, true)
+        assert (bound <= 0.0) == (true <= 1e-9), (pose, bound, true)
+        overlaps += true <= 1e-9
+    assert 5 < overlaps < 145  # both verdicts occur
+    side = np.array([[10, 20]])  # row 10 (y 0.5-0.55 m), column 20 (x 1.0-1.05 m)
+    pose = np.array([0.9, 0.3, 0.0])  # the box spans y 0.15-0.45 m: 5 cm below the square
+    assert float(box_clearance(pose[None, :], box, (side[:, ::-1] + 0.5) * res, 0.5 * res)[0]) \
+        == pytest.approx(0.05)
+    assert np.isinf(box_clearance(pose[None, :], box, np.empty((0, 2)), 0.5 * res)).all()
 
 
 def _grazing_wall_pose(planner, occ, res, x=1.0, yaw=0.0):
     """The pose at `x`, heading `yaw`, nearest the wall of `occ` (rows y < 0.5 m) that
-    `Planner.escape` leaves; the rule rejects it, and 5 mm nearer the wall it is not left."""
+    `Planner.escape` leaves, stepping 5 mm away from the wall."""
     origin = np.zeros(2)
     for y in np.arange(0.5, 1.5, 0.005):
         p = np.array([x, y, yaw])
         if planner.escape(~occ, origin, res, p, occupied_mask=occ) is not None:
-            assert not planner.poses_valid(p[None, :], ~occ, origin, res)[0]
             return p
     raise AssertionError("no grazing pose")
 
 
 def test_escape_leaves_a_pose_the_rule_rejects_by_a_curve_the_bare_body_clears(tmp_path):
     """`Planner.escape` from a car 1-5 cm from a wall (the margin rejects it, every tree is its
-    root alone): the curve starts at the car, no pose of it puts the bare box on an occupied
-    cell (brute force) or on an unknown one, it ends at a pose the rule accepts, within the
-    escape's reach; from a pose the bare body already fails, or with no room, None."""
-    from carexplore.plan.rrt import _ESCAPE_DETOUR, _ESCAPE_REACH_M, Planner
+    root alone): the curve starts at the car; along it the bare box keeps 3 cm from the wall,
+    or where it stood nearer, never comes nearer (brute force); it ends at a pose the rule
+    accepts, within the escape's reach. From a box on the wall, or with no room, None."""
+    from carexplore.plan.rrt import _ESCAPE_CLEAR_M, _ESCAPE_DETOUR, _ESCAPE_REACH_M, Planner
 
     sc = _scenario(tmp_path, SMALL_ROOM, "small_room")
     planner, robot, res = Planner(sc), sc.robot, 0.05
     occ = np.zeros((60, 60), bool)
     occ[:10, :] = True  # a wall below y = 0.5 m
     free = ~occ
+    walls = np.argwhere(occ[8:10]) + np.array([8, 0])  # its top rows: the ones within reach
     for yaw in (0.0, 0.4, -0.3):
         start = _grazing_wall_pose(planner, occ, res, yaw=yaw)
-        # within 5 cm of the wall's cells (the margin), as the corridor's car was
-        assert planner.body_clear(start[None, :], occ, np.zeros(2), res)
-        way = planner.escape(free, np.zeros(2), res, start, occupied_mask=occ)
-        assert way is not None
-        poses, gears = way
+        gap0 = _box_distance(start, walls, robot, res)
+        assert 0.0 < gap0 < sc.planner.margin_m
+        assert not planner.poses_valid(start[None, :], free, np.zeros(2), res)[0]
+        poses, gears = planner.escape(free, np.zeros(2), res, start, occupied_mask=occ)
         assert np.allclose(poses[0], start) and len(gears) == len(poses)
         assert planner.poses_valid(poses[-1:], free, np.zeros(2), res)[0]
-        assert not planner.poses_valid(poses[:1], free, np.zeros(2), res)[0]
-        walls = np.argwhere(occ[:12])  # the wall's top rows: the only cells within reach
-        assert not any(_box_hits(p, walls, robot, res) for p in poses)
+        need = min(_ESCAPE_CLEAR_M, gap0)
+        for p in poses[1:]:
+            assert _box_distance(p, walls, robot, res) >= need - res / 40, p
         length = float(np.hypot(*np.diff(poses[:, :2], axis=0).T).sum())
         assert length <= _ESCAPE_DETOUR * _ESCAPE_REACH_M + 1e-9
-    # the bare body on the wall: no escape
-    touching = np.array([1.0, 0.5 + 0.5 * robot.width_m - 0.02, 0.0])
-    assert not planner.body_clear(touching[None, :], occ, np.zeros(2), res)
+    # the box on the wall's cells: no escape
+    touching = np.array([1.0, 0.5 + 0.5 * robot.width_m - 0.01, 0.0])
+    assert _box_distance(touching, walls, robot, res) == 0.0
     assert planner.escape(free, np.zeros(2), res, touching, occupied_mask=occ) is None
     # a pocket the car's length fills, the margin rejecting it everywhere: no escape
     pocket = np.ones((60, 60), bool)

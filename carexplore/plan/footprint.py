@@ -109,6 +109,49 @@ def stamp_footprint(
         mask[y0:y1, x0:x1] |= (jy - iy) ** 2 + (jx - ix) ** 2 <= (reach / res) ** 2
 
 
+def box_clearance(
+    poses: NDArray[np.float64],
+    box_m: tuple[float, float, float],
+    cells_xy: NDArray[np.float64],
+    half_cell_m: float,
+) -> NDArray[np.float64]:
+    """(K,) [m] a lower bound of the distance from the body box at each pose to the nearest of
+    the axis-aligned cell squares centred at `cells_xy` (N, 2) with half side `half_cell_m`;
+    <= 0 where one overlaps it (inf with no cells). `box_m` = (x_min, x_max, half_width) in the
+    body frame, as `Footprint.box_m`. The covering disks of `footprint` overhang the box by up to
+    0.06 m at its sides, so they refuse a car 2 cm from a wall that this test measures."""
+    if len(cells_xy) == 0:
+        return np.full(len(poses), np.inf)
+    return _box_gaps(poses, box_m, cells_xy, half_cell_m).min(axis=1)
+
+
+def _box_gaps(
+    poses: NDArray[np.float64],
+    box_m: tuple[float, float, float],
+    cells_xy: NDArray[np.float64],
+    half_cell_m: float,
+) -> NDArray[np.float64]:
+    """(K, N) [m] per pose and cell, `box_clearance`'s bound: the largest gap along the four
+    separating axes of the pair (the box's two, the grid's two). A gap along an axis is a
+    distance, and two rectangles that overlap along all four of their axes intersect. Written
+    out rather than asked of pymunk: its shape queries take one pose per call, and an escape
+    checks thousands of poses against a few hundred cells."""
+    x_min, x_max, hw = box_m
+    hl = 0.5 * (x_max - x_min)
+    mid = 0.5 * (x_min + x_max)
+    c = np.cos(poses[:, 2])[:, None]
+    s = np.sin(poses[:, 2])[:, None]
+    dx = cells_xy[None, :, 0] - (poses[:, 0][:, None] + mid * c)  # from the box's centre
+    dy = cells_xy[None, :, 1] - (poses[:, 1][:, None] + mid * s)
+    ac, as_ = np.abs(c), np.abs(s)
+    h = half_cell_m
+    gap = np.abs(dx) - (ac * hl + as_ * hw) - h  # along the grid's x axis
+    np.maximum(gap, np.abs(dy) - (as_ * hl + ac * hw) - h, out=gap)  # its y axis
+    np.maximum(gap, np.abs(dx * c + dy * s) - hl - h * (ac + as_), out=gap)  # the box's long axis
+    np.maximum(gap, np.abs(dy * c - dx * s) - hw - h * (ac + as_), out=gap)  # its short axis
+    return gap
+
+
 def _check_grid(
     free_mask: object,
     origin_xy_m: object,

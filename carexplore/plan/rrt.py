@@ -57,9 +57,11 @@ from carexplore.mapping.grid import check_mask_args
 from carexplore.plan.footprint import (
     Footprint,
     _assume_free_under,
+    _box_gaps,
     _check_grid,
     _check_poses,
     _disk_need_m,
+    box_clearance,
     footprint,
 )
 from carexplore.plan.tree import Tree, bfs_renumber, children_csr
@@ -74,13 +76,13 @@ _STALL_ITERATIONS = 2000  # RRT* iterations without a new vertex before growth g
 # _ESCAPE_DETOUR x the reach
 _ESCAPE_REACH_M = 0.6
 _ESCAPE_STEP_M = 0.05
-_ESCAPE_YAWS_RAD = np.radians([0.0, -15.0, 15.0, -30.0, 30.0, -45.0, 45.0])
+_ESCAPE_YAWS_RAD = np.radians([0, -15, 15, -30, 30, -45, 45, -60, 60, -90, 90])
 _ESCAPE_TRIES = 400
 _ESCAPE_DETOUR = 2.0
-# [m] `Planner.escape` checks its curve this often: the sweep allowance shrinks with the step
-# (0.027 m at check_resolution_m = 0.05 m, 0.005 m here), and a car 1-3 cm from a wall needs
-# the body's clearance, not the allowance, to decide
+# [m] `Planner.escape` checks its curve this often (a corner moves 0.005 m between poses), and
+# keeps the body this far from cells that are not free (the lidar's range noise, sigma)
 _ESCAPE_CHECK_M = 0.01
+_ESCAPE_CLEAR_M = 0.03
 # Halvings of the two-step bracket holding a gear change: the cusp is located to 1/1000 of a
 # step (0.05 mm at the 0.05 m check step, on 0.05 m cells). 24 halvings (~1e-7 of an edge) were
 # 60% of the tree assembly's OMPL calls.
@@ -738,18 +740,21 @@ class Planner:
         within `margin_m` of its body, so `grow` returns the root alone and no hop or turn
         leaves it): the shortest Reeds-Shepp curve, within `_ESCAPE_REACH_M`, to a pose the rule
         accepts on `free_mask` with no start exemption (with `goal_tolerance_m` and the sweep
-        allowance to spare, so that a tree grows where the car stops), along which the bare body (no
-        `margin_m`; checked every `_ESCAPE_CHECK_M` with the sweep allowance for that step, so
-        the continuous motion is covered) stays on
-        free cells; the start's footprint counts as free, known obstacles excepted, as in
-        `grow`. (poses, gears) as `rs_path` gives them, or None. Half the margin was tried: on
-        the shipped corridor the car it was for (a box's corner 0.29 m from its rear axle)
-        failed it where it stood.
-        OMPL has no planner for "reach any valid state": a goal region sampled by RRT would
-        draw from the same few valid poses, so the targets are a lattice, nearest first."""
+        allowance to spare, so that a tree grows where the car stops), along which the bare
+        body box keeps `_ESCAPE_CLEAR_M` from every cell that is not free, or, nearer than that
+        where it stands, never comes nearer (`footprint.box_clearance`, poses every
+        `_ESCAPE_CHECK_M`, with the distance a corner moves between them to spare). Unknown
+        cells under the body count as free (the car stands there); None where a known
+        obstacle's cell overlaps it, or where no curve passes. (poses, gears) as `rs_path`
+        gives them. OMPL has no planner for "reach any valid state" (a goal region sampled by
+        RRT would draw from the same few valid poses), so the targets are a lattice, nearest
+        by Reeds-Shepp length first."""
         free, origin_a, res_f = _check_grid(free_mask, origin, res)
-        blocked = _check_blocked(occupied_mask, free.shape)
+        occ = _check_blocked(occupied_mask, free.shape)
         start = _check_poses(np.asarray(start_pose, np.float64).reshape(1, -1), "start_pose")[0]
+        box = self._body.box_m
+        if box is None or occ is None:  # the ground robot turns in place: no escape needed
+            return None
         reach = _ESCAPE_REACH_M
         step = _ESCAPE_STEP_M
         k = int(round(reach / step))
@@ -769,18 +774,37 @@ class Planner:
         targets = targets[ok]
         if len(targets) == 0:
             return None
+        # The cells that are not free within any curve's reach (outside the grid included).
+        corner = math.hypot(max(abs(box[0]), abs(box[1])), box[2])  # [m] from the rear axle
+        span = _ESCAPE_DETOUR * reach + corner + _ESCAPE_CLEAR_M + 2.0 * res_f
+        n = int(math.ceil(span / res_f))
+        cx, cy = (int(math.floor((start[i] - origin_a[i]) / res_f)) for i in (0, 1))
+        jy, jx = np.mgrid[cy - n : cy + n + 1, cx - n : cx + n + 1]
+        inside = (jy >= 0) & (jy < free.shape[0]) & (jx >= 0) & (jx < free.shape[1])
+        jyc, jxc = np.clip(jy, 0, free.shape[0] - 1), np.clip(jx, 0, free.shape[1] - 1)
+        blocked = ~inside | ~free[jyc, jxc]
+        known = inside & occ[jyc, jxc]
+        xy = origin_a + (np.column_stack([jx[blocked], jy[blocked]]) + 0.5) * res_f
+        known = known[blocked]
+        h = 0.5 * res_f
+        gaps0 = _box_gaps(start[None, :], box, xy, h)[0]
+        if np.any(known & (gaps0 <= 0.0)):
+            return None
+        xy = xy[gaps0 > 0.0]  # unknown cells under the body: free, the car stands there
+        need = min(_ESCAPE_CLEAR_M, float(box_clearance(start[None, :], box, xy, h)[0]))
+        # [m] how far a corner moves between checked poses (as `sweep_allowance_m`)
+        moves = 0.5 * _ESCAPE_CHECK_M * math.hypot(1.0, corner / self.turning_radius_m)
+        if need <= moves:
+            return None
         dist = np.array([self._curves.distance(start, t) for t in targets])
-        body = self._body
-        sweep = self.sweep_allowance_m * _ESCAPE_CHECK_M / self.cfg.check_resolution_m
-        pad = reach + max(abs(o) for o in body.offsets_m) + sweep
-        window = _window(free, origin_a, res_f, start[None, :], body, pad)
-        assumed = _assume_free_under(free, origin_a, res_f, start, body, sweep, blocked)
-        g = _ok_grids(assumed, origin_a, res_f, body, (sweep,), window)[0]
         for i in np.argsort(dist, kind="stable")[:_ESCAPE_TRIES]:
             if dist[i] > _ESCAPE_DETOUR * reach:
                 break
             poses, gears = self._curves.edge(start, targets[i], dist[i], _ESCAPE_CHECK_M)
-            if _poses_valid(poses, g, body).all():
+            lo = poses[:, :2].min(axis=0) - (corner + need + h)
+            hi = poses[:, :2].max(axis=0) + (corner + need + h)
+            sel = np.all((xy >= lo) & (xy <= hi), axis=1)
+            if np.all(box_clearance(poses[1:], box, xy[sel], h) >= need):
                 return poses, gears
         return None
 
