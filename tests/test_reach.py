@@ -1225,23 +1225,19 @@ def test_escape_leaves_a_pose_the_rule_rejects_by_a_curve_the_bare_body_clears(t
     assert planner.escape(~pocket, np.zeros(2), res, start, occupied_mask=nothing) is None
 
 
-def test_off_its_trajectory_by_a_wall_the_car_escapes_instead_of_waiting(tmp_path):
-    """A recovery that finds the car off its trajectory with a wall within the margin (the
-    shipped corridor, frontier: it waited there from 126 s to the budget's end, 95.6% known)
-    drives `Planner.escape`'s curve: counted in `escapes` and `recoveries`, driven without
-    contact, its steps added to the history, and the car plans a tree again from its end."""
+def _grazing_explorer(tmp_path) -> Explorer:
+    """A frontier car in the small room, after two retraces of driving, put by the bottom wall
+    (facing east, the nearest to it that an escape leaves) and off its trajectory."""
     sc = _scenario(tmp_path, SMALL_ROOM, "small_room")
     ex = Explorer(sc, "frontier", 0, duration_s=60.0)
     while ex.path_length_m < 2.0 * sc.planner.retrace_m:
         ex.step()
     g = ex.grid
-    occ = g.occupied_mask()
-    # along the bottom wall (y = 0), facing east, the nearest to it that an escape leaves
     pose = None
     for y in np.arange(0.15, 0.6, 0.005):
         p = np.array([1.5, y, 0.0])
         if ex.planner.escape(ex.planner_free(), g.origin_xy_m, g.resolution_m, p,
-                             occupied_mask=occ) is not None:
+                             occupied_mask=g.occupied_mask()) is not None:
             pose = p
             break
     assert pose is not None and pose[1] < 0.4
@@ -1250,6 +1246,17 @@ def test_off_its_trajectory_by_a_wall_the_car_escapes_instead_of_waiting(tmp_pat
     ex.world.set_pose(pose)
     ex._path = None
     assert ex._off_trail(ex._history[-1][0])
+    return ex
+
+
+def test_off_its_trajectory_by_a_wall_the_car_escapes_instead_of_waiting(tmp_path):
+    """A recovery that finds the car off its trajectory with a wall within the margin (the
+    shipped corridor, frontier: it waited there from 126 s to the budget's end, 95.6% known)
+    drives `Planner.escape`'s curve: counted in `escapes` and `recoveries`, driven without
+    contact, its steps added to the history, and the car plans a tree again from its end."""
+    ex = _grazing_explorer(tmp_path)
+    sc = ex.scenario
+    pose = ex.world.pose.copy()
     n, rec = len(ex._history), ex.recoveries
     ex._recover()
     assert ex.escapes == 1 and ex.recoveries == rec + 1 and ex._escaping and ex._recovering
@@ -1268,3 +1275,15 @@ def test_off_its_trajectory_by_a_wall_the_car_escapes_instead_of_waiting(tmp_pat
     ex.step()
     assert ex.replans == replans + 1 and len(ex.grow_tree().poses) > 1
     assert ex.summary()["escapes"] == 1
+
+
+def test_an_escape_blocked_at_its_first_step_is_not_tried_again_the_car_waits(tmp_path):
+    """An escape the car could not start (the next recovery finds it where the escape began)
+    is not tried again from there, which would repeat at every control step: the car waits
+    `planner.stuck_s` as a wedged car does."""
+    ex = _grazing_explorer(tmp_path)
+    ex._recover()
+    assert ex.escapes == 1 and ex._path is not None
+    ex._recover()  # blocked: the car has not moved
+    assert ex.escapes == 1 and ex._path is None
+    assert ex._wait_until_s == pytest.approx(ex.t_s + ex.scenario.planner.stuck_s)

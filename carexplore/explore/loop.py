@@ -218,6 +218,7 @@ class Explorer:
         self._blind = False  # ... and a blind one (no trajectory to retrace): slow
         self._escaping = False  # ... and a checked way out (`Planner.escape`): driven history
         self.escapes = 0  # recoveries that drove `Planner.escape`'s curve instead of waiting
+        self._escape_at_m = -math.inf  # [m] path_length_m when the last escape began
         self._explored_count = 0
         self._history: deque[tuple[np.ndarray, int, float]] = deque()  # (pose, gear, step m)
         self._history_m = 0.0
@@ -635,8 +636,10 @@ class Explorer:
         `planner.margin_m`: every tree is the root alone), drive `Planner.escape`'s checked curve
         to the nearest pose it accepts, instead of waiting. Its steps join the history: they are
         driven, collision-free trajectory as any path's are. False where the rule accepts the
-        pose (a plan can leave it) or no curve is found."""
-        if self.planner is None:
+        pose (a plan can leave it), where no curve is found, or where the last escape has not
+        moved the car (blocked at its first step, it would be tried again at every control
+        step; the car waits instead)."""
+        if self.planner is None or self.path_length_m - self._escape_at_m < _STILL_M:
             return False
         g = self.grid
         free = self.planner_free()
@@ -649,6 +652,7 @@ class Explorer:
         if way is None:
             return False
         self.escapes += 1
+        self._escape_at_m = self.path_length_m
         self._set_path(way[0], way[1], recovering=True, escaping=True)
         return True
 
