@@ -582,7 +582,9 @@ class Explorer:
         where this one began: its first step was blocked) gets them all back, and the car,
         wedged, waits `planner.stuck_s` and plans again from where it is, rather than backing
         into a wall at every control step. So does a car more than `_TRAIL_M` or `_TRAIL_RAD`
-        off its trajectory's last pose. Slow blind creeps in the other gear and at either lock
+        off its trajectory's last pose. Either, where the planner's rule rejects its pose (no
+        tree would leave it, however long it waited), drives out by `Planner.escape` instead
+        (`_escape`). Slow blind creeps in the other gear and at either lock
         were tried: with the map's bare-body test they rarely passed, without it
         they touched walls the lidar had not seen (12 contacts in that run instead of 1)."""
         self.recoveries += 1

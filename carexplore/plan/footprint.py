@@ -118,8 +118,9 @@ def box_clearance(
     """(K,) [m] a lower bound of the distance from the body box at each pose to the nearest of
     the axis-aligned cell squares centred at `cells_xy` (N, 2) with half side `half_cell_m`;
     <= 0 where one overlaps it (inf with no cells). `box_m` = (x_min, x_max, half_width) in the
-    body frame, as `Footprint.box_m`. The covering disks of `footprint` overhang the box by up to
-    0.06 m at its sides, so they refuse a car 2 cm from a wall that this test measures."""
+    body frame, as `Footprint.box_m`. The validity rule's covering disks (`footprint` at margin
+    0, `Planner.body_clear`) refuse a box nearer a straight wall of cells than 1.5-12 cm
+    (median 3 cm over headings 0-90 deg); this test measures it."""
     if len(cells_xy) == 0:
         return np.full(len(poses), np.inf)
     return _box_gaps(poses, box_m, cells_xy, half_cell_m).min(axis=1)

@@ -742,8 +742,9 @@ class Planner:
         accepts on `free_mask` with no start exemption (with `goal_tolerance_m` and the sweep
         allowance to spare, so that a tree grows where the car stops), along which the bare
         body box keeps `_ESCAPE_CLEAR_M` from every cell that is not free, or, nearer than that
-        where it stands, never comes nearer (`footprint.box_clearance`, poses every
-        `_ESCAPE_CHECK_M`, with the distance a corner moves between them to spare). Unknown
+        where it stands, never comes nearer (`footprint.box_clearance` at poses every
+        `_ESCAPE_CHECK_M`; between two of them a corner moves less than that clearance, so
+        the continuous motion stays clear). Unknown
         cells under the body count as free (the car stands there); None where a known
         obstacle's cell overlaps it, or where no curve passes. (poses, gears) as `rs_path`
         gives them. OMPL has no planner for "reach any valid state" (a goal region sampled by
