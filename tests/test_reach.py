@@ -1253,20 +1253,27 @@ def test_off_its_trajectory_by_a_wall_the_car_escapes_instead_of_waiting(tmp_pat
     """A recovery that finds the car off its trajectory with a wall within the margin (the
     shipped corridor, frontier: it waited there from 126 s to the budget's end, 95.6% known)
     drives `Planner.escape`'s curve: counted in `escapes` and `recoveries`, driven without
-    contact, its steps added to the history, and the car plans a tree again from its end."""
+    contact, and the car plans a tree again from its end. The trajectory it was off is
+    dropped: the history starts again with the escape's steps, so no later retrace jumps from
+    their first pose to where the old trajectory ended."""
     ex = _grazing_explorer(tmp_path)
     sc = ex.scenario
     pose = ex.world.pose.copy()
-    n, rec = len(ex._history), ex.recoveries
+    rec = ex.recoveries
     ex._recover()
     assert ex.escapes == 1 and ex.recoveries == rec + 1 and ex._escaping and ex._recovering
     assert ex._path is not None and np.allclose(ex._path[0], pose)
+    assert not ex._history and ex._history_m == 0.0
     end = ex._path[-1].copy()
     while not ex.follower.done:
         ex.step()
         assert ex._escaping
     assert ex.world.collisions == 0
-    assert len(ex._history) > n
+    hist = np.array([p for p, _, _ in ex._history])
+    steps = np.array([m for _, _, m in ex._history])
+    assert len(hist) > 3 and ex._history_m == pytest.approx(steps.sum())
+    assert np.hypot(*(hist[0, :2] - pose[:2])) <= 1.01 * steps[0]
+    assert np.allclose(np.hypot(*np.diff(hist[:, :2], axis=0).T), steps[1:], atol=1e-9)
     g = ex.grid
     assert ex.planner.poses_valid(ex.world.pose[None, :], ex.planner_free(), g.origin_xy_m,
                                   g.resolution_m)[0]

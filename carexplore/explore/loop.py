@@ -655,6 +655,13 @@ class Explorer:
             return False
         self.escapes += 1
         self._escape_at_m = self.path_length_m
+        if self._history and self._off_trail(self._history[-1][0]):
+            # The escape's steps start a trajectory of their own: a later retrace through them
+            # would jump from their first pose to where the old one ended (the 1.2 m grid,
+            # frontier, seed 1: 9 cm, then a forward step that geometry says runs backward,
+            # into a wall at 58.2 s).
+            self._history.clear()
+            self._history_m = 0.0
         self._set_path(way[0], way[1], recovering=True, escaping=True)
         return True
 
