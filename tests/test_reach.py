@@ -1294,3 +1294,14 @@ def test_an_escape_blocked_at_its_first_step_is_not_tried_again_the_car_waits(tm
     ex._recover()  # blocked: the car has not moved
     assert ex.escapes == 1 and ex._path is None
     assert ex._wait_until_s == pytest.approx(ex.t_s + ex.scenario.planner.stuck_s)
+
+
+def test_with_no_trajectory_left_the_car_escapes_before_a_blind_back_off(tmp_path):
+    """A recovery with no trajectory to retrace, where the rule rejects the car's pose, drives
+    `Planner.escape`'s checked curve rather than the blind back-off, which the map does not
+    check (a known wall touched on the 1.2 m grid)."""
+    ex = _grazing_explorer(tmp_path)
+    ex._history.clear()
+    ex._history_m = 0.0
+    ex._recover()
+    assert ex.escapes == 1 and ex._escaping and not ex._blind and ex._path is not None

@@ -625,6 +625,11 @@ class Explorer:
                 self._rec_popped.append(e)
             self._set_path(np.asarray(poses), np.asarray(gears, dtype=np.int8), recovering=True)
             return
+        # No trajectory to retrace (an escape restarted it, and retraces used it up): a checked
+        # escape first. The blind back-off is not checked against the map (the 1.2 m grid,
+        # approx-fsmi, seed 2: into a known wall at 113.0 s).
+        if self._escape():
+            return
         back = np.array([pose[0], pose[1], pose[2]])
         n = max(2, int(_BACKOFF_M / 0.05) + 1)
         s = np.linspace(0.0, -_BACKOFF_M, n)
