@@ -431,9 +431,7 @@ class Planner:
         # (and every sample and cusp) has its disks within this distance of a checked pose's
         # disks. RRT*'s checker widens the disks by it, so the continuous motion is clear.
         d_max = max(abs(o) for o in self.footprint.offsets_m)
-        self.sweep_allowance_m = (
-            0.5 * cfg.check_resolution_m * math.hypot(1.0, d_max / self.turning_radius_m)
-        )
+        self.sweep_allowance_m = self._moves_m(cfg.check_resolution_m, d_max)
         self._curves = _Curves(self.turning_radius_m, scenario.bounds_m)
         self.last_stats: GrowStats | None = None
 
@@ -727,6 +725,11 @@ class Planner:
             lambda p: _poses_valid(p, g, fp),
         )
 
+    def _moves_m(self, step_m: float, reach_m: float) -> float:
+        """[m] the most a body point `reach_m` from the rear axle lies from the nearest of poses
+        checked every `step_m` along a curve of the planning turning radius."""
+        return 0.5 * step_m * math.hypot(1.0, reach_m / self.turning_radius_m)
+
     def escape(
         self,
         free_mask: NDArray[np.bool_],
@@ -792,10 +795,9 @@ class Planner:
         if np.any(known & (gaps0 <= 0.0)):
             return None
         xy = xy[gaps0 > 0.0]  # unknown cells under the body: free, the car stands there
-        need = min(_ESCAPE_CLEAR_M, float(box_clearance(start[None, :], box, xy, h)[0]))
-        # [m] how far a corner moves between checked poses (as `sweep_allowance_m`)
-        moves = 0.5 * _ESCAPE_CHECK_M * math.hypot(1.0, corner / self.turning_radius_m)
-        if need <= moves:
+        clear0 = gaps0[gaps0 > 0.0]  # `box_clearance` at the start, from the gaps at hand
+        need = min(_ESCAPE_CLEAR_M, float(clear0.min()) if clear0.size else math.inf)
+        if need <= self._moves_m(_ESCAPE_CHECK_M, corner):
             return None
         dist = np.array([self._curves.distance(start, t) for t in targets])
         for i in np.argsort(dist, kind="stable")[:_ESCAPE_TRIES]:
