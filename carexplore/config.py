@@ -179,6 +179,15 @@ class RobotConfig:
                                        _gt(0.0))
     goal_tolerance_m: float = _f(0.05, "the follower is done within this of the final pose",
                                  _gt(0.0))
+    # A leg that ends short of its cusp starts the next one off its checked start, and on
+    # full-lock legs the follower has little steering left to close the gap: the error grows
+    # from cusp to cusp. A 180 deg multi-point turn (`plan.turn`) in a 1.1 / 1.2 / 1.3 m strip,
+    # followed by the kinematic model from its start: at 0.05 m the car ended 0.40 / 0.15 /
+    # 0.14 m off its path; at 0.01 m, 2 mm in each (the car creeps there at >= 0.1 m/s).
+    cusp_tolerance_m: float = _f(
+        0.01, "the follower moves on to the next leg of a path within this of a cusp (or once "
+        "past it)", _gt(0.0),
+    )
 
     def __post_init__(self) -> None:
         check_fields(self, self.SECTION)

@@ -11,7 +11,7 @@ import pytest
 
 from carexplore.plan.rrt import Planner
 from carexplore.plan.turn import YAW_TOL_RAD, arc
-from carexplore.sim.vehicle import bicycle_step
+from carexplore.sim.vehicle import PathFollower, bicycle_step
 from tests.test_planner import RES, box_cells_free, scenario
 
 SIZE_M = 8.0
@@ -160,3 +160,37 @@ def test_bad_input_raises() -> None:
         planner.turn(free, np.zeros(2), RES, np.array([4.0, math.nan, 0.0]), 0.0)
     with pytest.raises(ValueError, match="target_yaw"):
         planner.turn(free, np.zeros(2), RES, np.array([4.0, 4.0, 0.0]), math.inf)
+
+
+@pytest.mark.parametrize("width_m", [1.1, 1.2, 1.3])
+def test_a_k_turn_driven_by_the_follower_stays_on_its_checked_path(width_m: float) -> None:
+    """The car that drives a many-cusp turn (the follower, closed loop on the exact bicycle
+    model) sweeps the path that was checked: within 1 cm of it at every control step, its bare
+    box in free cells, ending turned round. Each leg starts where the last one ended only if
+    the follower reaches each cusp (`cusp_tolerance_m`): at the 5 cm goal tolerance the car
+    ended 0.40 m off its path in the 1.1 m strip."""
+    planner = Planner(scenario(size_m=SIZE_M))
+    free = corridor(width_m)
+    start = np.array([4.0, 4.0, math.pi])
+    out = planner.turn(free, np.zeros(2), RES, start, 0.0)
+    assert out is not None
+    poses, gears = out
+    robot = planner.robot
+    follower = PathFollower(robot)
+    follower.set_path(poses, gears)
+    p, traj = start.copy(), [start.copy()]
+    for _ in range(5000):
+        steer, speed = follower.control(p)
+        if follower.done:
+            break
+        p = np.asarray(bicycle_step(p, steer, speed, robot.wheelbase_m, robot.control_dt_s))
+        traj.append(p)
+    assert follower.done
+    traj_a = np.array(traj)
+    a, b = poses[:-1, :2], poses[1:, :2]
+    ab = b - a
+    for q in traj_a[:, :2]:
+        t = np.clip(((q - a) * ab).sum(1) / np.maximum((ab * ab).sum(1), 1e-12), 0.0, 1.0)
+        assert float(np.min(np.hypot(*(a + t[:, None] * ab - q).T))) < 0.01
+    assert all(box_cells_free(free, q, robot, 0.0) for q in traj_a)
+    assert _yaw_err(traj_a[-1, 2], 0.0) <= YAW_TOL_RAD + 0.05

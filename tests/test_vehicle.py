@@ -276,9 +276,9 @@ def test_a_three_point_turn_with_two_cusps_ends_at_its_goal():
     traj, cmds = _drive(PathFollower(CAR), poses, gears, [0.0, 0.0, 0.0])
     _check_end(traj, poses[-1])
     _check_limits(cmds)
-    # full-lock arcs leave no steering to correct with, and each cusp is declared reached within
-    # the 0.05 m goal tolerance, so the next arc starts a little early
-    assert _cross_track(traj[:, :2], poses[:, :2]) < 0.1
+    # full-lock arcs leave no steering to correct with; each cusp is reached (within the 1 cm
+    # cusp tolerance), so every arc starts where it was planned to
+    assert _cross_track(traj[:, :2], poses[:, :2]) < 0.02
     signs = np.sign(cmds[:, 1])
     assert np.count_nonzero(np.diff(signs)) == 2  # forward, reverse, forward
 

@@ -216,8 +216,8 @@ class _Tracker:
         return seg[i, :2] + t * (seg[i + 1, :2] - seg[i, :2])
 
     def _advance(self, xy: NDArray[np.float64]) -> tuple[float, float] | None:
-        """Move on to the next segment when the current one's end is reached (within the goal
-        tolerance, or passed: the closest point is within the look-ahead of the end and the
+        """Move on to the next segment when the current one's end is reached (within
+        `cusp_tolerance_m` of a cusp, `goal_tolerance_m` of the path's end, or passed: the closest point is within the look-ahead of the end and the
         robot is beyond the end in the direction of motion). Returns
         (arc length, remaining length) on the segment now followed, None when the path is done."""
         while True:
@@ -228,8 +228,10 @@ class _Tracker:
             dist = float(np.hypot(*to_end))
             near_end = s[-1] - s_proj < self.cfg.lookahead_m  # (a long segment may wind back)
             passed = near_end and float(np.dot(to_end, end - before)) <= 0.0
-            if dist < self.cfg.goal_tolerance_m or passed:
-                if self._seg + 1 == len(self._segments):
+            last = self._seg + 1 == len(self._segments)
+            tol = self.cfg.goal_tolerance_m if last else self.cfg.cusp_tolerance_m
+            if dist < tol or passed:
+                if last:
                     self.done = True
                     return None
                 self._seg += 1
