@@ -183,10 +183,12 @@ class RobotConfig:
     # full-lock legs the follower has little steering left to close the gap: the error grows
     # from cusp to cusp. A 180 deg multi-point turn (`plan.turn`) in a 1.1 / 1.2 / 1.3 m strip,
     # followed by the kinematic model from its start: at 0.05 m the car ended 0.40 / 0.15 /
-    # 0.14 m off its path; at 0.01 m, 2 mm in each (the car creeps there at >= 0.1 m/s).
+    # 0.14 m off its path; at 0.01 m, 2 mm in each (the car creeps there at >= 0.1 m/s). Other
+    # paths' cusps keep goal_tolerance_m: at 0.01 m everywhere, the 48-run bench shifted on
+    # every map (README, "After 242e629").
     cusp_tolerance_m: float = _f(
-        0.01, "the follower moves on to the next leg of a path within this of a cusp (or once "
-        "past it)", _gt(0.0),
+        0.01, "the follower starts the next leg of a multi-point turn within this of each cusp "
+        "(or once past it); other paths' cusps use goal_tolerance_m", _gt(0.0),
     )
 
     def __post_init__(self) -> None:

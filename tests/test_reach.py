@@ -1065,7 +1065,8 @@ def test_a_retrace_cut_short_gives_back_the_steps_the_car_did_not_drive(tmp_path
     """A retrace interrupted halfway (a contact, an abort, a replan) leaves the car partway
     along the steps it took out of the history: they go back up to where the car stands, so
     the next retrace starts from the car's pose with no jump to where the first one ended; a
-    retrace driven to its end gives nothing back."""
+    retrace driven to its end gives back at most the one step the car stopped short of (the
+    follower is done within `goal_tolerance_m` of the end, about one history step)."""
     sc = _scenario(tmp_path, SMALL_ROOM, "small_room")
     ex = Explorer(sc, "approx-fsmi", 0, duration_s=60.0)
     while ex.path_length_m < 2.0 * sc.planner.retrace_m:
@@ -1091,12 +1092,15 @@ def test_a_retrace_cut_short_gives_back_the_steps_the_car_did_not_drive(tmp_path
     assert 0 < len(kept) < len(before) - taken
     for a, b in zip(kept, before, strict=False):
         assert np.array_equal(a[0], b[0]) and a[1:] == b[1:]
-    # driven to its end, a retrace gives nothing back
+    # driven to its end, a retrace gives back at most the step the car stopped short of, and
+    # the history ends within the goal tolerance of the car
     while not ex.follower.done:
         ex.step()
         assert ex._path is not None and ex._recovering
     ex._settle_retrace()
-    assert len(ex._history) == len(kept) and not ex._rec_popped
+    assert len(ex._history) - len(kept) in (0, 1) and not ex._rec_popped
+    gap = float(np.hypot(*(ex._history[-1][0][:2] - ex.world.pose[:2])))
+    assert gap <= sc.robot.goal_tolerance_m
 
 
 @pytest.mark.parametrize(

@@ -167,8 +167,8 @@ def test_a_k_turn_driven_by_the_follower_stays_on_its_checked_path(width_m: floa
     """The car that drives a many-cusp turn (the follower, closed loop on the exact bicycle
     model) sweeps the path that was checked: within 1 cm of it at every control step, its bare
     box in free cells, ending turned round. Each leg starts where the last one ended only if
-    the follower reaches each cusp (`cusp_tolerance_m`): at the 5 cm goal tolerance the car
-    ended 0.40 m off its path in the 1.1 m strip."""
+    the follower reaches each cusp (`cusp_tolerance_m`, what the explorer hands it for a
+    turn): at the 5 cm goal tolerance the car ended 0.40 m off its path in the 1.1 m strip."""
     planner = Planner(scenario(size_m=SIZE_M))
     free = corridor(width_m)
     start = np.array([4.0, 4.0, math.pi])
@@ -177,7 +177,7 @@ def test_a_k_turn_driven_by_the_follower_stays_on_its_checked_path(width_m: floa
     poses, gears = out
     robot = planner.robot
     follower = PathFollower(robot)
-    follower.set_path(poses, gears)
+    follower.set_path(poses, gears, cusp_tolerance_m=robot.cusp_tolerance_m)
     p, traj = start.copy(), [start.copy()]
     for _ in range(5000):
         steer, speed = follower.control(p)

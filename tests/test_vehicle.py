@@ -86,9 +86,9 @@ def _cross_track(points, path_xy):
     return worst
 
 
-def _drive(follower, poses, gears, start, cfg=CAR, ground=False, max_steps=3000):
+def _drive(follower, poses, gears, start, cfg=CAR, ground=False, max_steps=3000, cusp_tol=None):
     """Close the loop with the exact vehicle model; returns the trajectory and the commands."""
-    follower.set_path(poses, gears)
+    follower.set_path(poses, gears, cusp_tolerance_m=cusp_tol)
     p = np.array(start, dtype=np.float64)
     traj, cmds = [p], []
     for _ in range(max_steps):
@@ -194,6 +194,13 @@ def test_done_without_path_and_after_a_single_pose():
     assert f.control(np.zeros(3)) == (0.0, 0.0) and f.done
 
 
+def test_set_path_rejects_a_bad_cusp_tolerance():
+    f = PathFollower(CAR)
+    for bad in (0.0, -0.01, math.nan, math.inf):
+        with pytest.raises(ValueError, match="cusp_tolerance_m"):
+            f.set_path(_line(0.0, 1.0), np.ones(41, np.int8), cusp_tolerance_m=bad)
+
+
 def test_set_path_rejects_bad_input():
     f = PathFollower(CAR)
     with pytest.raises(ValueError, match="poses"):
@@ -276,8 +283,14 @@ def test_a_three_point_turn_with_two_cusps_ends_at_its_goal():
     traj, cmds = _drive(PathFollower(CAR), poses, gears, [0.0, 0.0, 0.0])
     _check_end(traj, poses[-1])
     _check_limits(cmds)
-    # full-lock arcs leave no steering to correct with; each cusp is reached (within the 1 cm
-    # cusp tolerance), so every arc starts where it was planned to
+    # full-lock arcs leave no steering to correct with, and each cusp is declared reached within
+    # the 0.05 m goal tolerance, so the next arc starts a little early
+    assert _cross_track(traj[:, :2], poses[:, :2]) < 0.1
+    # within the 1 cm cusp tolerance (what a multi-point turn is followed with) every arc
+    # starts where it was planned to
+    traj, _ = _drive(PathFollower(CAR), poses, gears, [0.0, 0.0, 0.0],
+                     cusp_tol=CAR.cusp_tolerance_m)
+    _check_end(traj, poses[-1])
     assert _cross_track(traj[:, :2], poses[:, :2]) < 0.02
     signs = np.sign(cmds[:, 1])
     assert np.count_nonzero(np.diff(signs)) == 2  # forward, reverse, forward

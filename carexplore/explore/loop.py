@@ -436,7 +436,7 @@ class Explorer:
         if d.poses is None:
             self._path = None
             return d
-        self._set_path(d.poses, d.gears, recovering=False)
+        self._set_path(d.poses, d.gears, recovering=False, precise=d.kind == "turn")
         self._count(d)
         return d
 
@@ -453,10 +453,16 @@ class Explorer:
         recovering: bool,
         blind: bool = False,
         escaping: bool = False,
+        precise: bool = False,
     ) -> None:
+        """Hand the follower a path. `precise`: a multi-point turn, whose full-lock legs each
+        run to the validity rule's edge: each cusp is reached within `robot.cusp_tolerance_m`
+        (a leg begun 5 cm early left the car 0.1-0.6 m off its turn after a dozen legs, in a
+        1.2 m corridor of the unseen grid, and each such turn ended in a recovery)."""
         if not recovering:
             self._settle_retrace()
-        self.follower.set_path(poses, gears)
+        tol = self.scenario.robot.cusp_tolerance_m if precise else None
+        self.follower.set_path(poses, gears, cusp_tolerance_m=tol)
         self._path = poses
         self._recovering = recovering
         self._blind = blind
@@ -534,7 +540,7 @@ class Explorer:
         if d.poses is None:
             self._path = None
         else:
-            self._set_path(d.poses, d.gears, recovering=False)
+            self._set_path(d.poses, d.gears, recovering=False, precise=d.kind == "turn")
             self._count(d)
         return d
 

@@ -105,10 +105,22 @@ class _Tracker:
         self._idx = 0  # polyline piece of the current segment holding the last projection
         self.path_error_m = 0.0  # [m] distance to the path's closest point at the last control
         self.remaining_m = 0.0  # [m] left on the segment followed at the last control
+        self._cusp_tol = robot_cfg.goal_tolerance_m  # [m] see set_path
 
-    def set_path(self, poses: NDArray[np.float64], gears: NDArray[np.int8]) -> None:
+    def set_path(
+        self,
+        poses: NDArray[np.float64],
+        gears: NDArray[np.int8],
+        *,
+        cusp_tolerance_m: float | None = None,
+    ) -> None:
         """Follow `poses (K, 3)`; `gears[k]` (+1 forward, -1 reverse) is the gear of the motion
-        from pose k to k + 1 (the last entry repeats the one before)."""
+        from pose k to k + 1 (the last entry repeats the one before). The next leg starts
+        within `cusp_tolerance_m` of a cusp (None: `goal_tolerance_m`, as at the path's end)."""
+        tol = self.cfg.goal_tolerance_m if cusp_tolerance_m is None else float(cusp_tolerance_m)
+        if not (math.isfinite(tol) and tol > 0.0):
+            raise ValueError(f"cusp_tolerance_m: expected a finite value > 0, got {tol!r}")
+        self._cusp_tol = tol
         self._segments = _split(poses, gears)
         if not self._segments:  # a single point: nothing to drive, done at the first control()
             p = np.asarray(poses, dtype=np.float64)
@@ -216,10 +228,11 @@ class _Tracker:
         return seg[i, :2] + t * (seg[i + 1, :2] - seg[i, :2])
 
     def _advance(self, xy: NDArray[np.float64]) -> tuple[float, float] | None:
-        """Move on to the next segment when the current one's end is reached (within
-        `cusp_tolerance_m` of a cusp, `goal_tolerance_m` of the path's end, or passed: the closest point is within the look-ahead of the end and the
-        robot is beyond the end in the direction of motion). Returns
-        (arc length, remaining length) on the segment now followed, None when the path is done."""
+        """Move on to the next segment when the current one's end is reached: within the
+        path's cusp tolerance of a cusp, `goal_tolerance_m` of the path's end, or passed (the
+        closest point is within the look-ahead of the end and the robot is beyond the end in
+        the direction of motion). Returns (arc length, remaining length) on the segment now
+        followed, None when the path is done."""
         while True:
             seg, _, s = self._segments[self._seg]
             s_proj, self.path_error_m = self._project(xy)
@@ -229,7 +242,7 @@ class _Tracker:
             near_end = s[-1] - s_proj < self.cfg.lookahead_m  # (a long segment may wind back)
             passed = near_end and float(np.dot(to_end, end - before)) <= 0.0
             last = self._seg + 1 == len(self._segments)
-            tol = self.cfg.goal_tolerance_m if last else self.cfg.cusp_tolerance_m
+            tol = self.cfg.goal_tolerance_m if last else self._cusp_tol
             if dist < tol or passed:
                 if last:
                     self.done = True
@@ -326,8 +339,17 @@ class DiskFollower(_Tracker):
     that skip zero-speed steps still turn.
     """
 
-    def set_path(self, poses: NDArray[np.float64], gears: NDArray[np.int8]) -> None:
-        super().set_path(poses, np.ones(np.asarray(poses).shape[0], dtype=np.int8))
+    def set_path(
+        self,
+        poses: NDArray[np.float64],
+        gears: NDArray[np.int8],
+        *,
+        cusp_tolerance_m: float | None = None,
+    ) -> None:
+        super().set_path(
+            poses, np.ones(np.asarray(poses).shape[0], dtype=np.int8),
+            cusp_tolerance_m=cusp_tolerance_m,
+        )
         del gears  # ignored, see the class docstring
 
     def extend(self, poses: NDArray[np.float64], gears: NDArray[np.int8]) -> bool:
