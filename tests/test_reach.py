@@ -18,7 +18,12 @@ from carexplore.explore.loop import Explorer
 from carexplore.explore.strategies import GlobalReach, route_hop, routes_for, viewpoints
 from carexplore.mapping.frame import GridFrame
 from carexplore.plan.frontier import line_of_sight
-from carexplore.plan.routes import GridRoutes, shortcut_route, traversable_cells
+from carexplore.plan.routes import (
+    GridRoutes,
+    body_center_offset_m,
+    shortcut_route,
+    traversable_cells,
+)
 from carexplore.sim.scenario import load_scenario
 
 # Two 3.5 m rooms joined by a 6 m corridor 1.4 m wide: the far room lies well beyond the lidar
@@ -1309,3 +1314,34 @@ def test_with_no_trajectory_left_the_car_escapes_before_a_blind_back_off(tmp_pat
     ex._history_m = 0.0
     ex._recover()
     assert ex.escapes == 1 and ex._escaping and not ex._blind and ex._path is not None
+
+
+def test_a_turn_to_face_a_goal_that_ends_far_from_it_is_not_taken(tmp_path, monkeypatch):
+    """Facing a near goal's heading, a multi-point turn whose end lies farther than
+    `_FACE_GOAL_M` from the goal by route is not offered (the next replan would hop back and
+    turn again): the car waits instead, and the wait rule gives the goal up. The same turn
+    ending within it is offered as it was."""
+    start = "x = 8.7\ny = 1.75\nyaw_deg = 180.0"
+    sc = _scenario(tmp_path, TWO_ROOMS.replace("x = 1.0\ny = 1.75\nyaw_deg = 0.0", start), "tr")
+    ex = Explorer(sc, "frontier", 0, duration_s=1.0)
+    ex.start()
+    _mark_known(ex, ex.frame.centers()[..., 0] < 9.3)
+    routes = routes_for(ex)
+    goal = GlobalReach().choose(ex, routes, by_mi=False)
+    assert goal is not None and goal.dist_m <= strategies._FACE_GOAL_M
+    real = ex.planner.turn(
+        ex.planner_free(), ex.grid.origin_xy_m, ex.grid.resolution_m, ex.plan_pose(),
+        float(goal.pose[2]), occupied_mask=ex.grid.occupied_mask(),
+    )
+    assert real is not None
+    out = strategies.turn_toward(ex, routes, goal)
+    assert out is not None and np.array_equal(out[0], real[0])  # it ends by the goal: offered
+    # the same turn, its end moved 2 m back down the corridor (away from the goal by route)
+    far = real[0].copy()
+    far[-1, 0] -= 2.0
+    d_to = routes.distances_from(goal.flat).ravel()
+    off = body_center_offset_m(sc.robot)
+    c = far[-1, :2] + off * np.array([math.cos(far[-1, 2]), math.sin(far[-1, 2])])
+    assert d_to[ex.frame.flat_of_xy(c[0], c[1])] > strategies._FACE_GOAL_M
+    monkeypatch.setattr(ex.planner, "turn", lambda *a, **k: (far, real[1]))
+    assert strategies.turn_toward(ex, routes, goal) is None

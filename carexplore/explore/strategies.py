@@ -462,11 +462,12 @@ def turn_toward(ex: Any, routes: GridRoutes, goal: Goal) -> tuple[NDArray, NDArr
     """A multi-point turn (`Planner.turn`) where the car faces away from the way to `goal`:
     toward the goal's heading (its lidar facing the frontier) within `_FACE_GOAL_M` of it by
     route, else along the route `_HOP_MIN_M` ahead; (poses, gears) or None when the car faces
-    that way within `_TURN_RAD` already or has no room to turn. For a car near its goal that
-    no tree vertex and no route hop gets there from: a Reeds-Shepp curve to a reversed pose
-    sweeps a circle of two turning radii, wider than a corridor (two-rooms test with planning
-    ahead: the car backed down the corridor, stopped at the far doorway facing away and gave
-    the room up)."""
+    that way within `_TURN_RAD` already, has no room to turn, or (facing the goal's heading)
+    would end the turn farther than `_FACE_GOAL_M` from the goal by route. For a car near its
+    goal that no tree vertex and no route hop gets there from: a Reeds-Shepp curve to a
+    reversed pose sweeps a circle of two turning radii, wider than a corridor (two-rooms test
+    with planning ahead: the car backed down the corridor, stopped at the far doorway facing
+    away and gave the room up)."""
     pose = ex.plan_pose()
     xy, s = _route_arc(routes, goal)
     if s[-1] <= _FACE_GOAL_M:
@@ -478,10 +479,21 @@ def turn_toward(ex: Any, routes: GridRoutes, goal: Goal) -> tuple[NDArray, NDArr
     if abs(math.remainder(target - float(pose[2]), 2.0 * math.pi)) <= _TURN_RAD:
         return None
     g = ex.grid
-    return ex.planner.turn(
+    turn = ex.planner.turn(
         ex.planner_free(), g.origin_xy_m, g.resolution_m, pose, target,
         occupied_mask=g.occupied_mask(),
     )
+    if turn is not None and s[-1] <= _FACE_GOAL_M:
+        # A turn to face the goal that ends farther from it than that leads nowhere: the next
+        # replan hops back toward it, facing the route again, and turns again (the unseen 1.2 m
+        # grid, frontier, seed 0: 38 s of turns and hops by a junction, the goal's patience
+        # reset each time the goal moved by a cell). Without it the car waits, and the wait
+        # rule gives the goal up.
+        end = _body_centres(turn[0][-1:], body_center_offset_m(ex.scenario.robot))[0]
+        d_end = routes.distances_from(goal.flat).ravel()[ex.frame.flat_of_xy(end[0], end[1])]
+        if not float(d_end) <= _FACE_GOAL_M:
+            return None
+    return turn
 
 
 def _nearer_wins(sc: Any, near_m: float, cost_m: float) -> bool:
