@@ -741,3 +741,24 @@ def test_the_start_exemption_never_frees_a_known_obstacle() -> None:
     tree = planner.grow(free, ORIGIN, RES, start, seed=3, occupied_mask=occupied)
     assert len(tree.poses) == 1 and tree.parent[0] == -1
     assert np.allclose(tree.poses[0], start)
+
+
+def test_a_shortcut_past_the_check_cap_is_dropped_for_the_tree_path(
+    open_tree: tuple[Planner, Tree], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """OMPL's rope shortcutting has no termination condition; past `_ROPE_MAX_CHECKS` validity
+    checks every state is invalid, OMPL returns, and the car drives the tree path exactly as
+    RRT* made it (counted in `rope_caps`). Under the cap the same call shortens the path."""
+    from carexplore.plan import rrt
+
+    planner, tree = open_tree
+    free = open_grid()
+    v = int(np.argmax(tree.cost_m))
+    want = planner.path_to(tree, v)
+    before = planner.rope_caps
+    short = planner.shortcut_path(tree, v, free, ORIGIN, RES)
+    assert _arc_m(short[0]) < _arc_m(want[0]) and planner.rope_caps == before
+    monkeypatch.setattr(rrt, "_ROPE_MAX_CHECKS", 5)
+    got = planner.shortcut_path(tree, v, free, ORIGIN, RES)
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+    assert planner.rope_caps == before + 1

@@ -884,6 +884,7 @@ class Explorer:
             "path_aborts": self.path_aborts,
             "turns": self.turns,
             "planner_time_caps": self.planner_time_caps,
+            "shortcut_caps": 0 if self.planner is None else self.planner.rope_caps,
             "mi_us_per_location": per_loc,
             "mi_us_per_beam": per_beam,
             "mi_only_us_per_beam": self.mi_only_means(),

@@ -71,6 +71,10 @@ ou.setLogLevel(ou.LOG_WARN)
 
 _OMPL_SEED_MOD = 2**32 - 1  # OMPL seeds are uint32 and 0 is refused: seed -> seed % MOD + 1
 _STALL_ITERATIONS = 2000  # RRT* iterations without a new vertex before growth gives up
+# OMPL's rope shortcutting has no termination condition of its own, and on one tree path of the
+# unseen office (approx-fsmi, seed 0, 34.4 s, at 5f6c87d) it ran for over 5 minutes of validity
+# checks without returning. Past this many checks the shortcut is dropped (`Planner.rope_caps`).
+_ROPE_MAX_CHECKS = 400_000
 # `Planner.escape`: targets every _ESCAPE_STEP_M [m] within _ESCAPE_REACH_M [m] of the car, at
 # its heading and these offsets [rad]; at most _ESCAPE_TRIES curves checked, none longer than
 # _ESCAPE_DETOUR x the reach
@@ -246,9 +250,13 @@ def _poses_valid(poses: NDArray[np.float64], g: _OkGrid, fp: Footprint) -> NDArr
     return valid
 
 
-def _make_checker(g: _OkGrid, fp: Footprint, counter: list[int]) -> Callable[[object], bool]:
+def _make_checker(
+    g: _OkGrid, fp: Footprint, counter: list[int], limit: int | None = None
+) -> Callable[[object], bool]:
     """The OMPL validity callback: plain floats and a flat Python list, no numpy per call (OMPL
-    calls it tens of thousands of times per tree). Returns a Python bool (nanobind needs one)."""
+    calls it tens of thousands of times per tree). Returns a Python bool (nanobind needs one).
+    Past `limit` calls every state is invalid: an OMPL routine with no termination condition of
+    its own then finds nothing more to change and returns."""
     ok = g.ok.ravel().tolist()
     ny, nx = g.ok.shape
     nxf, nyf = float(nx), float(ny)
@@ -256,8 +264,12 @@ def _make_checker(g: _OkGrid, fp: Footprint, counter: list[int]) -> Callable[[ob
     offsets = fp.offsets_m
     cos, sin = math.cos, math.sin
 
+    cap = math.inf if limit is None else limit
+
     def is_valid(state: object) -> bool:
         counter[0] += 1
+        if counter[0] > cap:
+            return False
         x = state.getX()  # type: ignore[attr-defined]
         y = state.getY()  # type: ignore[attr-defined]
         yaw = state.getYaw()  # type: ignore[attr-defined]
@@ -426,6 +438,7 @@ class Planner:
         )
         self.footprint = footprint(self.robot, cfg.margin_m)
         self._body = footprint(self.robot, 0.0)  # the bare body, for `body_clear`
+        self.rope_caps = 0  # shortcuts dropped at _ROPE_MAX_CHECKS validity checks
         # RRT* checks poses check_resolution_m apart along each curve; a disk centre at offset d
         # moves at most sqrt(1 + (d/rho)^2) per metre of rear-axle arc, so every pose in between
         # (and every sample and cusp) has its disks within this distance of a checked pose's
@@ -607,13 +620,17 @@ class Planner:
         """Waypoints (W, 3) of `chain`'s path after OMPL's rope shortcutting on grid `g`, ends
         kept. Every OMPL object is local, as in `_rrtstar`; rope shortcutting is deterministic
         (it draws no random numbers)."""
-        si = self._space_information(g, bounds, [0])
+        counter = [0]
+        si = self._space_information(g, bounds, counter, limit=_ROPE_MAX_CHECKS)
         path = og.PathGeometric(si)
         state = si.allocState()  # Python's to free: si.freeState on it aborts (double free)
         for pose in chain:
             _set(state, pose)
             path.append(state)  # appends a copy
         og.PathSimplifier(si).ropeShortcutPath(path, self.cfg.shortcut_step_m)
+        if counter[0] > _ROPE_MAX_CHECKS:
+            self.rope_caps += 1
+            return chain.copy()  # cut off: the tree path as RRT* made it
         return np.array([_get(path.getState(i)) for i in range(path.getStateCount())])
 
     def is_valid_path(
@@ -829,12 +846,17 @@ class Planner:
     # -- internals ----------------------------------------------------------------------------
 
     def _space_information(
-        self, g: _OkGrid, bounds: tuple[float, float, float, float], counter: list[int]
+        self,
+        g: _OkGrid,
+        bounds: tuple[float, float, float, float],
+        counter: list[int],
+        limit: int | None = None,
     ) -> object:
         """A set-up SpaceInformation: the Reeds-Shepp space on `bounds`, the validity callback
-        on `g` (calls counted in `counter`), motions checked every `check_resolution_m`."""
+        on `g` (calls counted in `counter`, every state invalid past `limit`), motions checked
+        every `check_resolution_m`."""
         si = ob.SpaceInformation(_rs_space(self.turning_radius_m, bounds))
-        si.setStateValidityChecker(_make_checker(g, self.footprint, counter))
+        si.setStateValidityChecker(_make_checker(g, self.footprint, counter, limit))
         # A fraction of the space's maximum extent: RS motions are checked every check_resolution_m
         # of arc length (validSegmentCount = ceil(RS distance / longest valid segment)).
         si.setStateValidityCheckingResolution(self.cfg.check_resolution_m / si.getMaximumExtent())
