@@ -13,6 +13,7 @@ from carexplore.plan.rrt import Planner
 from carexplore.plan.turn import YAW_TOL_RAD, arc
 from carexplore.sim.vehicle import PathFollower, bicycle_step
 from tests.test_planner import RES, box_cells_free, scenario
+from tests.test_vehicle import _cross_track
 
 SIZE_M = 8.0
 
@@ -187,10 +188,6 @@ def test_a_k_turn_driven_by_the_follower_stays_on_its_checked_path(width_m: floa
         traj.append(p)
     assert follower.done
     traj_a = np.array(traj)
-    a, b = poses[:-1, :2], poses[1:, :2]
-    ab = b - a
-    for q in traj_a[:, :2]:
-        t = np.clip(((q - a) * ab).sum(1) / np.maximum((ab * ab).sum(1), 1e-12), 0.0, 1.0)
-        assert float(np.min(np.hypot(*(a + t[:, None] * ab - q).T))) < 0.01
+    assert _cross_track(traj_a[:, :2], poses[:, :2]) < 0.01
     assert all(box_cells_free(free, q, robot, 0.0) for q in traj_a)
     assert _yaw_err(traj_a[-1, 2], 0.0) <= YAW_TOL_RAD + 0.05

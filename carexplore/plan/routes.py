@@ -111,11 +111,17 @@ class GridRoutes:
         self.dist_m = dist.reshape(frame.shape)
         self.pred = pred
         self.reachable = np.isfinite(self.dist_m)
+        self._from: tuple[int, NDArray[np.float64]] | None = None  # see distances_from
 
     def distances_from(self, flat: int) -> NDArray[np.float64]:
-        """(ny, nx) [m] route distance of every cell to the cell `flat` (inf: not connected)."""
-        d = dijkstra(self.graph, directed=False, indices=int(flat))
-        return d.reshape(self.frame.shape)
+        """(ny, nx) [m] route distance of every cell to the cell `flat` (inf: not connected),
+        read-only. The last one is kept: a replan asks for its goal's twice (the vertex toward
+        it, then whether a turn to face it ends near it)."""
+        if self._from is None or self._from[0] != int(flat):
+            d = dijkstra(self.graph, directed=False, indices=int(flat)).reshape(self.frame.shape)
+            d.setflags(write=False)
+            self._from = (int(flat), d)
+        return self._from[1]
 
     def cell_chain(self, flat: int) -> NDArray[np.int64]:
         """Flat indices of the shortest route from the start to `flat` (start first)."""
