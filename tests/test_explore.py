@@ -161,3 +161,29 @@ def test_coverage_metrics_on_a_hand_made_trajectory() -> None:
     assert coverage_metrics(t, d, f) == {"t90_s": 2.0, "d90_m": 1.5, "t95_s": 4.0, "d95_m": 4.0}
     never = coverage_metrics(t, d, [0.1] * 5)
     assert never == {"t90_s": None, "d90_m": None, "t95_s": None, "d95_m": None}
+
+
+def test_reverse_metres_and_gear_changes_count_what_the_car_drove():
+    """Driven straight by hand (no steering): 0.5 m forward, 0.3 m in reverse, 0.2 m forward,
+    with standstills between. `reverse_m` is the reversed part of `path_length_m` (the car's
+    displacement, measured on the world's poses) and `gear_changes` counts the two changes; a
+    standstill is not a change."""
+    ex = Explorer(_short_lab(), "frontier", 0, duration_s=30.0)
+    ex.start()
+    dt = ex.scenario.robot.control_dt_s
+    v = 0.5  # [m/s]
+    x0 = float(ex.world.pose[0])
+    legs = [(+1, 0.5), (0, 0.3), (-1, 0.3), (0, 0.2), (+1, 0.2)]
+    marks = [x0]
+    for gear, metres in legs:
+        for _ in range(round(metres / (v * dt))):
+            ex._advance_time(dt, 0.0, gear * v)
+        marks.append(float(ex.world.pose[0]))
+    assert ex.world.collisions == 0
+    driven = np.abs(np.diff(marks))
+    assert driven[0] == pytest.approx(0.5, abs=0.02) and driven[2] == pytest.approx(0.3, abs=0.02)
+    assert driven[1] == 0.0 and driven[3] == 0.0
+    s = ex.summary()
+    assert s["reverse_m"] == pytest.approx(driven[2], abs=1e-9)
+    assert s["path_length_m"] == pytest.approx(driven.sum(), abs=1e-9)
+    assert s["gear_changes"] == 2

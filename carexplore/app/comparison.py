@@ -36,7 +36,7 @@ PAPER_US_PER_LOCATION = {"approx-csqmi": 422.7, "approx-fsmi": 148.7, "uniform-f
 PAPER_RATIO = 0.84  # §VI.B: the MI methods' paths about 16% shorter than nearest-frontier's
 STAT_KEYS = ("path_length_m", "sim_time_s", "explored_fraction", "collisions", "wall_time_s")
 # aggregated when the summaries carry them
-OPTIONAL_STAT_KEYS = ("recoveries", "path_aborts", "turns")
+OPTIONAL_STAT_KEYS = ("recoveries", "path_aborts", "turns", "reverse_m", "gear_changes")
 COVERAGE_KEYS = ("t90_s", "d90_m", "t95_s", "d95_m")
 TIMING_KEYS = ("mi_us_per_beam", "mi_us_per_location", "mi_only_us_per_beam")
 ENTROPY_STOP = "entropy below threshold"

@@ -7,9 +7,10 @@ max(180 s, 0.7 s per m^2 of reachable free area) — free cells 4-connected to t
 (`World.truth_free_mask`), whatever a world's `duration_s` says. It prints and writes
 (`--out`/worlds.md, worlds.csv, worlds.json) one row per world, method and seed: explored
 fraction, t90/d90 and t95/d95 (simulated time [s] and path length [m] at which 90% / 95% of the
-reachable free area was first known), collisions, recoveries, stop reason and wall time. The
-explored-fraction and coverage columns are deterministic for a seed; wall times are not (the
-machine may be shared).
+reachable free area was first known), collisions, recoveries, stop reason and wall time
+(worlds.csv and worlds.json also: path aborts, escapes, the metres driven in reverse and the
+gear changes). The explored-fraction and coverage columns are deterministic for a seed; wall
+times are not (the machine may be shared).
 """
 
 from __future__ import annotations
@@ -45,6 +46,8 @@ COLUMNS = (
     "stop_reason",
     "wall_s",
     "escapes",  # recoveries that drove `Planner.escape`'s curve (appended: scripts read by name)
+    "reverse_m",  # [m] of path_m driven in reverse
+    "gear_changes",
 )
 
 
@@ -178,6 +181,8 @@ def run(args: argparse.Namespace) -> int:
                 "stop_reason": s["stop_reason"],
                 "wall_s": s["wall_time_s"],
                 "escapes": s.get("escapes", 0),
+                "reverse_m": s.get("reverse_m"),
+                "gear_changes": s.get("gear_changes"),
             }
         )
     text = table(rows)

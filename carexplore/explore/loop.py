@@ -185,6 +185,11 @@ class Explorer:
         self.t_s = 0.0
         self.wall_s = 0.0
         self.path_length_m = 0.0
+        # [m] of path_length_m driven in reverse, where the lidar (forward, `sensor.fov_deg`)
+        # faces the way the car came, and the gear changes between moving steps (a stop each)
+        self.reverse_m = 0.0
+        self.gear_changes = 0
+        self._gear = 0  # the gear of the last step that moved: +1, -1, 0 before any
         self.replans = 0
         self.empty_replans = 0
         self.recoveries = 0
@@ -820,6 +825,12 @@ class Explorer:
         self.path_length_m += step
         if step > 0.0:
             self._stamp_swept(after)
+            gear = 1 if speed > 0 else -1
+            if gear < 0:
+                self.reverse_m += step
+            if self._gear and gear != self._gear:
+                self.gear_changes += 1
+            self._gear = gear
         if step > 0.0 and (self._escaping or not self._recovering):
             self._history.append((after.copy(), 1 if speed > 0 else -1, step))
             self._history_m += step
@@ -870,6 +881,8 @@ class Explorer:
             "duration_s": self.duration_s,
             "wall_time_s": round(self.wall_s, 3),
             "path_length_m": self.path_length_m,
+            "reverse_m": self.reverse_m,
+            "gear_changes": self.gear_changes,
             "collisions": self.world.collisions,
             "replans": self.replans,
             "entropy_initial": self.entropy_initial,
