@@ -1345,3 +1345,39 @@ def test_a_turn_to_face_a_goal_that_ends_far_from_it_is_not_taken(tmp_path, monk
     assert d_to[ex.frame.flat_of_xy(c[0], c[1])] > strategies._FACE_GOAL_M
     monkeypatch.setattr(ex.planner, "turn", lambda *a, **k: (far, real[1]))
     assert strategies.turn_toward(ex, routes, goal) is None
+
+
+def test_a_turn_to_face_the_route_that_ends_far_back_is_not_taken(tmp_path, monkeypatch):
+    """Facing away from a goal beyond `_FACE_GOAL_M`, the car may turn to face the route, but
+    not by a turn that ends more than `_TURN_DRIFT_M` farther from the goal by route than it
+    began (with room round it, the fewest-leg turn can be a few long arcs away from the goal).
+    The real turn in the corridor ends near where it began and is offered."""
+    start = "x = 8.7\ny = 1.75\nyaw_deg = 180.0"
+    sc = _scenario(tmp_path, TWO_ROOMS.replace("x = 1.0\ny = 1.75\nyaw_deg = 0.0", start), "tr")
+    ex = Explorer(sc, "frontier", 0, duration_s=1.0)
+    ex.start()
+    _mark_known(ex, ex.frame.centers()[..., 0] < 11.5)
+    routes = routes_for(ex)
+    flat = int(ex.frame.flat_of_xy(10.6, 1.75))  # in the far room, 2 m on by the corridor
+    dist = float(routes.dist_m.ravel()[flat])
+    assert strategies._FACE_GOAL_M < dist < strategies._HOP_MAX_M
+    goal = strategies.Goal(flat, np.array([10.4, 1.75, 0.0]), dist, -dist)
+    out = strategies.turn_toward(ex, routes, goal)
+    assert out is not None  # the car faces west, the route runs east
+    poses, gears = out
+    assert abs(math.remainder(poses[-1, 2], 2 * math.pi)) <= math.radians(75.0)
+    d_to = routes.distances_from(goal.flat).ravel()
+    off = body_center_offset_m(sc.robot)
+
+    def d_end(p):
+        c = p[-1, :2] + off * np.array([math.cos(p[-1, 2]), math.sin(p[-1, 2])])
+        return float(d_to[ex.frame.flat_of_xy(c[0], c[1])])
+
+    assert d_end(poses) <= dist + strategies._TURN_DRIFT_M
+    far = poses.copy()
+    far[-1, 0] -= 3.5  # the same turn, its end 3.5 m back down the corridor
+    assert d_end(far) > dist + strategies._TURN_DRIFT_M
+    monkeypatch.setattr(ex.planner, "turn", lambda *a, **k: (far, gears))
+    assert strategies.turn_toward(ex, routes, goal) is None
+    monkeypatch.setattr(ex.planner, "turn", lambda *a, **k: (poses, gears))
+    assert strategies.turn_toward(ex, routes, goal) is not None

@@ -456,14 +456,17 @@ def route_hop(ex: Any, routes: GridRoutes, goal: Goal) -> tuple[NDArray, NDArray
 _TURN_RAD = math.radians(60.0)
 # [m] within this route distance of its goal the car faces the goal's heading (the frontier)
 _FACE_GOAL_M = 1.0
+# [m] a turn to face the route may end at most this much farther from its goal by route
+_TURN_DRIFT_M = 1.0
 
 
 def turn_toward(ex: Any, routes: GridRoutes, goal: Goal) -> tuple[NDArray, NDArray] | None:
     """A multi-point turn (`Planner.turn`) where the car faces away from the way to `goal`:
     toward the goal's heading (its lidar facing the frontier) within `_FACE_GOAL_M` of it by
     route, else along the route `_HOP_MIN_M` ahead; (poses, gears) or None when the car faces
-    that way within `_TURN_RAD` already, has no room to turn, or (facing the goal's heading)
-    would end the turn farther than `_FACE_GOAL_M` from the goal by route. For a car near its
+    that way within `_TURN_RAD` already, has no room to turn, or would end the turn farther
+    from the goal by route than `_FACE_GOAL_M` (facing the goal's heading) or than
+    `_TURN_DRIFT_M` beyond where it began (facing the route). For a car near its
     goal that no tree vertex and no route hop gets there from: a Reeds-Shepp curve to a
     reversed pose sweeps a circle of two turning radii, wider than a corridor (two-rooms test
     with planning ahead: the car backed down the corridor, stopped at the far doorway facing
@@ -483,16 +486,21 @@ def turn_toward(ex: Any, routes: GridRoutes, goal: Goal) -> tuple[NDArray, NDArr
         ex.planner_free(), g.origin_xy_m, g.resolution_m, pose, target,
         occupied_mask=g.occupied_mask(),
     )
-    if turn is not None and s[-1] <= _FACE_GOAL_M:
-        # A turn to face the goal that ends farther from it than that leads nowhere: the next
-        # replan hops back toward it, facing the route again, and turns again (the unseen 1.2 m
-        # grid, frontier, seed 0: 38 s of turns and hops by a junction, the goal's patience
-        # reset each time the goal moved by a cell). Without it the car waits, and the wait
-        # rule gives the goal up.
-        end = _body_centres(turn[0][-1:], body_center_offset_m(ex.scenario.robot))[0]
-        d_end = routes.distances_from(goal.flat).ravel()[ex.frame.flat_of_xy(end[0], end[1])]
-        if not float(d_end) <= _FACE_GOAL_M:
-            return None
+    if turn is None:
+        return None
+    # A turn to face the goal that ends farther from it than `_FACE_GOAL_M` leads nowhere: the
+    # next replan hops back toward it, facing the route again, and turns again (the unseen 1.2 m
+    # grid, frontier, seed 0: 38 s of turns and hops by a junction, the goal's patience reset
+    # each time the goal moved by a cell). Nor does a turn to face the route that ends more
+    # than `_TURN_DRIFT_M` farther from the goal than the car began: with room round it the
+    # fewest-leg turn is a few long arcs (ring30, approx-fsmi, seed 0, 18.8 s: three legs,
+    # 4.75 m, from 1.8 m to over 4 m from a goal by a table, 13 s for 0.7% of the map). Without
+    # the turn the car waits, and the wait rule gives the goal up.
+    end = _body_centres(turn[0][-1:], body_center_offset_m(ex.scenario.robot))[0]
+    d_end = routes.distances_from(goal.flat).ravel()[ex.frame.flat_of_xy(end[0], end[1])]
+    limit = _FACE_GOAL_M if s[-1] <= _FACE_GOAL_M else goal.dist_m + _TURN_DRIFT_M
+    if not float(d_end) <= limit:
+        return None
     return turn
 
 
