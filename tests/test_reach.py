@@ -149,7 +149,7 @@ def _corridor_known(tmp_path: Path, method: str):
     ex = Explorer(sc, method, 0, duration_s=1.0)
     ex.start()
     _mark_known(ex, ex.frame.centers()[..., 0] < 8.0)
-    return sc, ex, routes_for(ex)
+    return ex, routes_for(ex)
 
 
 def _route_to(ex: Explorer, routes: GridRoutes, goal_flat: int):
@@ -1316,17 +1316,31 @@ def test_with_no_trajectory_left_the_car_escapes_before_a_blind_back_off(tmp_pat
     assert ex.escapes == 1 and ex._escaping and not ex._blind and ex._path is not None
 
 
+def _facing_west_in_corridor(tmp_path, known_below_x_m: float):
+    """The two-rooms car at the corridor's east end facing west (away from the far room), the
+    map known west of `known_below_x_m`: (explorer, its routes)."""
+    start = "x = 8.7\ny = 1.75\nyaw_deg = 180.0"
+    sc = _scenario(tmp_path, TWO_ROOMS.replace("x = 1.0\ny = 1.75\nyaw_deg = 0.0", start), "tr")
+    ex = Explorer(sc, "frontier", 0, duration_s=1.0)
+    ex.start()
+    _mark_known(ex, ex.frame.centers()[..., 0] < known_below_x_m)
+    return ex, routes_for(ex)
+
+
+def _end_route_m(ex, routes, goal, poses) -> float:
+    """[m] the route distance to `goal` from the body centre of a path's last pose."""
+    off = body_center_offset_m(ex.scenario.robot)
+    p = poses[-1]
+    c = p[:2] + off * np.array([math.cos(p[2]), math.sin(p[2])])
+    return float(routes.distances_from(goal.flat).ravel()[ex.frame.flat_of_xy(c[0], c[1])])
+
+
 def test_a_turn_to_face_a_goal_that_ends_far_from_it_is_not_taken(tmp_path, monkeypatch):
     """Facing a near goal's heading, a multi-point turn whose end lies farther than
     `_FACE_GOAL_M` from the goal by route is not offered (the next replan would hop back and
     turn again): the car waits instead, and the wait rule gives the goal up. The same turn
     ending within it is offered as it was."""
-    start = "x = 8.7\ny = 1.75\nyaw_deg = 180.0"
-    sc = _scenario(tmp_path, TWO_ROOMS.replace("x = 1.0\ny = 1.75\nyaw_deg = 0.0", start), "tr")
-    ex = Explorer(sc, "frontier", 0, duration_s=1.0)
-    ex.start()
-    _mark_known(ex, ex.frame.centers()[..., 0] < 9.3)
-    routes = routes_for(ex)
+    ex, routes = _facing_west_in_corridor(tmp_path, known_below_x_m=9.3)
     goal = GlobalReach().choose(ex, routes, by_mi=False)
     assert goal is not None and goal.dist_m <= strategies._FACE_GOAL_M
     real = ex.planner.turn(
@@ -1339,10 +1353,7 @@ def test_a_turn_to_face_a_goal_that_ends_far_from_it_is_not_taken(tmp_path, monk
     # the same turn, its end moved 2 m back down the corridor (away from the goal by route)
     far = real[0].copy()
     far[-1, 0] -= 2.0
-    d_to = routes.distances_from(goal.flat).ravel()
-    off = body_center_offset_m(sc.robot)
-    c = far[-1, :2] + off * np.array([math.cos(far[-1, 2]), math.sin(far[-1, 2])])
-    assert d_to[ex.frame.flat_of_xy(c[0], c[1])] > strategies._FACE_GOAL_M
+    assert _end_route_m(ex, routes, goal, far) > strategies._FACE_GOAL_M
     monkeypatch.setattr(ex.planner, "turn", lambda *a, **k: (far, real[1]))
     assert strategies.turn_toward(ex, routes, goal) is None
 
@@ -1352,12 +1363,7 @@ def test_a_turn_to_face_the_route_that_ends_far_back_is_not_taken(tmp_path, monk
     not by a turn that ends more than `_TURN_DRIFT_M` farther from the goal by route than it
     began (with room round it, the fewest-leg turn can be a few long arcs away from the goal).
     The real turn in the corridor ends near where it began and is offered."""
-    start = "x = 8.7\ny = 1.75\nyaw_deg = 180.0"
-    sc = _scenario(tmp_path, TWO_ROOMS.replace("x = 1.0\ny = 1.75\nyaw_deg = 0.0", start), "tr")
-    ex = Explorer(sc, "frontier", 0, duration_s=1.0)
-    ex.start()
-    _mark_known(ex, ex.frame.centers()[..., 0] < 11.5)
-    routes = routes_for(ex)
+    ex, routes = _facing_west_in_corridor(tmp_path, known_below_x_m=11.5)
     flat = int(ex.frame.flat_of_xy(10.6, 1.75))  # in the far room, 2 m on by the corridor
     dist = float(routes.dist_m.ravel()[flat])
     assert strategies._FACE_GOAL_M < dist < strategies._HOP_MAX_M
@@ -1366,17 +1372,10 @@ def test_a_turn_to_face_the_route_that_ends_far_back_is_not_taken(tmp_path, monk
     assert out is not None  # the car faces west, the route runs east
     poses, gears = out
     assert abs(math.remainder(poses[-1, 2], 2 * math.pi)) <= math.radians(75.0)
-    d_to = routes.distances_from(goal.flat).ravel()
-    off = body_center_offset_m(sc.robot)
-
-    def d_end(p):
-        c = p[-1, :2] + off * np.array([math.cos(p[-1, 2]), math.sin(p[-1, 2])])
-        return float(d_to[ex.frame.flat_of_xy(c[0], c[1])])
-
-    assert d_end(poses) <= dist + strategies._TURN_DRIFT_M
+    assert _end_route_m(ex, routes, goal, poses) <= dist + strategies._TURN_DRIFT_M
     far = poses.copy()
     far[-1, 0] -= 3.5  # the same turn, its end 3.5 m back down the corridor
-    assert d_end(far) > dist + strategies._TURN_DRIFT_M
+    assert _end_route_m(ex, routes, goal, far) > dist + strategies._TURN_DRIFT_M
     monkeypatch.setattr(ex.planner, "turn", lambda *a, **k: (far, gears))
     assert strategies.turn_toward(ex, routes, goal) is None
     monkeypatch.setattr(ex.planner, "turn", lambda *a, **k: (poses, gears))
