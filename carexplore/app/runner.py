@@ -302,8 +302,10 @@ def format_summary(s: dict[str, Any]) -> str:
     lines = [
         f"{s['scenario']} / {s['method']} / seed {s['seed']}: {s['status']} ({s['stop_reason']})",
         f"  sim {s['sim_time_s']:.1f} s in {s['wall_time_s']:.1f} s wall, "
-        f"path {s['path_length_m']:.2f} m, "
-        f"{s['replans']} replans, {s['collisions']} collisions",
+        f"path {s['path_length_m']:.2f} m"
+        + (f" ({s['reverse_m']:.2f} m in reverse, {s['gear_changes']} gear changes)"
+           if s.get("reverse_m") is not None else "")
+        + f", {s['replans']} replans, {s['collisions']} collisions",
         f"  explored {100 * s['explored_fraction']:.1f}% of the free area"
         + (f" ({s['reachable_free_m2']:.1f} m^2 reachable from the start)"
            if s.get("reachable_free_m2") is not None else "")
