@@ -149,7 +149,7 @@ def _corridor_known(tmp_path: Path, method: str):
     ex = Explorer(sc, method, 0, duration_s=1.0)
     ex.start()
     _mark_known(ex, ex.frame.centers()[..., 0] < 8.0)
-    return ex, routes_for(ex)
+    return sc, ex, routes_for(ex)
 
 
 def _route_to(ex: Explorer, routes: GridRoutes, goal_flat: int):
