@@ -823,16 +823,16 @@ class Explorer:
         after = self.world.pose
         step = math.hypot(after[0] - before[0], after[1] - before[1])
         self.path_length_m += step
+        gear = 1 if speed > 0 else -1
         if step > 0.0:
             self._stamp_swept(after)
-            gear = 1 if speed > 0 else -1
             if gear < 0:
                 self.reverse_m += step
             if self._gear and gear != self._gear:
                 self.gear_changes += 1
             self._gear = gear
         if step > 0.0 and (self._escaping or not self._recovering):
-            self._history.append((after.copy(), 1 if speed > 0 else -1, step))
+            self._history.append((after.copy(), gear, step))
             self._history_m += step
             while self._history and self._history_m - self._history[0][2] > _HISTORY_M:
                 self._history_m -= self._history.popleft()[2]
