@@ -321,6 +321,15 @@ class PlannerConfig:
         "lidar headings, evenly spread from the one facing its nearest frontier cell, and keep "
         "the best (1: that heading only)", _ge(1), "headings",
     )
+    # A viewpoint's one scan against a local path's scan every 0.2 m: on ring30 (seed 0) the
+    # viewpoint inside an unseen room, 2.6 m away (2.2 nats, 0.87 nats/m), lost to 1.5 m
+    # corridor paths for the whole run; the route into the room passes its door.
+    goal_route_scans: int = _f(
+        0, "MI methods on the car score again the goals this many best by one scan's MI per "
+        "route metre, with a scan every mi.pose_spacing_m along the string-pulled route "
+        "(lidar along it) and the goal's own scan, as a local path is scored; the best of "
+        "those is the goal (0: one scan)", _ge(0), "goals",
+    )
     stuck_s: float = _f(
         3.0, "a car that has not moved stuck_radius_m for this long recovers by retracing its "
         "own trajectory", _gt(0.0),

@@ -977,6 +977,54 @@ def test_mi_goals_are_scored_at_their_best_lidar_heading(tmp_path, headings):
     )
 
 
+@pytest.mark.parametrize("k", [1, 4])
+def test_mi_goals_are_scored_along_their_routes(tmp_path, k):
+    """planner.goal_route_scans: the k best goals by one scan's rate (and the current goal) are
+    scored again by the MI of a scan every mi.pose_spacing_m along their string-pulled route,
+    checked against scans placed by hand (at the first route point at or past each mark, body
+    centre on the route, lidar along it, the goal's own pose last) and scored as one fan of
+    paths; the goal chosen is the best of those by MI per route metre, and no other."""
+    sc, ex, routes = _corridor_known(tmp_path, "approx-fsmi")
+    sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, goal_route_scans=k))
+    ex.scenario = sc
+    flat, poses = viewpoints(ex, routes, sc.planner.goal_spacing_m)
+    dist = routes.dist_m.ravel()[flat]
+    poses, gain = strategies._scan_gains(ex, poses, dist)
+    one = gain / np.maximum(dist, sc.planner.min_path_m)
+    top = np.argsort(-one, kind="stable")[:k]
+    off = body_center_offset_m(sc.robot)
+    spacing = sc.mi.pose_spacing_m
+    by_hand = []
+    for i in top:
+        route = routes.path_to(int(flat[i]), shortcut=True)
+        assert routes.traversable.ravel()[ex.frame.flat_of_xy(*route[-1, :2])]
+        s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(route[:, :2], axis=0).T))])
+        scans = []
+        m = spacing
+        while m < s[-1] - 0.5 * spacing:
+            j = int(np.flatnonzero(s >= m - 1e-9)[0])
+            c, yaw = route[j, :2], math.atan2(*(route[j, :2] - route[j - 1, :2])[::-1])
+            assert routes.traversable.ravel()[ex.frame.flat_of_xy(*c)]
+            scans.append([c[0] - off * math.cos(yaw), c[1] - off * math.sin(yaw), yaw])
+            m += spacing
+        scans.append(poses[i])
+        fan = strategies.fan_tree(
+            ex.plan_pose().copy(), [np.array(scans)], poses[i][None, :], dist[i : i + 1]
+        )
+        by_hand.append(ex.score(fan)[1] / max(dist[i], sc.planner.min_path_m))
+    reach = GlobalReach()
+    got = reach._route_rates(ex, routes, flat, poses, dist, one)
+    assert np.allclose(got[top], by_hand, rtol=1e-9, atol=1e-12)
+    assert np.all(np.isneginf(np.delete(got, top)))
+    goal = reach.choose(ex, routes, by_mi=True)
+    assert goal.flat == flat[top[int(np.argmax(by_hand))]]
+    assert goal.rate == pytest.approx(max(by_hand))
+    # The current goal is scored along its route too, wherever it ranks by one scan.
+    last = int(np.argsort(-one, kind="stable")[-1])
+    reach.goal = dataclasses.replace(goal, flat=int(flat[last]))
+    assert np.isfinite(reach._route_rates(ex, routes, flat, poses, dist, one)[last])
+
+
 # -- a map that has stopped growing (planner.stall_s, stall_m2) -----------------------------------
 
 

@@ -259,6 +259,36 @@ def _scan_gains(
     return cand[best, col], gain[best, col]
 
 
+def _route_gains(
+    ex: Any,
+    routes: GridRoutes,
+    flat: NDArray[np.int64],
+    poses: NDArray[np.float64],
+    dist_m: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """(k,) §VI.C's path MI of the drive to each goal: a scan every `mi.pose_spacing_m` along
+    its string-pulled route, the lidar heading along the route, then the goal's own scan
+    (`poses`, facing its frontier) at the end, the independence rule across them all, as
+    `TreeMI._as_driven` scores a local path. The car may not drive the route as such (a tree
+    vertex toward it, a hop, a turn), but the scans along it are what a drive there sees."""
+    sc = ex.scenario
+    off = body_center_offset_m(sc.robot)
+    spacing = sc.mi.pose_spacing_m
+    samples = []
+    for f, pose in zip(flat, poses, strict=True):
+        route = routes.path_to(int(f), shortcut=True)  # body centres, yaw along the motion
+        car = _poses_at(route[:, :2], route[:, 2], off)
+        s = arc_length_m(car)
+        along = path_samples(car, spacing)
+        # the goal's scan replaces a route scan within half a spacing of the route's end
+        marks = np.arange(spacing, s[-1] + 1e-9, spacing)
+        along = along[marks < s[-1] - 0.5 * spacing]
+        samples.append(np.vstack([along, pose[None, :]]))
+    fan = fan_tree(ex.plan_pose().copy(), samples, poses, dist_m)
+    ex.time_methods_on(fan)  # `--time-methods` times every method on the same scans
+    return ex.score(fan)[1:]
+
+
 class GlobalReach:
     """Chooses distant goals (viewpoints) and the tree vertex that heads for them."""
 
@@ -289,6 +319,8 @@ class GlobalReach:
             rate = gain / np.maximum(dist, sc.planner.min_path_m)
             if not np.max(rate) > MIN_INFO_PER_M:  # occluded frontiers: visit them to give up
                 rate = -dist
+            elif sc.planner.goal_route_scans > 0 and sc.robot.kind != "ground":
+                rate = self._route_rates(ex, routes, flat, poses, dist, rate)
         else:
             rate = -dist
         best = int(np.argmax(rate))
@@ -301,6 +333,28 @@ class GlobalReach:
             return goal
         self.pursue(ex, goal)
         return self.goal  # None where its patience ran out just now
+
+    def _route_rates(
+        self,
+        ex: Any,
+        routes: GridRoutes,
+        flat: NDArray[np.int64],
+        poses: NDArray[np.float64],
+        dist_m: NDArray[np.float64],
+        rate: NDArray[np.float64],
+    ) -> NDArray[np.float64]:
+        """(C,) the rates of the `planner.goal_route_scans` best goals by one scan (`rate`),
+        and of the current goal, scored again along their routes (`_route_gains`) per route
+        metre; -inf for the others, so that the goal is chosen among like-scored routes."""
+        sc = ex.scenario
+        top = np.argsort(-rate, kind="stable")[: sc.planner.goal_route_scans]
+        if self.goal is not None:
+            top = np.union1d(top, np.flatnonzero(flat == self.goal.flat))
+        top = top[rate[top] > MIN_INFO_PER_M]
+        out = np.full_like(rate, -np.inf)
+        gains = _route_gains(ex, routes, flat[top], poses[top], dist_m[top])
+        out[top] = gains / np.maximum(dist_m[top], sc.planner.min_path_m)
+        return out
 
     def pursue(self, ex: Any, goal: Goal) -> None:
         """Patience: a goal whose route distance has not shrunk by `_PROGRESS_M` for
