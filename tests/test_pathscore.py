@@ -376,6 +376,33 @@ def test_a_fan_of_tree_paths_scores_as_the_tree_does():
         assert got[0] == want[0] and got.max() > 0.0
 
 
+def test_a_fan_without_its_root_scan_scores_single_scans_as_a_star_tree_does():
+    """`fan_tree(root_scan=False)`: leaves holding one sample each (their own pose) score
+    exactly as `StarTree.build`'s candidates (the root carries no sample in either); with it,
+    the root's own scan has MI."""
+    from carexplore.plan.tree import StarTree, fan_tree
+
+    size, free, prob = _room_map()
+    scenario = Scenario(
+        name="test", source=Path("."), bounds_m=(0.0, 0.0, size, size), walls=(),
+        start_pose=(2.0, 2.0, 0.0),
+    )
+    rng = np.random.default_rng(3)
+    cand = np.column_stack([rng.uniform(1.0, 3.0, (9, 2)), rng.uniform(-np.pi, np.pi, 9)])
+    dist = rng.uniform(0.5, 2.0, 9)
+    root = np.array([2.0, 2.0, 0.3])
+    star = StarTree.build(root, cand, dist)
+    bare = fan_tree(root, [c[None, :] for c in cand], cand, dist, root_scan=False)
+    full = fan_tree(root, [c[None, :] for c in cand], cand, dist)
+    scoring.check_tree(bare)
+    for method in ("approx-fsmi", "fsmi"):
+        want = pathscore.score_paths(star, prob, np.zeros(2), 0.05, scenario, method).path_mi
+        got = pathscore.score_paths(bare, prob, np.zeros(2), 0.05, scenario, method).path_mi
+        npt.assert_array_equal(got, want)
+        more = pathscore.score_paths(full, prob, np.zeros(2), 0.05, scenario, method).path_mi
+        assert got.max() > 0.0 and more[0] > 0.0
+
+
 def test_path_samples_are_spaced_along_the_path():
     from carexplore.plan.tree import path_samples
 

@@ -1009,7 +1009,8 @@ def test_mi_goals_are_scored_along_their_routes(tmp_path, k):
             m += spacing
         scans.append(poses[i])
         fan = strategies.fan_tree(
-            ex.plan_pose().copy(), [np.array(scans)], poses[i][None, :], dist[i : i + 1]
+            ex.plan_pose().copy(), [np.array(scans)], poses[i][None, :], dist[i : i + 1],
+            root_scan=False,
         )
         by_hand.append(ex.score(fan)[1] / max(dist[i], sc.planner.min_path_m))
     reach = GlobalReach()

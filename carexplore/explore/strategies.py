@@ -269,7 +269,7 @@ def _route_gains(
     """(k,) §VI.C's path MI of the drive to each goal: a scan every `mi.pose_spacing_m` along
     its string-pulled route, the lidar heading along the route, then the goal's own scan
     (`poses`, facing its frontier) at the end, the independence rule across them all, as
-    `TreeMI._as_driven` scores a local path. The car may not drive the route as such (a tree
+    `TreeMI._as_driven` scores a local path (less the scan at the car). The car may not drive the route as such (a tree
     vertex toward it, a hop, a turn), but the scans along it are what a drive there sees."""
     sc = ex.scenario
     off = body_center_offset_m(sc.robot)
@@ -284,7 +284,10 @@ def _route_gains(
         marks = np.arange(spacing, s[-1] + 1e-9, spacing)
         along = along[marks < s[-1] - 0.5 * spacing]
         samples.append(np.vstack([along, pose[None, :]]))
-    fan = fan_tree(ex.plan_pose().copy(), samples, poses, dist_m)
+    # No scan at the car: a goal's one-scan gain has none either, and a local path's
+    # root scan (common to all of them) added to a goal a few cm away made it beat every local
+    # path while the car stood by it (maze20, seed 0, at 10.7 s: 2 s of replans in place).
+    fan = fan_tree(ex.plan_pose().copy(), samples, poses, dist_m, root_scan=False)
     ex.time_methods_on(fan)  # `--time-methods` times every method on the same scans
     return ex.score(fan)[1:]
 

@@ -159,18 +159,23 @@ def fan_tree(
     samples: list[NDArray[np.float64]],
     ends: NDArray[np.float64],
     lengths_m: NDArray[np.float64],
+    *,
+    root_scan: bool = True,
 ) -> Tree:
     """Paths from one root as a tree the scorer walks: the root, carrying its own pose as its
     sample (as an RRT* tree's root does), and one leaf per path at `ends[i]`, its incoming edge
     holding `samples[i]` (k_i, 3) in order, its cost `lengths_m[i]`. Each leaf's path MI is then
-    the MI of a scan at the root and at every sample, the independence rule across them all."""
+    the MI of a scan at the root and at every sample, the independence rule across them all.
+    Without `root_scan` the root carries no sample (as a `StarTree`'s): the MI of the samples
+    alone."""
     n = len(samples)
-    counts = np.array([1] + [len(x) for x in samples], dtype=np.int64)
+    first = [root[None, :]] if root_scan else []
+    counts = np.array([int(root_scan)] + [len(x) for x in samples], dtype=np.int64)
     return Tree(
         poses=np.vstack([root[None, :], np.asarray(ends, dtype=np.float64).reshape(n, 3)]),
         parent=np.concatenate([[-1], np.zeros(n, np.int64)]).astype(np.int64),
         cost_m=np.concatenate([[0.0], np.asarray(lengths_m, dtype=np.float64)]),
-        samples=np.concatenate([root[None, :], *samples]) if n else root[None, :].copy(),
+        samples=np.concatenate([*first, *samples]) if n or root_scan else np.empty((0, 3)),
         sample_vertex=np.repeat(np.arange(n + 1, dtype=np.int64), counts),
         vertex_samples_start=np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64),
         vertex_samples_count=counts,
