@@ -269,8 +269,9 @@ def _route_gains(
     """(k,) §VI.C's path MI of the drive to each goal: a scan every `mi.pose_spacing_m` along
     its string-pulled route, the lidar heading along the route, then the goal's own scan
     (`poses`, facing its frontier) at the end, the independence rule across them all, as
-    `TreeMI._as_driven` scores a local path (less the scan at the car). The car may not drive the route as such (a tree
-    vertex toward it, a hop, a turn), but the scans along it are what a drive there sees."""
+    `TreeMI._as_driven` scores a local path (less the scan at the car). The car may not
+    drive the route as such (a tree vertex toward it, a hop, a turn), but the scans along it
+    are what a drive there sees."""
     sc = ex.scenario
     off = body_center_offset_m(sc.robot)
     spacing = sc.mi.pose_spacing_m
