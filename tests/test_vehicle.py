@@ -355,6 +355,44 @@ def test_extend_rejects_an_extension_away_from_the_end_and_a_finished_path():
         f.extend(_line(1.2, 2.0), np.ones(41, np.int8))
 
 
+def _shuttle(x0: float, n_legs: int, leg_m: float = 0.5):
+    """A straight shuttle from (x0, 0) heading +x: n_legs legs of leg_m, forward first, every
+    2.5 cm, a cusp between legs; (poses, gears)."""
+    xs, gears, x, g = [x0], [], x0, 1
+    for _ in range(n_legs):
+        for _ in range(round(leg_m / 0.025)):
+            x += g * 0.025
+            xs.append(x)
+            gears.append(g)
+        g = -g
+    gears.append(gears[-1])
+    return np.column_stack([xs, np.zeros(len(xs)), np.zeros(len(xs))]), np.array(gears, np.int8)
+
+
+@pytest.mark.parametrize("first_tol, then_tol", [(None, 0.01), (0.01, None)])
+def test_an_extension_keeps_its_own_cusp_tolerance(first_tol, then_tol):
+    """Each cusp is reached within the tolerance of the path that brought it: a robot 3 cm
+    short of a cusp moves on to the next leg under the 5 cm goal tolerance and not under 1 cm,
+    for the cusps of the path set and of the path appended by `extend` alike (with one
+    tolerance for the whole path, the appended cusps took the first path's)."""
+    f = PathFollower(CAR)
+    first, g1 = _shuttle(0.0, 3)  # cusps at x = 0.5 and 0.0; ends at 0.5 heading forward
+    f.set_path(first, g1, cusp_tolerance_m=first_tol)
+    then, g2 = _shuttle(0.5, 3)  # forward on: merged; cusps at 1.0 and 0.5
+    assert f.extend(then, g2, cusp_tolerance_m=then_tol) is True
+    tols = {None: CAR.goal_tolerance_m, 0.01: 0.01}
+    cusps = [(0.5, +1, first_tol), (0.0, -1, first_tol), (1.0, +1, then_tol), (0.5, -1, then_tol)]
+    for k, (x, g, tol) in enumerate(cusps):
+        assert f._seg == k
+        short = x - g * 0.03  # 3 cm before the cusp in the direction of motion
+        f.control(np.array([short, 0.0, 0.0]))
+        assert f._seg == (k + 1 if tols[tol] > 0.03 else k), (k, tol)
+        f.control(np.array([x, 0.0, 0.0]))  # at the cusp: the next leg, whatever the tolerance
+        assert f._seg == k + 1
+    with pytest.raises(ValueError, match="cusp_tolerance_m"):
+        f.extend(then[-1:], g2[-1:], cusp_tolerance_m=0.0)
+
+
 def test_remaining_poses_run_from_the_car_to_the_end_of_an_extended_path():
     f = PathFollower(CAR)
     f.set_path(_line(0.0, 1.0), np.ones(41, np.int8))

@@ -105,7 +105,9 @@ class _Tracker:
         self._idx = 0  # polyline piece of the current segment holding the last projection
         self.path_error_m = 0.0  # [m] distance to the path's closest point at the last control
         self.remaining_m = 0.0  # [m] left on the segment followed at the last control
-        self._cusp_tol = robot_cfg.goal_tolerance_m  # [m] see set_path
+        # [m] per segment: how near its end the next one starts (see set_path; the last
+        # segment's end is the path's, reached within goal_tolerance_m)
+        self._cusp_tols: list[float] = []
 
     def set_path(
         self,
@@ -117,28 +119,42 @@ class _Tracker:
         """Follow `poses (K, 3)`; `gears[k]` (+1 forward, -1 reverse) is the gear of the motion
         from pose k to k + 1 (the last entry repeats the one before). The next leg starts
         within `cusp_tolerance_m` of a cusp (None: `goal_tolerance_m`, as at the path's end)."""
-        tol = self.cfg.goal_tolerance_m if cusp_tolerance_m is None else float(cusp_tolerance_m)
-        if not (math.isfinite(tol) and tol > 0.0):
-            raise ValueError(f"cusp_tolerance_m: expected a finite value > 0, got {tol!r}")
-        self._cusp_tol = tol
+        tol = self._tolerance(cusp_tolerance_m)
         self._segments = _split(poses, gears)
         if not self._segments:  # a single point: nothing to drive, done at the first control()
             p = np.asarray(poses, dtype=np.float64)
             self._segments.append((np.vstack([p[-1], p[-1]]), 1, np.array([0.0, 0.0])))
+        self._cusp_tols = [tol] * len(self._segments)
         self._seg = 0
         self._idx = 0
         self.path_error_m = 0.0
         self.remaining_m = float(self._segments[0][2][-1])
         self.done = False
 
-    def extend(self, poses: NDArray[np.float64], gears: NDArray[np.int8]) -> bool:
+    def _tolerance(self, cusp_tolerance_m: float | None) -> float:
+        tol = self.cfg.goal_tolerance_m if cusp_tolerance_m is None else float(cusp_tolerance_m)
+        if not (math.isfinite(tol) and tol > 0.0):
+            raise ValueError(f"cusp_tolerance_m: expected a finite value > 0, got {tol!r}")
+        return tol
+
+    def extend(
+        self,
+        poses: NDArray[np.float64],
+        gears: NDArray[np.int8],
+        *,
+        cusp_tolerance_m: float | None = None,
+    ) -> bool:
         """Continue the path being followed with `poses` (K, 3) and `gears` (as `set_path`),
         which start at its end pose. Where the extension's first gear is the gear of the last
         segment and the joint does not double back, the two run on as one segment, so that
         the speed plan does not brake to a stop at the old end. Returns whether it did (False:
-        the extension's segments follow the old end, a cusp, stopped at as before)."""
+        the extension's segments follow the old end, a cusp, stopped at as before, within the
+        old path's tolerance). The extension's cusps keep its own `cusp_tolerance_m` (as
+        `set_path`), not the old path's: a multi-point turn appended to a plain path is
+        followed as one set on its own."""
         if self.done or not self._segments:
             raise ValueError("extend: no path is being followed")
+        tol = self._tolerance(cusp_tolerance_m)
         new = _split(poses, gears)
         if not new:
             return False
@@ -154,9 +170,10 @@ class _Tracker:
         if merged:
             s_all = np.concatenate([s, s[-1] + ns[1:]])
             self._segments[-1] = (np.vstack([seg, nseg[1:]]), gear, s_all)
-            self._segments.extend(new[1:])
-        else:
-            self._segments.extend(new)
+            self._cusp_tols[-1] = tol  # its end is now the extension's first cusp
+            new = new[1:]
+        self._segments.extend(new)
+        self._cusp_tols.extend([tol] * len(new))
         return merged
 
     def _continues(self, first: tuple[NDArray[np.float64], int, NDArray[np.float64]]) -> bool:
@@ -242,7 +259,7 @@ class _Tracker:
             near_end = s[-1] - s_proj < self.cfg.lookahead_m  # (a long segment may wind back)
             passed = near_end and float(np.dot(to_end, end - before)) <= 0.0
             last = self._seg + 1 == len(self._segments)
-            tol = self.cfg.goal_tolerance_m if last else self._cusp_tol
+            tol = self.cfg.goal_tolerance_m if last else self._cusp_tols[self._seg]
             if dist < tol or passed:
                 if last:
                     self.done = True
@@ -352,9 +369,18 @@ class DiskFollower(_Tracker):
         )
         del gears  # ignored, see the class docstring
 
-    def extend(self, poses: NDArray[np.float64], gears: NDArray[np.int8]) -> bool:
+    def extend(
+        self,
+        poses: NDArray[np.float64],
+        gears: NDArray[np.int8],
+        *,
+        cusp_tolerance_m: float | None = None,
+    ) -> bool:
         del gears  # ignored, see the class docstring
-        return super().extend(poses, np.ones(np.asarray(poses).shape[0], dtype=np.int8))
+        return super().extend(
+            poses, np.ones(np.asarray(poses).shape[0], dtype=np.int8),
+            cusp_tolerance_m=cusp_tolerance_m,
+        )
 
     def control(self, pose: Pose2) -> tuple[float, float]:
         """(yaw rate [rad/s], speed [m/s] >= 0); (0, 0) once done."""
