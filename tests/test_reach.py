@@ -936,16 +936,22 @@ def test_viewpoint_fits_keeps_only_car_poses_that_pass_the_validity_rule(tmp_pat
     assert np.array_equal(kept, flat[valid]) and np.allclose(kept_poses, poses[valid])
 
 
+def _corridor_goals(tmp_path: Path, **planner):
+    """`_corridor_known` for approx-fsmi with `planner` settings, and its viewpoints: (scenario,
+    explorer, routes, flat (C,), poses (C, 3), route distances (C,) [m])."""
+    sc, ex, routes = _corridor_known(tmp_path, "approx-fsmi")
+    sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, **planner))
+    ex.scenario = sc
+    flat, poses = viewpoints(ex, routes, sc.planner.goal_spacing_m)
+    return sc, ex, routes, flat, poses, routes.dist_m.ravel()[flat]
+
+
 @pytest.mark.parametrize("headings", [1, 8])
 def test_mi_goals_are_scored_at_their_best_lidar_heading(tmp_path, headings):
     """planner.goal_headings: each viewpoint's gain is the MI of a scan there at the best of
     `headings` evenly spread lidar headings (the first faces its nearest frontier cell), checked
     against scoring every heading of every viewpoint alone; the body centre stays on the cell."""
-    sc, ex, routes = _corridor_known(tmp_path, "approx-fsmi")
-    sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, goal_headings=headings))
-    ex.scenario = sc
-    flat, poses = viewpoints(ex, routes, sc.planner.goal_spacing_m)
-    dist = routes.dist_m.ravel()[flat]
+    sc, ex, routes, flat, poses, dist = _corridor_goals(tmp_path, goal_headings=headings)
     got_poses, got_gain = strategies._scan_gains(ex, poses, dist)
     root = ex.plan_pose().copy()
     off = strategies.body_center_offset_m(sc.robot)
@@ -984,11 +990,7 @@ def test_mi_goals_are_scored_along_their_routes(tmp_path, k):
     checked against scans placed by hand (at the first route point at or past each mark, body
     centre on the route, lidar along it, the goal's own pose last) and scored as one fan of
     paths; the goal chosen is the best of those by MI per route metre, and no other."""
-    sc, ex, routes = _corridor_known(tmp_path, "approx-fsmi")
-    sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, goal_route_scans=k))
-    ex.scenario = sc
-    flat, poses = viewpoints(ex, routes, sc.planner.goal_spacing_m)
-    dist = routes.dist_m.ravel()[flat]
+    sc, ex, routes, flat, poses, dist = _corridor_goals(tmp_path, goal_route_scans=k)
     poses, gain = strategies._scan_gains(ex, poses, dist)
     one = gain / np.maximum(dist, sc.planner.min_path_m)
     top = np.argsort(-one, kind="stable")[:k]
