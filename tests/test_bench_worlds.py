@@ -54,3 +54,31 @@ def test_worlds_is_a_registered_subcommand():
         check=True,
     ).stdout
     assert "--seeds" in out and "--workers" in out
+
+
+def test_a_bad_setting_stops_the_bench_before_any_file(tmp_path):
+    out = tmp_path / "bench"
+    r = subprocess.run(
+        [sys.executable, "-m", "carexplore.bench", "worlds", "--worlds", "lab",
+         "--set", "planner.goal_route_scans=-1", "--out", str(out)],
+        capture_output=True, text=True,
+    )
+    assert r.returncode == 2 and not out.exists()
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "planner.goal_route_scans" in lines[0]
+    assert "Traceback" not in r.stderr
+
+
+def test_settings_reach_the_run_and_its_provenance(tmp_path):
+    """A trial's `settings` are applied where the worker loads its scenario (so a bench's
+    `--set` reaches every run, in any process) and recorded in the summary's provenance."""
+    from carexplore.app.runner import TrialSpec, run_trial
+
+    spec = TrialSpec("lab", "approx-fsmi", 0, str(tmp_path), duration_s=0.5, record=False,
+                     settings=("planner.goal_route_scans=3", "planner.node_limit=20"))
+    s = run_trial(spec)
+    planner = s["provenance"]["scenario"]["planner"]
+    assert planner["goal_route_scans"] == 3 and planner["node_limit"] == 20
+    plain = run_trial(TrialSpec("lab", "approx-fsmi", 0, str(tmp_path / "plain"),
+                                duration_s=0.5, record=False))
+    assert plain["provenance"]["scenario"]["planner"]["goal_route_scans"] == 0

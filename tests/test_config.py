@@ -3,6 +3,7 @@ of bad file rejected with one line that names the file and the key."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -592,3 +593,46 @@ def test_a_bare_map_yaml_is_a_car_world_with_the_area_budget():
     area = reachable_area_m2(sc)
     assert 10.0 < area < (sc.bounds_m[2] - sc.bounds_m[0]) * (sc.bounds_m[3] - sc.bounds_m[1])
     assert sc.duration_s == pytest.approx(max(180.0, 0.7 * area), abs=0.05)
+
+
+# --------------------------------------------------------------------------- --set
+
+
+def test_settings_apply_as_file_keys_do():
+    """`with_settings`: each SECTION.KEY=VALUE gives what the same key in the file gives
+    (TOML values, degrees to radians), the later of two wins, the scenario given is unchanged,
+    and every other field keeps its value."""
+    from carexplore.sim.scenario import with_settings
+
+    lab = load_scenario("lab")
+    got = with_settings(lab, [
+        "planner.goal_route_scans = 8", "robot.max_steer_deg=15", "sensor.noise_std_m=0.01",
+        "planner.plan_ahead=true", "sensor.noise_std_m=0.02",
+    ])
+    assert got.planner.goal_route_scans == 8 and got.planner.plan_ahead is True
+    assert got.robot.max_steer_rad == pytest.approx(math.radians(15.0))
+    assert got.sensor.noise_std_m == 0.02
+    assert lab.planner.goal_route_scans == 0 and lab.sensor.noise_std_m == 0.03
+    same = dataclasses.replace(
+        got, planner=lab.planner, robot=lab.robot, sensor=lab.sensor)
+    assert same == lab
+    assert with_settings(lab, []) is lab
+
+
+@pytest.mark.parametrize("item, words", [
+    ("planner.goal_route_scans=-1", "planner.goal_route_scans: -1 must be >= 0"),
+    ("planner.nope=1", "planner.nope: unknown key"),
+    ("plan.node_limit=1", "SECTION one of robot, sensor, map, planner, mi"),
+    ("duration_s=10", "SECTION one of"),
+    ("planner.node_limit=abc", "is not a TOML value"),
+    ("planner.node_limit", "expected SECTION.KEY=VALUE"),
+    ("robot.max_steer_rad=0.3", "use max_steer_deg"),
+    ("planner.min_path_m=true", "expected a number"),
+    ("robot.length_m=0.3", "robot.length_m"),
+])
+def test_a_bad_setting_is_one_line_naming_it(item, words):
+    from carexplore.sim.scenario import with_settings
+
+    with pytest.raises(ScenarioError) as e:
+        with_settings(load_scenario("lab"), [item])
+    assert words in str(e.value) and "\n" not in str(e.value)

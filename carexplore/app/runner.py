@@ -27,7 +27,7 @@ from carexplore.app import outputs
 from carexplore.errors import Interrupted
 from carexplore.explore.ground import GroundExplorer
 from carexplore.explore.loop import Explorer
-from carexplore.sim.scenario import load_scenario
+from carexplore.sim.scenario import load_scenario, with_settings
 
 # The signals that stop a run cleanly (files complete, exit 128 + the signal's number).
 INTERRUPT_SIGNALS: tuple[str, ...] = ("SIGINT", "SIGTERM", "SIGHUP")
@@ -63,6 +63,7 @@ class TrialSpec:
     spawn: bool = False
     force: bool = False
     record: bool = True
+    settings: tuple[str, ...] = ()  # `SECTION.KEY=VALUE` over the scenario's (`with_settings`)
 
 
 # -- signals ------------------------------------------------------------------------------------
@@ -192,7 +193,7 @@ class _Outcome:
 
 
 def _make_explorer(spec: TrialSpec) -> Explorer:
-    scenario = load_scenario(spec.scenario)
+    scenario = with_settings(load_scenario(spec.scenario), spec.settings)
     # A slow method (julian) warns with a cost estimate measured on its first real tree
     # (plan.pathscore.warn_slow), not here.
     cls = GroundExplorer if scenario.robot.kind == "ground" else Explorer

@@ -27,7 +27,7 @@ from carexplore.bench.common import fail
 from carexplore.errors import UserError
 from carexplore.methods import validate_methods
 from carexplore.sim import scenario as scenario_mod
-from carexplore.sim.scenario import list_scenarios, load_scenario
+from carexplore.sim.scenario import list_scenarios, load_scenario, with_settings
 
 COLUMNS = (
     "world",
@@ -64,6 +64,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", default="0", help="comma list of seeds (default 0)")
     parser.add_argument("--workers", type=int, default=2, help="runs at a time (default 2)")
     parser.add_argument("--out", default="bench_out", help="output folder (default bench_out/)")
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="SECTION.KEY=VALUE", dest="settings",
+        help="a scenario key for every world, as in its file (TOML value, angles in degrees), "
+        "e.g. planner.goal_route_scans=8; repeat for more",
+    )
 
 
 def reachable_area_m2(name: str) -> float:
@@ -122,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
         fail("bench worlds", f"--workers must be >= 1, got {args.workers}")
     try:  # every world and method checked before the output folder exists
         validate_methods(methods)
-        scenarios = {w: load_scenario(w) for w in worlds}
+        scenarios = {w: with_settings(load_scenario(w), args.settings) for w in worlds}
     except UserError as e:
         fail("bench worlds", str(e))
     # Rows, order and budgets go by the scenario's name (what the runs report): a world given
@@ -141,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
     specs = [
         TrialSpec(
             w, m, s, str(out / "runs"), duration_s=budgets[scenarios[w].name], quiet=True,
-            force=True, record=False,
+            force=True, record=False, settings=tuple(args.settings),
         )
         for w in worlds
         for m in methods

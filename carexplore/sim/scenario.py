@@ -136,6 +136,12 @@ def _file_key(field_name: str) -> str:
 def _load_section(path: Path, section: str, cls: type, table: dict):
     """A config dataclass from its TOML table; `*_deg` keys fill the `*_rad` fields. The
     dataclass checks the ranges; its `ConfigError` becomes the file's one-line error."""
+    return _built(path, cls, **_section_kwargs(path, section, cls, table))
+
+
+def _section_kwargs(path: Path, section: str, cls: type, table: dict) -> dict:
+    """The field values of a section's TOML table: keys checked, types checked, degrees in
+    files to radians."""
     fields_ = {f.name: f for f in dataclasses.fields(cls)}
     to_file = {n: _file_key(n) for n in fields_}
     from_file = {k: n for n, k in to_file.items()}
@@ -149,7 +155,37 @@ def _load_section(path: Path, section: str, cls: type, table: dict):
         name = from_file[key]
         v = _typed(path, full, value, str(fields_[name].type))
         kwargs[name] = math.radians(v) if name != key else v
-    return _built(path, cls, **kwargs)
+    return kwargs
+
+
+def with_settings(scenario: Scenario, settings: tuple[str, ...] | list[str]) -> Scenario:
+    """`scenario` with `SECTION.KEY=VALUE` settings applied as the same keys in its file would
+    be: the value is TOML (`true`, `8`, `0.5`, `"text"`), angles in degrees (`*_deg`), the same
+    type and range checks, the later of two settings of one key winning. For benches and sweeps
+    over worlds whose files are not to be edited (a ROS map's .yaml has no sections)."""
+    src = Path("--set")
+    for item in settings:
+        key, eq, text = (t.strip() for t in item.partition("="))
+        if not eq or not key:
+            raise ScenarioError(
+                f"--set {item!r}: expected SECTION.KEY=VALUE, e.g. planner.node_limit=300")
+        section, _, name = key.partition(".")
+        if section not in _SECTIONS or not name:
+            raise _fail(src, key, f"expected SECTION.KEY with SECTION one of "
+                        f"{', '.join(_SECTIONS)}")
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            raise _fail(src, key, f"{text!r} is not a TOML value (a string needs quotes: "
+                        f"'{key}=\"...\"')") from None
+        cls = _SECTIONS[section]
+        kwargs = _section_kwargs(src, section, cls, {name: value})
+        try:
+            new = dataclasses.replace(getattr(scenario, section), **kwargs)
+        except ConfigError as e:
+            raise _fail(src, e.key, e.problem) from None
+        scenario = dataclasses.replace(scenario, **{section: new})
+    return scenario
 
 
 def _built(path: Path, cls: type, **kwargs):
