@@ -39,6 +39,9 @@ def _run(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
         (["lab", "--method", "fsmi,approx-fsmi,fsmi"], "--method names fsmi twice"),
         (["lab", "--workers", "2"], "--workers 2 on a single run does nothing"),
         (["lab", "--method", "fsmi,frontier", "--workers", "2"], "runs without --trials"),
+        (["lab", "--set", "planner.node_limit=1"], "planner.node_limit: 1 must be >= 2"),
+        (["lab,corridor", "--set", "mi.nope=1"], "mi.nope: unknown key"),
+        (["lab", "--trials", "2", "--set", "planner.plan_ahead"], "expected SECTION.KEY=VALUE"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(tmp_path, args, needle):
@@ -179,3 +182,25 @@ def test_time_methods_all_times_every_method_but_julian(tmp_path):
     assert set(s["mi_us_per_location"]) == {
         "approx-fsmi", "fsmi", "uniform-fsmi", "approx-csqmi", "csqmi"
     }
+
+
+def test_settings_reach_a_run_and_a_comparison(tmp_path):
+    """`--set`: a single run's summary and a --trials comparison (its runs and its own
+    provenance) carry the settings; the file's other values stay."""
+    r = _run("lab", "--duration", "0.5", "--no-record", "--quiet", "--out", str(tmp_path / "one"),
+             "--set", "planner.node_limit=30", "--set", "robot.max_steer_deg=15")
+    assert r.returncode == 0, r.stderr
+    (run,) = (tmp_path / "one").iterdir()
+    sc = json.loads((run / "summary.json").read_text())["provenance"]["scenario"]
+    assert sc["planner"]["node_limit"] == 30 and sc["planner"]["range_m"] == 1.5
+    assert abs(sc["robot"]["max_steer_rad"] - 0.2617993877991494) < 1e-12
+    r = _run("lab", "--method", "frontier", "--trials", "1", "--duration", "0.5", "--no-record",
+             "--quiet", "--out", str(tmp_path / "cmp"), "--set", "planner.node_limit=30")
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((tmp_path / "cmp" / "lab_comparison" / "comparison.json").read_text())
+    assert doc["provenance"]["scenario"]["planner"]["node_limit"] == 30
+    runs = [p for p in (tmp_path / "cmp").iterdir() if p.name != "lab_comparison"]
+    assert runs
+    for p in runs:
+        s = json.loads((p / "summary.json").read_text())
+        assert s["provenance"]["scenario"]["planner"]["node_limit"] == 30

@@ -80,6 +80,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--no-record", action="store_true", help="skip the rerun recording")
     p.add_argument(
+        "--set", action="append", default=[], metavar="SECTION.KEY=VALUE", dest="settings",
+        help="a scenario key over the file's, as in a file (TOML value, angles in degrees), "
+        "e.g. planner.plan_ahead=true; repeat for more; every run and world gets it",
+    )
+    p.add_argument(
         "--trials",
         type=int,
         default=None,
@@ -142,16 +147,16 @@ def _run(argv: list[str]) -> int:
 
     from carexplore.app.runner import TrialSpec, format_summary, run_trial
     from carexplore.methods import INFO_METHODS, SLOW_METHODS, validate_methods
-    from carexplore.sim.scenario import load_scenario
+    from carexplore.sim.scenario import load_scenario, with_settings
 
     args = build_parser().parse_args(argv)
     worlds = _comma_list(args.scenario)
     if len(worlds) > 1:
         for w in worlds:  # every world fails early, before any file is written
-            load_scenario(w)
-        scenario = load_scenario(worlds[0])
-    else:
-        scenario = load_scenario(args.scenario)  # fails early, before any file is written
+            with_settings(load_scenario(w), args.settings)
+        scenario = with_settings(load_scenario(worlds[0]), args.settings)
+    else:  # fails early, before any file is written
+        scenario = with_settings(load_scenario(args.scenario), args.settings)
     methods = _comma_list(args.method) if args.method else [scenario.mi.method]
     if not methods:
         raise UserError("--method is empty: give one method or a comma list")
@@ -186,6 +191,7 @@ def _run(argv: list[str]) -> int:
             spawn=args.spawn,
             force=args.force,
             record=not args.no_record,
+            settings=tuple(args.settings),
         )
         try:
             summary = run_trial(spec)
@@ -296,6 +302,7 @@ def _compare(
         quiet=True,
         force=args.force,
         record=not args.no_record,
+        settings=tuple(args.settings),
     )
     try:
         if len(worlds) > 1:

@@ -436,9 +436,9 @@ def run_comparison(
 ) -> Outcome:
     """Run every method x trial, then write the comparison folder (also when some trials are
     missing or a signal stopped the set: then with "status": "partial")."""
-    from carexplore.sim.scenario import load_scenario
+    from carexplore.sim.scenario import load_scenario, with_settings
 
-    sc = load_scenario(scenario)
+    sc = with_settings(load_scenario(scenario), common.get("settings", ()))
     specs = trial_specs(scenario, methods, trials, seed, out_dir, **common)
     res, reasons = execute(
         specs,

@@ -131,9 +131,11 @@ def run_sweep(
 ) -> Outcome:
     """Run every world x method x trial as one task set, then write the per-world comparisons,
     sweep.json and sweep.md (status "partial" with the missing trials when some did not end)."""
-    from carexplore.sim.scenario import load_scenario, name_clash
+    from carexplore.sim.scenario import load_scenario, name_clash, with_settings
 
-    scenarios = {w: load_scenario(w) for w in worlds}  # every world checked before any run
+    settings = common.get("settings", ())
+    # every world checked before any run
+    scenarios = {w: with_settings(load_scenario(w), settings) for w in worlds}
     clash = name_clash(list(worlds), scenarios)  # the list as given: "lab,lab" is lab twice
     if clash is not None:
         name, ws, same_file = clash
