@@ -323,7 +323,9 @@ class PlannerConfig:
     )
     # A viewpoint's one scan against a local path's scan every 0.2 m: on ring30 (seed 0) the
     # viewpoint inside an unseen room, 2.6 m away (2.2 nats, 0.87 nats/m), lost to 1.5 m
-    # corridor paths for the whole run; the route into the room passes its door.
+    # corridor paths for the whole run; the route into the room passes its door. Opt-in:
+    # measured at 8, seed 0, approx-fsmi drove farther than frontier to 90% in 11 of 24 worlds
+    # (7 at 0), ring30 81.2 -> 76.7%, hall20 100 -> 96.3% (README "After 63e5290").
     goal_route_scans: int = _f(
         0, "MI methods on the car score again the goals this many best by one scan's MI per "
         "route metre, with a scan every mi.pose_spacing_m along the string-pulled route "
