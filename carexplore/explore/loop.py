@@ -466,7 +466,7 @@ class Explorer:
         1.2 m corridor of the unseen grid, and each such turn ended in a recovery)."""
         if not recovering:
             self._settle_retrace()
-        tol = self._cusp_tolerance("turn" if precise else "")
+        tol = self._cusp_tolerance(precise)
         self.follower.set_path(poses, gears, cusp_tolerance_m=tol)
         self._path = poses
         self._recovering = recovering
@@ -477,11 +477,11 @@ class Explorer:
         self._joint = None
         self.sink.log_path(self.t_s, poses)
 
-    def _cusp_tolerance(self, kind: str) -> float | None:
-        """[m] the cusp tolerance the follower keeps on a path of decision `kind`: a
-        multi-point turn's `robot.cusp_tolerance_m` (see `_set_path`), else None (the goal
+    def _cusp_tolerance(self, precise: bool) -> float | None:
+        """[m] the cusp tolerance the follower keeps on a path: a multi-point turn's
+        (`precise`) `robot.cusp_tolerance_m` (see `_set_path`), else None (the goal
         tolerance), whether the path is set or appended (`_plan_ahead`)."""
-        return self.scenario.robot.cusp_tolerance_m if kind == "turn" else None
+        return self.scenario.robot.cusp_tolerance_m if precise else None
 
     # -- planning ahead -------------------------------------------------------------------
     def _should_plan_ahead(self) -> bool:
@@ -523,7 +523,8 @@ class Explorer:
         if not self.follower.continues(d.poses, d.gears):
             return  # planned again at the end
         self._joint = (self.follower.end_pose, self.follower.gear)
-        self.follower.extend(d.poses, d.gears, cusp_tolerance_m=self._cusp_tolerance(d.kind))
+        tol = self._cusp_tolerance(d.kind == "turn")
+        self.follower.extend(d.poses, d.gears, cusp_tolerance_m=tol)
         self._count(d)
         # What is left to drive, not what was driven: chained extensions made the path checked
         # at every scan hundreds of metres long (corridor: 4x the wall time).

@@ -10,9 +10,12 @@ checked by its dataclass in `config`; the loader turns that `ConfigError` into i
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import tomllib
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -178,18 +181,17 @@ def with_settings(scenario: Scenario, settings: tuple[str, ...] | list[str]) -> 
         except tomllib.TOMLDecodeError:
             raise _fail(src, key, f"{text!r} is not a TOML value (a string needs quotes: "
                         f"'{key}=\"...\"')") from None
-        cls = _SECTIONS[section]
-        kwargs = _section_kwargs(src, section, cls, {name: value})
-        try:
-            new = dataclasses.replace(getattr(scenario, section), **kwargs)
-        except ConfigError as e:
-            raise _fail(src, e.key, e.problem) from None
+        kwargs = _section_kwargs(src, section, _SECTIONS[section], {name: value})
+        # the section's own range checks, failing as a file's keys do
+        new = _built(src, functools.partial(dataclasses.replace, getattr(scenario, section)),
+                     **kwargs)
         scenario = dataclasses.replace(scenario, **{section: new})
     return scenario
 
 
-def _built(path: Path, cls: type, **kwargs):
-    """`cls(**kwargs)`, its own range checks failing as "FILE: section.key: problem"."""
+def _built(path: Path, cls: Callable[..., Any], **kwargs):
+    """`cls(**kwargs)` (a config class, or a `dataclasses.replace` of one), its own range
+    checks failing as "FILE: section.key: problem"."""
     try:
         return cls(**kwargs)
     except ConfigError as e:
