@@ -10,6 +10,7 @@ never slow down or break another. A benchmark prints a table and writes CSV (and
     python -m carexplore.bench location [--out DIR]             # §VI.C, per sensor location
     python -m carexplore.bench replan [--quality] [--out DIR]   # planning cost vs node limit
     python -m carexplore.bench worlds [--seeds 0,1] [--out DIR] # every world, MI vs frontier
+    python -m carexplore.bench oracle [--worlds W] [--out DIR]  # the drive an oracle needs
 """
 
 from __future__ import annotations
@@ -34,6 +35,10 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "worlds": (
         "carexplore.bench.worlds",
         "every shipped world with approx-fsmi and frontier: coverage, collisions, recoveries",
+    ),
+    "oracle": (
+        "carexplore.bench.oracle",
+        "the drive an oracle that knew the map needs to see most of it (--cover), by the budget",
     ),
 }
 

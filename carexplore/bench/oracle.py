@@ -1,0 +1,260 @@
+"""`python -m carexplore.bench oracle`: how far a robot that knew the map would drive to see it.
+
+An exploration run does not know the map; this benchmark does, and estimates the drive an
+oracle needs to see `--cover` (default 95%, issue 11's bar) of a world's reachable free area:
+
+1. the ground truth: the free cells 4-connected to the start (`World.truth_free_mask`, the
+   explored fraction's reference), and the routes over the cells the car's body fits
+   (`plan.routes.GridRoutes`: the grid Dijkstra the explorers use, from the start's body
+   centre);
+2. candidate viewpoints on a `--spacing` lattice of the reachable route cells; from each, the
+   cells a full-turn lidar of the scenario's range sees (a ray every `_RAY_STEP_RAD` through the
+   truth, `mapping.raycast.traverse`, ending at the first cell that is not reachable free);
+3. a greedy set cover (the viewpoint that adds the most unseen cells, until the fraction is
+   reached);
+4. an open tour from the start through the chosen viewpoints over route distances: nearest
+   neighbour, then 2-opt.
+
+The estimate is optimistic where a run is not (the full turn where the car's lidar sees 230°,
+a cell counted as seen by one ray, no turning radius, no braking) and pessimistic where a
+cover or tour heuristic is not optimal; it is neither bound. What it tells is the scale: a
+world whose oracle tour at the car's top speed already fills most of the time budget leaves
+an explorer that must discover the map little slack, one whose tour is a small part of it
+does not. It prints the tour next to the budget; the runs' own distances are in
+`bench worlds`'s table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from carexplore.bench.common import fail, parse_list
+from carexplore.config import Scenario
+from carexplore.errors import UserError
+from carexplore.mapping import raycast
+from carexplore.mapping.frame import GridFrame
+from carexplore.plan.routes import GridRoutes, body_center_offset_m, fit_radius_m
+from carexplore.sim import scenario as scenario_mod
+from carexplore.sim.scenario import list_scenarios, load_scenario
+from carexplore.sim.world import World
+
+_RAY_STEP_RAD = math.radians(0.5)  # 0.026 m between rays at 3 m: under a 0.05 m cell
+_CHUNK = 64  # viewpoints ray-cast per batch (bounds the beam buffers to ~40 MB)
+
+COLUMNS = (
+    "world",
+    "reachable_m2",
+    "budget_s",
+    "cover",
+    "viewpoints",
+    "covered",
+    "tour_m",
+    "tour_s_at_max_speed",
+    "max_speed_mps",
+)
+
+
+@dataclass(frozen=True)
+class OracleTour:
+    """The oracle's drive on one world (see the module docstring)."""
+
+    viewpoints_xy: NDArray[np.float64]  # (K, 2) [m] in tour order (body centres)
+    legs_m: NDArray[np.float64]  # (K,) [m] route distance of each leg, start -> 1st -> ...
+    covered: float  # fraction of the reachable free cells the K viewpoints see
+    reachable_cells: int  # the ground truth's reachable free cells
+
+    @property
+    def tour_m(self) -> float:
+        return float(self.legs_m.sum())
+
+
+def visible_cells(
+    seeable: NDArray[np.bool_],
+    frame: GridFrame,
+    xy: NDArray[np.float64],
+    range_m: float,
+) -> list[NDArray[np.int64]]:
+    """For each point `xy (K, 2)`, the flat indices of the `seeable` cells that a full-turn lidar
+    of `range_m` there sees: rays every `_RAY_STEP_RAD` that end at range, at the grid's edge or
+    after the first cell that is not `seeable` (a wall, or the unreachable side of it)."""
+    prob = np.where(seeable, 0.0, 1.0)
+    angles = np.arange(0.0, 2.0 * math.pi, _RAY_STEP_RAD)
+    flat_seeable = seeable.ravel()
+    out: list[NDArray[np.int64]] = []
+    for lo in range(0, len(xy), _CHUNK):
+        pts = xy[lo : lo + _CHUNK]
+        xs = np.repeat(pts[:, 0], len(angles))
+        ys = np.repeat(pts[:, 1], len(angles))
+        th = np.tile(angles, len(pts))
+        beams = raycast.traverse(prob, frame.origin, frame.resolution_m, xs, ys, th, range_m,
+                                 stop_tolerance=0.5)
+        cells = beams.cells.reshape(len(pts), -1)
+        for row in cells:
+            c = np.unique(row[row >= 0])
+            out.append(c[flat_seeable[c]])
+    return out
+
+
+def greedy_cover(
+    sets: list[NDArray[np.int64]], n_cells: int, target: int
+) -> tuple[list[int], int]:
+    """Indices of `sets` chosen greedily (most new cells first; the lowest index on ties) until
+    `target` of the `n_cells` cells are covered or nothing new can be: (chosen, covered)."""
+    if not sets:
+        return [], 0
+    rows = np.repeat(np.arange(len(sets)), [len(s) for s in sets])
+    a = csr_matrix(
+        (np.ones(len(rows), np.float64), (rows, np.concatenate(sets))), shape=(len(sets), n_cells)
+    )
+    unseen = np.ones(n_cells, np.float64)
+    chosen: list[int] = []
+    covered = 0
+    while covered < target:
+        gain = a @ unseen
+        best = int(np.argmax(gain))
+        if gain[best] <= 0:
+            break
+        chosen.append(best)
+        unseen[sets[best]] = 0.0
+        covered = int(n_cells - unseen.sum())
+    return chosen, covered
+
+
+def open_tour(d: NDArray[np.float64]) -> list[int]:
+    """An open tour over the (n, n) symmetric distances `d` from node 0 (fixed) through every
+    other node, ending anywhere: nearest neighbour, then 2-opt until no reversal shortens it.
+
+    Hand-written: networkx's TSP approximations solve closed cycles, and an open path from a
+    fixed start becomes one only with a dummy node that breaks the triangle inequality
+    Christofides needs; the open 2-opt is a few lines here, deterministic, and instant for the
+    tens of viewpoints a world needs."""
+    n = len(d)
+    order = [0]
+    left = set(range(1, n))
+    while left:
+        last = order[-1]
+        nxt = min(left, key=lambda j: (d[last, j], j))
+        order.append(nxt)
+        left.remove(nxt)
+    improved = True
+    while improved:
+        improved = False
+        for i in range(1, n - 1):
+            for j in range(i + 1, n):
+                a, b = order[i - 1], order[i]
+                c = order[j]
+                e = order[j + 1] if j + 1 < n else None
+                before = d[a, b] + (d[c, e] if e is not None else 0.0)
+                after = d[a, c] + (d[b, e] if e is not None else 0.0)
+                if after < before - 1e-9:
+                    order[i : j + 1] = order[i : j + 1][::-1]
+                    improved = True
+    return order
+
+
+def oracle_tour(scenario: Scenario, *, spacing_m: float = 0.5, cover: float = 0.95) -> OracleTour:
+    """The oracle's viewpoints and tour on `scenario` (module docstring, steps 1-4)."""
+    if not (math.isfinite(spacing_m) and spacing_m > 0):
+        raise ValueError(f"spacing_m: expected a positive spacing [m], got {spacing_m!r}")
+    if not (0.0 < cover <= 1.0):
+        raise ValueError(f"cover: expected a fraction in (0, 1], got {cover!r}")
+    res = scenario.map.resolution_m
+    truth = World(scenario).truth_free_mask(scenario.bounds_m, res)
+    frame = GridFrame.of(truth, scenario.bounds_m[:2], res)
+    robot = scenario.robot
+    x, y, yaw = (float(v) for v in scenario.start_pose)
+    off = body_center_offset_m(robot)
+    centre = np.array([x + off * math.cos(yaw), y + off * math.sin(yaw)])
+    routes = GridRoutes(truth, frame, fit_radius_m(robot, scenario.planner.margin_m), centre,
+                        start_radius_m=fit_radius_m(robot, 0.0))
+    step = max(1, round(spacing_m / res))
+    lattice = np.zeros_like(truth)
+    lattice[step // 2 :: step, step // 2 :: step] = True
+    cand = np.flatnonzero(routes.reachable & routes.traversable & lattice)
+    xy = frame.flat_to_world(cand)
+    sets = visible_cells(truth, frame, xy, scenario.sensor.range_m)
+    n_cells = int(truth.sum())
+    chosen, covered = greedy_cover(sets, truth.size, math.ceil(cover * n_cells - 1e-9))
+    nodes = np.array([routes.start, *cand[chosen]], dtype=np.int64)
+    dist = dijkstra(routes.graph, directed=False, indices=nodes)[:, nodes]
+    order = open_tour(dist)
+    legs = np.array([dist[a, b] for a, b in zip(order[:-1], order[1:], strict=True)])
+    return OracleTour(
+        viewpoints_xy=frame.flat_to_world(nodes[order[1:]]),
+        legs_m=legs,
+        covered=covered / n_cells if n_cells else 0.0,
+        reachable_cells=n_cells,
+    )
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--worlds", default="all",
+        help="comma list: names in worlds/, or paths to a TOML or map.yaml (default: all)",
+    )
+    parser.add_argument("--cover", type=float, default=0.95,
+                        help="fraction of the reachable free area to see (default 0.95)")
+    parser.add_argument("--spacing", type=float, default=0.5,
+                        help="viewpoint lattice spacing [m] (default 0.5)")
+    parser.add_argument("--out", default="bench_out", help="output folder (default bench_out/)")
+
+
+def run(args: argparse.Namespace) -> int:
+    worlds = (
+        list_scenarios() if args.worlds == "all"
+        else parse_list("bench oracle", args.worlds, str.strip, "--worlds")
+    )
+    if not (0.0 < args.cover <= 1.0):
+        fail("bench oracle", f"--cover must be a fraction in (0, 1], got {args.cover}")
+    if not (math.isfinite(args.spacing) and args.spacing > 0):
+        fail("bench oracle", f"--spacing must be a positive length [m], got {args.spacing}")
+    try:
+        scenarios = [load_scenario(w) for w in worlds]
+    except UserError as e:
+        fail("bench oracle", str(e))
+    rows: list[dict[str, Any]] = []
+    print(
+        "| world | reachable m² | budget s | viewpoints | covered | tour m | tour s at top speed |"
+        "\n|---|---|---|---|---|---|---|",
+        flush=True,
+    )
+    for sc in scenarios:
+        t = oracle_tour(sc, spacing_m=args.spacing, cover=args.cover)
+        area = t.reachable_cells * sc.map.resolution_m**2
+        row = {
+            "world": sc.name,
+            "reachable_m2": round(area, 2),
+            "budget_s": round(scenario_mod.area_budget_s(sc), 1),
+            "cover": args.cover,
+            "viewpoints": len(t.legs_m),
+            "covered": round(t.covered, 4),
+            "tour_m": round(t.tour_m, 2),
+            "tour_s_at_max_speed": round(t.tour_m / sc.robot.max_speed_mps, 1),
+            "max_speed_mps": sc.robot.max_speed_mps,
+        }
+        rows.append(row)
+        print(
+            f"| {row['world']} | {area:.1f} | {row['budget_s']:.0f} | {row['viewpoints']} | "
+            f"{100 * t.covered:.1f}% | {t.tour_m:.1f} | {row['tour_s_at_max_speed']:.0f} |",
+            flush=True,
+        )
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "oracle.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=COLUMNS)
+        w.writeheader()
+        w.writerows(rows)
+    (out / "oracle.json").write_text(json.dumps(rows, indent=2) + "\n")
+    print(f"wrote {out / 'oracle.csv'}, oracle.json")
+    return 0
