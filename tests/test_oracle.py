@@ -68,6 +68,27 @@ yaw_deg = 0.0
 kind = "car"
 """
 
+# Two 3 m rooms through a 0.55 m door: the car (0.3 m wide, 0.05 m margins) fits it with 7.5 cm
+# to spare on each side, which the explorers' route rule on the rasterised truth would not grant.
+NARROW_DOOR = """
+name = "narrow_door"
+duration_s = 60.0
+[world]
+bounds_m = [-0.25, -0.25, 6.35, 3.25]
+[[world.walls]]
+polyline = [[0.0, 0.0], [6.1, 0.0], [6.1, 3.0], [0.0, 3.0], [0.0, 0.0]]
+[[world.walls]]
+polyline = [[3.05, 0.0], [3.05, 1.2]]
+[[world.walls]]
+polyline = [[3.05, 1.75], [3.05, 3.0]]
+[start]
+x = 1.0
+y = 1.5
+yaw_deg = 0.0
+[robot]
+kind = "car"
+"""
+
 
 def _scenario(tmp_path: Path, text: str, name: str):
     p = tmp_path / f"{name}.toml"
@@ -171,6 +192,13 @@ def test_the_tour_is_measured_along_routes_not_across_walls(tmp_path):
     assert t.tour_m >= (8.5 - centre_x) + (8.5 - r) - 0.2
     upper = t.viewpoints_xy[:, 1] > 1.6
     assert upper.any() and t.viewpoints_xy[upper, 0].min() <= r + 0.05
+
+
+def test_the_oracle_passes_a_door_the_car_fits(tmp_path):
+    sc = _scenario(tmp_path, NARROW_DOOR, "narrow_door")
+    t = oracle_tour(sc, cover=0.95)
+    assert t.covered >= 0.95
+    assert (t.viewpoints_xy[:, 0] > 3.3).any()
 
 
 def test_the_cli_writes_its_table_and_refuses_a_bad_cover(tmp_path, capsys):

@@ -49,6 +49,7 @@ from carexplore.sim import scenario as scenario_mod
 from carexplore.sim.scenario import list_scenarios, load_scenario
 from carexplore.sim.world import World
 
+_SQRT2 = math.sqrt(2.0)
 _RAY_STEP_RAD = math.radians(0.5)  # 0.026 m between rays at 3 m: under a 0.05 m cell
 _CHUNK = 64  # viewpoints ray-cast per batch (bounds the beam buffers to ~40 MB)
 
@@ -176,8 +177,15 @@ def oracle_tour(scenario: Scenario, *, spacing_m: float = 0.5, cover: float = 0.
     x, y, yaw = (float(v) for v in scenario.start_pose)
     off = body_center_offset_m(robot)
     centre = np.array([x + off * math.cos(yaw), y + off * math.sin(yaw)])
-    routes = GridRoutes(truth, frame, fit_radius_m(robot, scenario.planner.margin_m), centre,
-                        start_radius_m=fit_radius_m(robot, 0.0))
+    # The truth blocks every cell a wall's segment touches, one cell past a wall along pixel
+    # edges (every ROS map's), and `traversable_cells` asks a cell-centre clearance of the
+    # radius plus a cell's diagonal (the slack a lidar map's cells need). Both are the explorers'
+    # rules for a map they do not know; the oracle knows the walls, so its body centre needs only
+    # the radius from them. Under the explorers' rule on the truth, synthetic18's 1 m doors
+    # (0.1 m cells) were closed to the ground robot, and 37% of that world was out of the
+    # oracle's sight; a door into floor16_specks' corner room, 11%.
+    radius = max(0.0, fit_radius_m(robot, scenario.planner.margin_m) - (_SQRT2 + 0.5) * res)
+    routes = GridRoutes(truth, frame, radius, centre, start_radius_m=fit_radius_m(robot, 0.0))
     step = max(1, round(spacing_m / res))
     lattice = np.zeros_like(truth)
     lattice[step // 2 :: step, step // 2 :: step] = True
