@@ -201,6 +201,28 @@ def test_the_oracle_passes_a_door_the_car_fits(tmp_path):
     assert (t.viewpoints_xy[:, 0] > 3.3).any()
 
 
+def test_the_coverage_along_the_tour_rises_to_its_distances(tmp_path):
+    sc = _scenario(tmp_path, TWO_ROOMS, "two_rooms")
+    t = oracle_tour(sc, cover=0.95)
+    along = t.covered_along
+    assert (np.diff(along) > 0).all()  # every chosen viewpoint adds cells
+    assert t.start_covered < along[0] and t.covered == along[-1]
+    d50, d90, d95 = (t.distance_to(f) for f in (0.5, 0.9, 0.95))
+    assert d50 <= d90 <= d95 <= t.tour_m
+    cum = np.cumsum(t.legs_m)
+    k = int(np.flatnonzero(along >= 0.9)[0])
+    assert d90 == pytest.approx(cum[k]) and (k == 0 or along[k - 1] < 0.9)
+    assert t.distance_to(1.0) is None or t.covered == pytest.approx(1.0)
+    assert t.distance_to(t.start_covered) == 0.0
+
+
+def test_a_start_that_sees_enough_needs_no_drive(tmp_path):
+    room = CORRIDOR.replace("12.0", "2.5").replace("12.25", "2.75")  # a 2.5 m x 1.4 m room
+    t = oracle_tour(_scenario(tmp_path, room, "cell"), cover=0.9)
+    assert len(t.legs_m) == 0 and t.tour_m == 0.0
+    assert t.covered == t.start_covered >= 0.9 and t.distance_to(0.9) == 0.0
+
+
 def test_the_cli_writes_its_table_and_refuses_a_bad_cover(tmp_path, capsys):
     world = tmp_path / "two_rooms.toml"
     world.write_text(textwrap.dedent(TWO_ROOMS))
@@ -216,6 +238,7 @@ def test_the_cli_writes_its_table_and_refuses_a_bad_cover(tmp_path, capsys):
     assert [r["world"] for r in rows] == ["two_rooms"]
     r = rows[0]
     assert r["covered"] >= 0.95 and r["tour_m"] > 0
+    assert 0 < r["d90_m"] <= r["d95_m"] <= r["tour_m"]
     assert r["tour_s_at_max_speed"] == pytest.approx(r["tour_m"] / r["max_speed_mps"], abs=0.1)
     assert r["budget_s"] == 180 and math.isclose(r["cover"], 0.95)
     assert (out / "oracle.csv").read_text().splitlines()[0].startswith("world,reachable_m2")

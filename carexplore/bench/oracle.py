@@ -10,10 +10,11 @@ oracle needs to see `--cover` (default 95%, issue 11's bar) of a world's reachab
 2. candidate viewpoints on a `--spacing` lattice of the reachable route cells; from each, the
    cells a full-turn lidar of the scenario's range sees (a ray every `_RAY_STEP_RAD` through the
    truth, `mapping.raycast.traverse`, ending at the first cell that is not reachable free);
-3. a greedy set cover (the viewpoint that adds the most unseen cells, until the fraction is
-   reached);
+3. a greedy set cover (the start's own view counted as seen, then the viewpoint that adds the
+   most unseen cells, until the fraction is reached);
 4. an open tour from the start through the chosen viewpoints over route distances: nearest
-   neighbour, then 2-opt.
+   neighbour, then 2-opt; and, viewpoint by viewpoint along it, the distance at which 90% and
+   95% are first seen (a run's d90 and d95).
 
 The estimate is optimistic where a run is not (the full turn where the car's lidar sees 230°,
 a cell counted as seen by one ray, no turning radius, no braking) and pessimistic where a
@@ -61,6 +62,8 @@ COLUMNS = (
     "viewpoints",
     "covered",
     "tour_m",
+    "d90_m",
+    "d95_m",
     "tour_s_at_max_speed",
     "max_speed_mps",
 )
@@ -72,12 +75,29 @@ class OracleTour:
 
     viewpoints_xy: NDArray[np.float64]  # (K, 2) [m] in tour order (body centres)
     legs_m: NDArray[np.float64]  # (K,) [m] route distance of each leg, start -> 1st -> ...
-    covered: float  # fraction of the reachable free cells the K viewpoints see
+    # (K,) the fraction of the reachable free cells seen once the tour reaches each viewpoint
+    # (the start's view included)
+    covered_along: NDArray[np.float64]
     reachable_cells: int  # the ground truth's reachable free cells
+    start_covered: float  # the fraction the start's own view sees
 
     @property
     def tour_m(self) -> float:
         return float(self.legs_m.sum())
+
+    @property
+    def covered(self) -> float:
+        """The fraction the whole tour sees."""
+        return float(self.covered_along[-1]) if len(self.covered_along) else self.start_covered
+
+    def distance_to(self, fraction: float) -> float | None:
+        """[m] the tour's distance at the viewpoint where `fraction` is first seen (0 when the
+        start's view holds it), None if never: a run's d90/d95, for the oracle."""
+        if self.start_covered >= fraction:
+            return 0.0
+        hit = np.flatnonzero(self.covered_along >= fraction - 1e-12)
+        return float(np.cumsum(self.legs_m)[hit[0]]) if hit.size else None
+
 
 
 def visible_cells(
@@ -108,19 +128,25 @@ def visible_cells(
 
 
 def greedy_cover(
-    sets: list[NDArray[np.int64]], n_cells: int, target: int
+    sets: list[NDArray[np.int64]],
+    n_cells: int,
+    target: int,
+    seen: NDArray[np.int64] | None = None,
 ) -> tuple[list[int], int]:
     """Indices of `sets` chosen greedily (most new cells first; the lowest index on ties) until
-    `target` of the `n_cells` cells are covered or nothing new can be: (chosen, covered)."""
+    `target` of the `n_cells` cells are covered, counting the cells `seen` already, or nothing
+    new can be: (chosen, covered)."""
+    unseen = np.ones(n_cells, np.float64)
+    if seen is not None:
+        unseen[seen] = 0.0
+    covered = int(n_cells - unseen.sum())
     if not sets:
-        return [], 0
+        return [], covered
     rows = np.repeat(np.arange(len(sets)), [len(s) for s in sets])
     a = csr_matrix(
         (np.ones(len(rows), np.float64), (rows, np.concatenate(sets))), shape=(len(sets), n_cells)
     )
-    unseen = np.ones(n_cells, np.float64)
     chosen: list[int] = []
-    covered = 0
     while covered < target:
         gain = a @ unseen
         best = int(np.argmax(gain))
@@ -192,18 +218,35 @@ def oracle_tour(scenario: Scenario, *, spacing_m: float = 0.5, cover: float = 0.
     cand = np.flatnonzero(routes.reachable & routes.traversable & lattice)
     xy = frame.flat_to_world(cand)
     sets = visible_cells(truth, frame, xy, scenario.sensor.range_m)
+    (at_start,) = visible_cells(truth, frame, centre[None, :], scenario.sensor.range_m)
     n_cells = int(truth.sum())
-    chosen, covered = greedy_cover(sets, truth.size, math.ceil(cover * n_cells - 1e-9))
+    # Counted against the free cells only: the flat indices are of the whole grid.
+    chosen, _ = greedy_cover(sets, truth.size, math.ceil(cover * n_cells - 1e-9), at_start)
     nodes = np.array([routes.start, *cand[chosen]], dtype=np.int64)
     dist = dijkstra(routes.graph, directed=False, indices=nodes)[:, nodes]
     order = open_tour(dist)
     legs = np.array([dist[a, b] for a, b in zip(order[:-1], order[1:], strict=True)])
+    seen = np.zeros(truth.size, dtype=bool)
+    seen[at_start] = True
+    along = []
+    for k in order[1:]:
+        seen[sets[chosen[k - 1]]] = True
+        along.append(seen.sum() / n_cells)
     return OracleTour(
         viewpoints_xy=frame.flat_to_world(nodes[order[1:]]),
         legs_m=legs,
-        covered=covered / n_cells if n_cells else 0.0,
+        covered_along=np.asarray(along, dtype=np.float64),
         reachable_cells=n_cells,
+        start_covered=len(at_start) / n_cells,
     )
+
+
+def _rounded(v: float | None) -> float | None:
+    return None if v is None else round(v, 2)
+
+
+def _cell(v: float | None) -> str:
+    return "—" if v is None else f"{v:.1f}"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -233,8 +276,8 @@ def run(args: argparse.Namespace) -> int:
         fail("bench oracle", str(e))
     rows: list[dict[str, Any]] = []
     print(
-        "| world | reachable m² | budget s | viewpoints | covered | tour m | tour s at top speed |"
-        "\n|---|---|---|---|---|---|---|",
+        "| world | reachable m² | budget s | viewpoints | covered | tour m | d90 m | d95 m | "
+        "tour s at top speed |\n|---|---|---|---|---|---|---|---|---|",
         flush=True,
     )
     for sc in scenarios:
@@ -248,13 +291,16 @@ def run(args: argparse.Namespace) -> int:
             "viewpoints": len(t.legs_m),
             "covered": round(t.covered, 4),
             "tour_m": round(t.tour_m, 2),
+            "d90_m": _rounded(t.distance_to(0.90)),
+            "d95_m": _rounded(t.distance_to(0.95)),
             "tour_s_at_max_speed": round(t.tour_m / sc.robot.max_speed_mps, 1),
             "max_speed_mps": sc.robot.max_speed_mps,
         }
         rows.append(row)
         print(
             f"| {row['world']} | {area:.1f} | {row['budget_s']:.0f} | {row['viewpoints']} | "
-            f"{100 * t.covered:.1f}% | {t.tour_m:.1f} | {row['tour_s_at_max_speed']:.0f} |",
+            f"{100 * t.covered:.1f}% | {t.tour_m:.1f} | {_cell(row['d90_m'])} | "
+            f"{_cell(row['d95_m'])} | {row['tour_s_at_max_speed']:.0f} |",
             flush=True,
         )
     out = Path(args.out)
