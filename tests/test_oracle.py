@@ -12,7 +12,13 @@ import numpy as np
 import pytest
 
 from carexplore.bench import main as bench_main
-from carexplore.bench.oracle import greedy_cover, open_tour, oracle_tour, visible_cells
+from carexplore.bench.oracle import (
+    greedy_cover,
+    open_tour,
+    oracle_tour,
+    prune_tour,
+    visible_cells,
+)
 from carexplore.mapping.frame import GridFrame
 from carexplore.sim.scenario import load_scenario
 
@@ -204,16 +210,37 @@ def test_the_oracle_passes_a_door_the_car_fits(tmp_path):
 def test_the_coverage_along_the_tour_rises_to_its_distances(tmp_path):
     sc = _scenario(tmp_path, TWO_ROOMS, "two_rooms")
     t = oracle_tour(sc, cover=0.95)
-    along = t.covered_along
-    assert (np.diff(along) > 0).all()  # every chosen viewpoint adds cells
-    assert t.start_covered < along[0] and t.covered == along[-1]
+    along, at = t.covered_along, t.along_m
+    assert (np.diff(along) >= 0).all() and (np.diff(at) > 0).all()
+    assert t.start_covered < along[0] and t.covered == along[-1] >= 0.95
+    # every viewpoint is a view, at the tour's distance when it is reached
+    assert set(np.round(np.cumsum(t.legs_m), 9)) <= set(np.round(at, 9))
+    assert at[-1] == pytest.approx(t.tour_m)
+    # views on the way: no two more than the spacing (0.5 m) and a cell's diagonal apart
+    assert np.diff(np.concatenate([[0.0], at])).max() <= 0.5 + 0.071
     d50, d90, d95 = (t.distance_to(f) for f in (0.5, 0.9, 0.95))
     assert d50 <= d90 <= d95 <= t.tour_m
-    cum = np.cumsum(t.legs_m)
     k = int(np.flatnonzero(along >= 0.9)[0])
-    assert d90 == pytest.approx(cum[k]) and (k == 0 or along[k - 1] < 0.9)
-    assert t.distance_to(1.0) is None or t.covered == pytest.approx(1.0)
+    assert d90 == at[k] and (k == 0 or along[k - 1] < 0.9)
     assert t.distance_to(t.start_covered) == 0.0
+
+
+def test_pruning_drops_a_viewpoint_the_others_make_redundant():
+    # five nodes on a line; node 2's cells are all seen by nodes 1 and 3 as well
+    x = np.array([0.0, 1.0, 2.0, 3.0, 10.0])
+    d = np.abs(x[:, None] - x[None, :])
+    views = [np.array([0]), np.array([1, 2]), np.array([2, 3]), np.array([3, 4]), np.array([5])]
+    order = open_tour(d)
+    assert order == [0, 1, 2, 3, 4]
+    assert prune_tour(d, order, views, 6, 6) == [0, 1, 3, 4]
+    # a lower target lets the far node go too (it saves the most)
+    assert prune_tour(d, order, views, 6, 5) == [0, 1, 3]
+    assert prune_tour(d, order, views, 6, 7) == order  # nothing can go
+    # what the legs see counts: the drive 1 -> 3 passes cell 5's view, so node 4 can go as well
+    def on_way(a, b):
+        return np.array([5]) if {a, b} == {1, 3} else np.empty(0, np.int64)
+
+    assert prune_tour(d, order, views, 6, 6, on_way) == [0, 1, 3]
 
 
 def test_a_start_that_sees_enough_needs_no_drive(tmp_path):

@@ -31,6 +31,7 @@ import argparse
 import csv
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -75,8 +76,10 @@ class OracleTour:
 
     viewpoints_xy: NDArray[np.float64]  # (K, 2) [m] in tour order (body centres)
     legs_m: NDArray[np.float64]  # (K,) [m] route distance of each leg, start -> 1st -> ...
-    # (K,) the fraction of the reachable free cells seen once the tour reaches each viewpoint
-    # (the start's view included)
+    # (M,) [m] distances along the tour of the views on the way (every spacing along each leg,
+    # then the viewpoint), and the fraction of the reachable free cells seen by then (the
+    # start's view included)
+    along_m: NDArray[np.float64]
     covered_along: NDArray[np.float64]
     reachable_cells: int  # the ground truth's reachable free cells
     start_covered: float  # the fraction the start's own view sees
@@ -91,12 +94,12 @@ class OracleTour:
         return float(self.covered_along[-1]) if len(self.covered_along) else self.start_covered
 
     def distance_to(self, fraction: float) -> float | None:
-        """[m] the tour's distance at the viewpoint where `fraction` is first seen (0 when the
-        start's view holds it), None if never: a run's d90/d95, for the oracle."""
+        """[m] the tour's distance at the view where `fraction` is first seen (0 when the start's
+        view holds it), None if never: a run's d90/d95, for the oracle."""
         if self.start_covered >= fraction:
             return 0.0
         hit = np.flatnonzero(self.covered_along >= fraction - 1e-12)
-        return float(np.cumsum(self.legs_m)[hit[0]]) if hit.size else None
+        return float(self.along_m[hit[0]]) if hit.size else None
 
 
 
@@ -221,24 +224,117 @@ def oracle_tour(scenario: Scenario, *, spacing_m: float = 0.5, cover: float = 0.
     (at_start,) = visible_cells(truth, frame, centre[None, :], scenario.sensor.range_m)
     n_cells = int(truth.sum())
     # Counted against the free cells only: the flat indices are of the whole grid.
-    chosen, _ = greedy_cover(sets, truth.size, math.ceil(cover * n_cells - 1e-9), at_start)
+    target = math.ceil(cover * n_cells - 1e-9)
+    chosen, _ = greedy_cover(sets, truth.size, target, at_start)
     nodes = np.array([routes.start, *cand[chosen]], dtype=np.int64)
-    dist = dijkstra(routes.graph, directed=False, indices=nodes)[:, nodes]
-    order = open_tour(dist)
+    dist, pred = dijkstra(routes.graph, directed=False, indices=nodes, return_predecessors=True)
+    dist = dist[:, nodes]
+    views = [at_start, *(sets[c] for c in chosen)]
+    legs_seen: dict[tuple[int, int], tuple[list[NDArray[np.int64]], NDArray[np.float64]]] = {}
+
+    def leg(a: int, b: int) -> tuple[list[NDArray[np.int64]], NDArray[np.float64]]:
+        """What a drive from node a to b sees on the way (a view every `spacing_m` between
+        them) and the distances of those views from a."""
+        if (a, b) not in legs_seen:
+            way, way_m = _route_samples(pred[a], int(nodes[a]), int(nodes[b]), frame, spacing_m)
+            cells = visible_cells(truth, frame, frame.flat_to_world(way[1:-1]),
+                                  scenario.sensor.range_m)
+            legs_seen[(a, b)] = (cells, way_m[1:-1])
+        return legs_seen[(a, b)]
+
+    def on_way(a: int, b: int) -> NDArray[np.int64]:
+        cells = leg(a, b)[0]
+        return np.unique(np.concatenate(cells)) if cells else np.empty(0, np.int64)
+
+    order = prune_tour(dist, open_tour(dist), views, truth.size, target, on_way)
     legs = np.array([dist[a, b] for a, b in zip(order[:-1], order[1:], strict=True)])
     seen = np.zeros(truth.size, dtype=bool)
     seen[at_start] = True
-    along = []
-    for k in order[1:]:
-        seen[sets[chosen[k - 1]]] = True
-        along.append(seen.sum() / n_cells)
+    along_m, along = [], []
+    done_m = 0.0
+    for a, b, leg_m in zip(order[:-1], order[1:], legs, strict=True):
+        way_views, way_m = leg(a, b)
+        for cells, at in (*zip(way_views, way_m, strict=True), (views[b], leg_m)):
+            seen[cells] = True
+            along_m.append(done_m + at)
+            along.append(seen.sum() / n_cells)
+        done_m += leg_m
     return OracleTour(
         viewpoints_xy=frame.flat_to_world(nodes[order[1:]]),
         legs_m=legs,
+        along_m=np.asarray(along_m, dtype=np.float64),
         covered_along=np.asarray(along, dtype=np.float64),
         reachable_cells=n_cells,
         start_covered=len(at_start) / n_cells,
     )
+
+
+def _route_samples(
+    pred_row: NDArray[np.int32], a: int, b: int, frame: GridFrame, spacing_m: float
+) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """The flat cells every `spacing_m` of route length along the shortest route a -> b (from
+    `pred_row`, a's Dijkstra predecessors), a and b included, and their distances [m] from a."""
+    chain = [b]
+    while chain[-1] != a:
+        chain.append(int(pred_row[chain[-1]]))
+    cells = np.asarray(chain[::-1], dtype=np.int64)
+    xy = frame.flat_to_world(cells)
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+    marks = np.arange(spacing_m, s[-1] - 0.5 * spacing_m, spacing_m)
+    pick = np.unique(np.concatenate([[0], np.searchsorted(s, marks), [len(s) - 1]]))
+    return cells[pick], s[pick]
+
+
+def prune_tour(
+    d: NDArray[np.float64],
+    order: list[int],
+    views: list[NDArray[np.int64]],
+    n_cells: int,
+    target: int,
+    on_way: Callable[[int, int], NDArray[np.int64]] | None = None,
+) -> list[int]:
+    """`order` (an open tour from node 0 over the distances `d`) less the viewpoints the rest make
+    redundant: while some viewpoint can go with the tour still seeing `target` of the `n_cells`
+    cells (node 0 and `views[0]` always kept; `on_way(a, b)`: what a drive from node a to b sees
+    on the way, counted too), drop the one whose removal shortens the tour most, and 2-opt what
+    is left. The greedy cover picks for cells, not distance, and not for what the legs see."""
+    way = on_way if on_way is not None else (lambda a, b: np.empty(0, np.int64))
+
+    def seen_counts(order: list[int]) -> NDArray[np.int64]:
+        counts = np.zeros(n_cells, np.int64)
+        for k in order:
+            counts[views[k]] += 1
+        for a, b in zip(order[:-1], order[1:], strict=True):
+            counts[way(a, b)] += 1
+        return counts
+
+    order = list(order)
+    while len(order) > 1:
+        counts = seen_counts(order)
+        best, best_saving = -1, -math.inf
+        for i in range(1, len(order)):
+            k = order[i]
+            prev, nxt = order[i - 1], (order[i + 1] if i + 1 < len(order) else None)
+            saving = d[prev, k] + (d[k, nxt] - d[prev, nxt] if nxt is not None else 0.0)
+            if saving <= best_saving:
+                continue
+            trial = counts.copy()
+            trial[views[k]] -= 1
+            trial[way(prev, k)] -= 1
+            if nxt is not None:
+                trial[way(k, nxt)] -= 1
+                trial[way(prev, nxt)] += 1
+            if int((trial > 0).sum()) >= target:
+                best, best_saving = i, saving
+        if best < 0:
+            break
+        order.pop(best)
+        keep = np.asarray(order)
+        shorter = [int(keep[j]) for j in open_tour(d[np.ix_(keep, keep)])]
+        # the 2-opt's new legs see other cells on the way: kept only if they still see enough
+        if int((seen_counts(shorter) > 0).sum()) >= target:
+            order = shorter
+    return order
 
 
 def _rounded(v: float | None) -> float | None:
