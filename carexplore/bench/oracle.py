@@ -4,25 +4,27 @@ An exploration run does not know the map; this benchmark does, and estimates the
 oracle needs to see `--cover` (default 95%, issue 11's bar) of a world's reachable free area:
 
 1. the ground truth: the free cells 4-connected to the start (`World.truth_free_mask`, the
-   explored fraction's reference), and the routes over the cells the car's body fits
-   (`plan.routes.GridRoutes`: the grid Dijkstra the explorers use, from the start's body
-   centre);
+   explored fraction's reference), and the routes over the cells the body fits
+   (`plan.routes.GridRoutes`, the grid Dijkstra the explorers use, from the start's body centre;
+   the clearance from walls the oracle knows, not the slack a lidar map needs);
 2. candidate viewpoints on a `--spacing` lattice of the reachable route cells; from each, the
    cells a full-turn lidar of the scenario's range sees (a ray every `_RAY_STEP_RAD` through the
    truth, `mapping.raycast.traverse`, ending at the first cell that is not reachable free);
 3. a greedy set cover (the start's own view counted as seen, then the viewpoint that adds the
    most unseen cells, until the fraction is reached);
-4. an open tour from the start through the chosen viewpoints over route distances: nearest
-   neighbour, then 2-opt; and, viewpoint by viewpoint along it, the distance at which 90% and
-   95% are first seen (a run's d90 and d95).
+4. an open tour from the start through the chosen viewpoints over route distances (nearest
+   neighbour, then 2-opt), with what the lidar sees on the way (a view every `--spacing` along
+   each route) counted; viewpoints that the rest and the legs make redundant are dropped, the
+   largest saving first (`prune_tour`);
+5. view by view along the tour, the distance at which 90% and 95% are first seen (a run's d90
+   and d95).
 
-The estimate is optimistic where a run is not (the full turn where the car's lidar sees 230°,
-a cell counted as seen by one ray, no turning radius, no braking) and pessimistic where a
-cover or tour heuristic is not optimal; it is neither bound. What it tells is the scale: a
-world whose oracle tour at the car's top speed already fills most of the time budget leaves
-an explorer that must discover the map little slack, one whose tour is a small part of it
-does not. It prints the tour next to the budget; the runs' own distances are in
-`bench worlds`'s table.
+The estimate is optimistic where a run is not (a full turn where the car's lidar sees 230°, a
+cell counted as seen by one ray, no turning radius, no braking, no reversing out of a dead end)
+and pessimistic where the cover and tour heuristics are not optimal; it is neither bound. What
+it gives is the scale: a run's d95 over the oracle's says how much of its driving is the price
+of not knowing the map, and a world whose oracle tour fills most of the drive its budget allows
+leaves an explorer that must discover the map little slack.
 """
 
 from __future__ import annotations
