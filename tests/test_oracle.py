@@ -6,13 +6,13 @@ import itertools
 import json
 import math
 import textwrap
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from carexplore.bench import main as bench_main
 from carexplore.bench.oracle import (
+    COLUMNS,
     greedy_cover,
     open_tour,
     oracle_tour,
@@ -20,7 +20,7 @@ from carexplore.bench.oracle import (
     visible_cells,
 )
 from carexplore.mapping.frame import GridFrame
-from carexplore.sim.scenario import load_scenario
+from tests.test_reach import TWO_ROOMS, _scenario
 
 # A straight corridor 12 m x 1.4 m, the car at its west end facing east.
 CORRIDOR = """
@@ -33,23 +33,6 @@ polyline = [[0.0, 0.0], [12.0, 0.0], [12.0, 1.4], [0.0, 1.4], [0.0, 0.0]]
 [start]
 x = 0.6
 y = 0.7
-yaw_deg = 0.0
-[robot]
-kind = "car"
-"""
-
-# Two 3.5 m rooms joined by a 6 m corridor 1.4 m wide (as in test_reach.py).
-TWO_ROOMS = """
-name = "two_rooms"
-duration_s = 150.0
-[world]
-bounds_m = [-0.25, -0.25, 13.25, 3.75]
-[[world.walls]]
-polyline = [[0.0, 0.0], [3.5, 0.0], [3.5, 1.05], [9.5, 1.05], [9.5, 0.0], [13.0, 0.0],
-            [13.0, 3.5], [9.5, 3.5], [9.5, 2.45], [3.5, 2.45], [3.5, 3.5], [0.0, 3.5], [0.0, 0.0]]
-[start]
-x = 1.0
-y = 1.75
 yaw_deg = 0.0
 [robot]
 kind = "car"
@@ -94,12 +77,6 @@ yaw_deg = 0.0
 [robot]
 kind = "car"
 """
-
-
-def _scenario(tmp_path: Path, text: str, name: str):
-    p = tmp_path / f"{name}.toml"
-    p.write_text(textwrap.dedent(text))
-    return load_scenario(p)
 
 
 def _length(d: np.ndarray, order: list[int]) -> float:
@@ -268,4 +245,4 @@ def test_the_cli_writes_its_table_and_refuses_a_bad_cover(tmp_path, capsys):
     assert 0 < r["d90_m"] <= r["d95_m"] <= r["tour_m"]
     assert r["tour_s_at_max_speed"] == pytest.approx(r["tour_m"] / r["max_speed_mps"], abs=0.1)
     assert r["budget_s"] == 180 and math.isclose(r["cover"], 0.95)
-    assert (out / "oracle.csv").read_text().splitlines()[0].startswith("world,reachable_m2")
+    assert (out / "oracle.csv").read_text().splitlines()[0] == ",".join(COLUMNS)

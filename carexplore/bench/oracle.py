@@ -30,7 +30,6 @@ leaves an explorer that must discover the map little slack.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 from collections.abc import Callable
@@ -43,7 +42,7 @@ from numpy.typing import NDArray
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from carexplore.bench.common import fail, parse_list
+from carexplore.bench.common import fail, parse_list, write_csv, wrote_line
 from carexplore.config import Scenario
 from carexplore.errors import UserError
 from carexplore.mapping import raycast
@@ -403,10 +402,9 @@ def run(args: argparse.Namespace) -> int:
         )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    with open(out / "oracle.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=COLUMNS)
-        w.writeheader()
-        w.writerows(rows)
+    written: list[Path] = []
+    write_csv(out / "oracle.csv", rows, written)
     (out / "oracle.json").write_text(json.dumps(rows, indent=2) + "\n")
-    print(f"wrote {out / 'oracle.csv'}, oracle.json")
+    written.append(out / "oracle.json")
+    print(wrote_line(written))
     return 0
