@@ -54,7 +54,8 @@ from carexplore.sim.world import World
 
 _SQRT2 = math.sqrt(2.0)
 _RAY_STEP_RAD = math.radians(0.5)  # 0.026 m between rays at 3 m: under a 0.05 m cell
-_CHUNK = 64  # viewpoints ray-cast per batch (bounds the beam buffers to ~40 MB)
+# beam cells ray-cast per batch: three (B, N) buffers of 8-byte values, ~50 MB
+_BATCH_CELLS = 2_000_000
 
 COLUMNS = (
     "world",
@@ -117,8 +118,9 @@ def visible_cells(
     angles = np.arange(0.0, 2.0 * math.pi, _RAY_STEP_RAD)
     flat_seeable = seeable.ravel()
     out: list[NDArray[np.int64]] = []
-    for lo in range(0, len(xy), _CHUNK):
-        pts = xy[lo : lo + _CHUNK]
+    chunk = max(1, _BATCH_CELLS // (len(angles) * raycast.max_cells(range_m, frame.resolution_m)))
+    for lo in range(0, len(xy), chunk):
+        pts = xy[lo : lo + chunk]
         xs = np.repeat(pts[:, 0], len(angles))
         ys = np.repeat(pts[:, 1], len(angles))
         th = np.tile(angles, len(pts))
