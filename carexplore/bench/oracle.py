@@ -104,7 +104,6 @@ class OracleTour:
         return float(self.along_m[hit[0]]) if hit.size else None
 
 
-
 def visible_cells(
     seeable: NDArray[np.bool_],
     frame: GridFrame,
@@ -197,7 +196,7 @@ def open_tour(d: NDArray[np.float64]) -> list[int]:
 
 
 def oracle_tour(scenario: Scenario, *, spacing_m: float = 0.5, cover: float = 0.95) -> OracleTour:
-    """The oracle's viewpoints and tour on `scenario` (module docstring, steps 1-4)."""
+    """The oracle's viewpoints and tour on `scenario` (module docstring, steps 1-5)."""
     if not (math.isfinite(spacing_m) and spacing_m > 0):
         raise ValueError(f"spacing_m: expected a positive spacing [m], got {spacing_m!r}")
     if not (0.0 < cover <= 1.0):
