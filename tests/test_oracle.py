@@ -246,3 +246,22 @@ def test_the_cli_writes_its_table_and_refuses_a_bad_cover(tmp_path, capsys):
     assert r["tour_s_at_max_speed"] == pytest.approx(r["tour_m"] / r["max_speed_mps"], abs=0.1)
     assert r["budget_s"] == 180 and math.isclose(r["cover"], 0.95)
     assert (out / "oracle.csv").read_text().splitlines()[0] == ",".join(COLUMNS)
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["--worlds", "nope"], "unknown scenario 'nope'"),
+        (["--worlds", "lab,lab"], "named 'lab'"),
+        (["--cover", "0"], "--cover must be a fraction"),
+        (["--spacing", "0"], "--spacing must be a positive length"),
+        (["--spacing", "nan"], "--spacing must be a positive length"),
+    ],
+)
+def test_bad_input_is_one_line_exit_2_and_writes_nothing(capsys, tmp_path, argv, needle):
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) as e:
+        bench_main(["oracle", *argv, "--out", str(out)])
+    assert e.value.code == 2 and not out.exists()
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and needle in err and "Traceback" not in err

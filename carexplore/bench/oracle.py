@@ -369,9 +369,14 @@ def run(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.spacing) and args.spacing > 0):
         fail("bench oracle", f"--spacing must be a positive length [m], got {args.spacing}")
     try:
-        scenarios = [load_scenario(w) for w in worlds]
+        loaded = {w: load_scenario(w) for w in worlds}
     except UserError as e:
         fail("bench oracle", str(e))
+    clash = scenario_mod.name_clash(worlds, loaded)
+    if clash is not None:  # rows are keyed by the scenario's name, as in `bench worlds`
+        fail("bench oracle", f"--worlds: {', '.join(clash[1])} are all named {clash[0]!r}; "
+             "list each world once")
+    scenarios = [loaded[w] for w in worlds]
     rows: list[dict[str, Any]] = []
     print(
         "| world | reachable m² | budget s | viewpoints | covered | tour m | d90 m | d95 m | "
