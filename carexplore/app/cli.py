@@ -151,12 +151,9 @@ def _run(argv: list[str]) -> int:
 
     args = build_parser().parse_args(argv)
     worlds = _comma_list(args.scenario)
-    if len(worlds) > 1:
-        for w in worlds:  # every world fails early, before any file is written
-            with_settings(load_scenario(w), args.settings)
-        scenario = with_settings(load_scenario(worlds[0]), args.settings)
-    else:  # fails early, before any file is written
-        scenario = with_settings(load_scenario(args.scenario), args.settings)
+    names = worlds if len(worlds) > 1 else [args.scenario]
+    # every world loaded once and failing early, before any file is written
+    scenario = [with_settings(load_scenario(w), args.settings) for w in names][0]
     methods = _comma_list(args.method) if args.method else [scenario.mi.method]
     if not methods:
         raise UserError("--method is empty: give one method or a comma list")

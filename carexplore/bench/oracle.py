@@ -30,6 +30,7 @@ leaves an explorer that must discover the map little slack.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 from collections.abc import Callable
@@ -48,6 +49,7 @@ from carexplore.errors import UserError
 from carexplore.mapping import raycast
 from carexplore.mapping.frame import GridFrame
 from carexplore.plan.routes import GridRoutes, body_center_offset_m, fit_radius_m
+from carexplore.plan.tree import arc_length_m
 from carexplore.sim import scenario as scenario_mod
 from carexplore.sim.scenario import list_scenarios, load_scenario
 from carexplore.sim.world import World
@@ -244,6 +246,7 @@ def oracle_tour(scenario: Scenario, *, spacing_m: float = 0.5, cover: float = 0.
             legs_seen[(a, b)] = (cells, way_m[1:-1])
         return legs_seen[(a, b)]
 
+    @functools.cache  # prune_tour asks for each leg's cells at every pass and trial
     def on_way(a: int, b: int) -> NDArray[np.int64]:
         cells = leg(a, b)[0]
         return np.unique(np.concatenate(cells)) if cells else np.empty(0, np.int64)
@@ -280,8 +283,7 @@ def _route_samples(
     while chain[-1] != a:
         chain.append(int(pred_row[chain[-1]]))
     cells = np.asarray(chain[::-1], dtype=np.int64)
-    xy = frame.flat_to_world(cells)
-    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+    s = arc_length_m(frame.flat_to_world(cells))
     marks = np.arange(spacing_m, s[-1] - 0.5 * spacing_m, spacing_m)
     pick = np.unique(np.concatenate([[0], np.searchsorted(s, marks), [len(s) - 1]]))
     return cells[pick], s[pick]
