@@ -238,6 +238,15 @@ class PlannerConfig:
         "the car would drive them (shortcut, §VI.C's sampling) and the best of those is "
         "driven; 0: chosen on the tree paths", _ge(0), "paths",
     )
+    # Off: measured neutral on e4fe402 + this key, seeds 0-2 on lab, corridor, ring30, maze20,
+    # cafe14 and fan8 (36 runs): d90 geometric-mean ratio 0.999 (approx-fsmi) and 1.002
+    # (frontier), runs >= 95% 12 -> 12 for both; frontier on maze20 fell 84.6 -> 51.1% (seed 0).
+    end_headings: bool = _f(
+        False, "the paths to the re-scored vertices (`rescore_paths`) also end, by one checked "
+        "Reeds-Shepp curve from the car, at the vertex's position facing along the chord from "
+        "the car, or the car's own heading, or the arc's tangent; the MI rule chooses among "
+        "them all, and the frontier baseline takes the shortest that still sees its frontier",
+    )
     # explore.strategies `TreeMI`: after the map is complete the MI of the known cells does not
     # vanish (cells by noisy walls and chair legs stay short of certain): an unseen cafe, seed 0,
     # was 100% known at 86 s and the car drove local paths at 0.1-0.3 nats/m until the budget

@@ -1431,3 +1431,86 @@ def test_a_turn_to_face_the_route_that_ends_far_back_is_not_taken(tmp_path, monk
     assert strategies.turn_toward(ex, routes, goal) is None
     monkeypatch.setattr(ex.planner, "turn", lambda *a, **k: (poses, gears))
     assert strategies.turn_toward(ex, routes, goal) is not None
+
+
+# -- planner.end_headings: the paths to re-scored vertices end at other headings too ---------------
+
+
+def _room_known(tmp_path: Path):
+    """TWO_ROOMS for approx-fsmi with the left room and corridor known (`_corridor_known`), the
+    car at rest at its start (1.0, 1.75) facing +x."""
+    return _corridor_known(tmp_path, "approx-fsmi")[1]
+
+
+def _valid(ex: Explorer, poses: np.ndarray) -> bool:
+    g = ex.grid
+    return ex.planner.is_valid_path(
+        poses, ex.planner_free(), g.origin_xy_m, g.resolution_m, occupied_mask=g.occupied_mask()
+    )
+
+
+def test_end_variants_drive_straight_to_a_vertex_ahead_and_back_to_one_behind(tmp_path):
+    """A vertex straight ahead whatever its own heading: the chord, the car's heading and the
+    arc's tangent are one heading, so one variant, the straight line, 2 m forward; 0.3 m behind the
+    car, the line backwards (facing +x still, all in reverse). Both checked valid and clear."""
+    ex = _room_known(tmp_path)
+    start = ex.plan_pose().copy()
+    for dx, gear in ((2.0, 1), (-0.3, -1)):
+        end = np.array([start[0] + dx, start[1], math.radians(60.0)])
+        out = strategies.end_variants(ex, end)
+        assert len(out) == 1
+        poses, gears = out[0]
+        assert np.allclose(poses[-1], [end[0], end[1], 0.0], atol=1e-6)
+        assert np.allclose(poses[:, 1], start[1], atol=1e-6) and np.allclose(poses[:, 2], 0.0)
+        assert strategies.arc_length_m(poses)[-1] == pytest.approx(abs(dx), abs=1e-6)
+        assert set(np.unique(gears[:-1]).tolist()) == {gear}
+        assert _valid(ex, poses) and not any(ex.world.collides(p) for p in poses)
+
+
+def test_end_variants_off_the_axis_end_on_the_chord_the_heading_and_the_arc(tmp_path):
+    """A vertex 1.5 m ahead, 0.4 m aside: three variants, ending at its position facing along
+    the chord (about 15 deg), the car's heading (0) and the arc's tangent (twice the chord),
+    each one continuous Reeds-Shepp curve from the car's pose and no shorter than the chord;
+    a vertex already facing the chord gets the other two only."""
+    ex = _room_known(tmp_path)
+    start = ex.plan_pose().copy()
+    end = np.array([start[0] + 1.5, start[1] + 0.4, math.radians(-90.0)])
+    chord = math.atan2(0.4, 1.5)
+    out = strategies.end_variants(ex, end)
+    heads = [float(p[-1, 2]) for p, _ in out]
+    assert np.allclose(heads, [chord, 0.0, 2.0 * chord], atol=1e-6)
+    for poses, _ in out:
+        assert np.allclose(poses[0], start, atol=1e-9)
+        assert np.allclose(poses[-1, :2], end[:2], atol=1e-6)
+        assert np.max(np.hypot(*np.diff(poses[:, :2], axis=0).T)) <= 0.05 + 1e-9
+        assert strategies.arc_length_m(poses)[-1] >= math.hypot(1.5, 0.4) - 1e-9
+    end[2] = chord
+    assert np.allclose([p[-1, 2] for p, _ in strategies.end_variants(ex, end)], [0.0, 2 * chord])
+
+
+def test_end_variants_that_cross_a_known_obstacle_are_dropped(tmp_path):
+    """A box known occupied on the straight line to a vertex 2 m ahead: the straight variant
+    is not offered (it is without the box), and nothing offered crosses the box."""
+    ex = _room_known(tmp_path)
+    start = ex.plan_pose().copy()
+    end = np.array([start[0] + 2.0, start[1], math.radians(60.0)])
+    assert len(strategies.end_variants(ex, end)) == 1
+    c = ex.frame.centers()
+    box = (np.abs(c[..., 0] - (start[0] + 1.0)) < 0.15) & (np.abs(c[..., 1] - start[1]) < 0.15)
+    ex.grid.logodds[box] = ex.grid.map_cfg.logodds_max
+    assert strategies.end_variants(ex, end) == []
+
+
+def test_a_frontier_is_seen_only_within_reach_field_of_view_and_sight(tmp_path):
+    """`_sees_cluster` (the frontier baseline's rule for a re-headed end): a frontier cell at
+    x = 8 m is seen from 1 m before it facing it or turned 80 deg (230 deg of view), not with
+    the lidar turned straight away from it, not from 4 m away (reach), and a room's corner is
+    not seen through the corridor's wall (sight)."""
+    ex = _room_known(tmp_path)
+    cells = np.array([[8.0, 1.75]])
+    assert strategies._sees_cluster(ex, np.array([7.0, 1.75, 0.0]), cells)
+    assert strategies._sees_cluster(ex, np.array([7.0, 1.75, math.radians(80.0)]), cells)
+    assert not strategies._sees_cluster(ex, np.array([7.0, 1.75, math.pi]), cells)
+    assert not strategies._sees_cluster(ex, np.array([4.0, 1.75, 0.0]), cells)
+    # the left room's corner behind the corridor wall, from the corridor 0.6 m away
+    assert not strategies._sees_cluster(ex, np.array([3.9, 1.3, math.pi]), np.array([[3.3, 0.6]]))

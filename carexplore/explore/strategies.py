@@ -45,7 +45,12 @@ import numpy as np
 import scipy.ndimage as ndi
 from numpy.typing import NDArray
 
-from carexplore.plan.frontier import choose_frontier_vertex, clustered_frontier, line_of_sight
+from carexplore.plan.frontier import (
+    choose_frontier_vertex,
+    clustered_frontier,
+    in_view,
+    line_of_sight,
+)
 from carexplore.plan.routes import GridRoutes, body_center_offset_m, fit_radius_m
 from carexplore.plan.tree import (
     StarTree,
@@ -584,6 +589,61 @@ def _better(a: float, b: float) -> bool:
     return a > b / _GOAL_HYSTERESIS
 
 
+# [rad] an end heading within this of one already tried adds nothing (`end_variants`)
+_SAME_HEADING_RAD = math.radians(10.0)
+# [m] a vertex this close to the car is not re-headed: the curve would be a turn on the spot
+_MIN_CHORD_M = 0.2
+
+
+def end_variants(ex: Any, end: NDArray[np.float64]) -> list[tuple[NDArray, NDArray]]:
+    """(`planner.end_headings`) Checked single Reeds-Shepp curves (poses, gears) from the car to
+    `end`'s position at other headings: along the chord from the car (facing away from it when
+    `end` lies behind, as a reversing car does), the car's own heading, and the tangent of the
+    circular arc through both (2 chord - heading). Headings within `_SAME_HEADING_RAD` of
+    `end`'s or of one already tried are skipped.
+
+    Why: a tree vertex's heading is a random draw, and the path to it must end there. The MI
+    rule favours short paths (a scan's new cells per metre fall off with length), so the car
+    drove one 1-1.5 m path after another and each ended at a random heading: on the unseen
+    ring hall, seed 0, the corridor legs were 1.23-1.53 x their straight length, at 0.8 of the
+    car's top speed."""
+    start = np.asarray(ex.plan_pose(), dtype=np.float64)
+    dx, dy = float(end[0] - start[0]), float(end[1] - start[1])
+    if math.hypot(dx, dy) < _MIN_CHORD_M:
+        return []
+    chord = math.atan2(dy, dx)
+    if math.cos(chord - float(start[2])) < 0.0:
+        chord += math.pi
+    tried = [float(end[2])]
+    out = []
+    g = ex.grid
+    free = ex.planner_free()
+    occupied = g.occupied_mask()
+    for h in (chord, float(start[2]), 2.0 * chord - float(start[2])):
+        if min(abs(math.remainder(h - t, 2.0 * math.pi)) for t in tried) < _SAME_HEADING_RAD:
+            continue
+        tried.append(h)
+        target = np.array([end[0], end[1], math.remainder(h, 2.0 * math.pi)])
+        poses, gears = ex.planner.rs_path(start, target)
+        if ex.planner.is_valid_path(
+            poses, free, g.origin_xy_m, g.resolution_m, occupied_mask=occupied
+        ):
+            out.append((poses, gears))
+    return out
+
+
+def _sees_cluster(ex: Any, pose: NDArray[np.float64], cells_xy: NDArray[np.float64]) -> bool:
+    """Whether the lidar at `pose` has a cell of `cells_xy` in view, by `choose_frontier_vertex`'s
+    rule (reach, field of view, line of sight over the planner's free cells)."""
+    sc = ex.scenario
+    h = float(pose[2])
+    sensor = pose[:2] + sc.sensor.mount_x_m * np.array([math.cos(h), math.sin(h)])
+    near = cells_xy[in_view(sensor, h, cells_xy, sc.planner.frontier_reach_m, sc.sensor.fov_rad)]
+    if len(near) == 0:
+        return False
+    return bool(line_of_sight(ex.planner_free(), ex.frame, sensor[None, :], near).any())
+
+
 # -- the car: RRT* trees ------------------------------------------------------------------------
 
 
@@ -677,6 +737,9 @@ class TreeMI(_TreeBase):
         top = np.argsort(-rates, kind="stable")[:k]
         top = top[np.isfinite(rates[top])]
         paths = [ex.tree_path(tree, int(u)) for u in top]
+        if ex.scenario.planner.end_headings:
+            for u in top:
+                paths += end_variants(ex, tree.poses[int(u)])
         spacing = ex.scenario.mi.pose_spacing_m
         samples = [path_samples(p, spacing) for p, _ in paths]
         lengths = np.array([arc_length_m(p)[-1] for p, _ in paths])
@@ -739,6 +802,14 @@ class TreeFrontier(_TreeBase):
                     return _hop_or_wait(ex, self.reach, routes, goal, tree)
         if v > 0:
             poses, gears = ex.tree_path(tree, v)
+            if sc.planner.end_headings:
+                # the shortest way to where the vertex stands that still sees its frontier
+                cells = choice.clusters[choice.cluster].cell_xy
+                best = arc_length_m(poses)[-1]
+                for p, gs in end_variants(ex, tree.poses[v]):
+                    length = arc_length_m(p)[-1]
+                    if length < best and _sees_cluster(ex, p[-1], cells):
+                        poses, gears, best = p, gs, length
             return Decision(poses, gears, kind="local")
         return self._global(ex, tree)
 
