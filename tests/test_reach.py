@@ -17,7 +17,7 @@ from carexplore.explore import strategies
 from carexplore.explore.loop import Explorer
 from carexplore.explore.strategies import GlobalReach, route_hop, routes_for, viewpoints
 from carexplore.mapping.frame import GridFrame
-from carexplore.plan.frontier import line_of_sight
+from carexplore.plan.frontier import frontier_clusters, line_of_sight
 from carexplore.plan.routes import (
     GridRoutes,
     body_center_offset_m,
@@ -1514,3 +1514,108 @@ def test_a_frontier_is_seen_only_within_reach_field_of_view_and_sight(tmp_path):
     assert not strategies._sees_cluster(ex, np.array([4.0, 1.75, 0.0]), cells)
     # the left room's corner behind the corridor wall, from the corridor 0.6 m away
     assert not strategies._sees_cluster(ex, np.array([3.9, 1.3, math.pi]), np.array([[3.3, 0.6]]))
+
+
+def test_with_end_headings_the_mi_rule_drives_the_best_of_tree_paths_and_variants(
+    tmp_path, monkeypatch
+):
+    """`TreeMI._as_driven` under `planner.end_headings`: the fan it scores holds the best
+    vertices' shortcut paths and every variant `end_variants` offers for them, and the path
+    driven is the one with the most MI per metre of them all."""
+    sc, ex, _ = _corridor_known(tmp_path, "approx-fsmi")
+    sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, end_headings=True))
+    ex.scenario = sc
+    offered: list = []
+    real = strategies.end_variants
+
+    def counting(ex_, end):
+        out = real(ex_, end)
+        offered.extend(out)
+        return out
+
+    monkeypatch.setattr(strategies, "end_variants", counting)
+    fans: list = []
+    real_score = ex.score
+
+    def keep(tree):
+        mi = real_score(tree)
+        fans.append((tree, mi))
+        return mi
+
+    tree = ex.grow_tree()
+    score = ex.score(tree)
+    v, rate = ex.choose_vertex(tree, score)
+    monkeypatch.setattr(ex, "score", keep)
+    (poses, _), got = strategies.TreeMI()._as_driven(ex, tree, score, v, rate)
+    assert offered, "no variant offered in an open room"
+    fan, mi = fans[-1]
+    k = min(sc.planner.rescore_paths, len(tree.poses) - 1)
+    assert len(fan.poses) - 1 == k + len(offered)
+    per_m = mi[1:] / np.maximum(fan.cost_m[1:], sc.planner.min_path_m)
+    assert got == pytest.approx(per_m.max())
+    assert np.allclose(poses[-1], fan.poses[1 + int(np.argmax(per_m))])
+    assert _valid(ex, poses)
+
+
+def test_with_end_headings_the_frontier_baseline_drives_no_farther_and_still_sees(tmp_path):
+    """`TreeFrontier` under `planner.end_headings`: its local path is no longer than the
+    shortcut tree path to the same vertex, ends where that vertex stands, and its end pose
+    still has a frontier in view (`_sees_cluster`); over four trees, some end is re-headed."""
+    sc, ex, _ = _corridor_known(tmp_path, "frontier")
+    on = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, end_headings=True))
+    checked = changed = 0
+    for seed in range(4):
+        ex.rng = np.random.default_rng(seed)
+        ex.scenario = sc
+        base = strategies.TreeFrontier().plan(ex)
+        ex.rng = np.random.default_rng(seed)
+        ex.scenario = on
+        got = strategies.TreeFrontier().plan(ex)
+        if base.kind != "local" or got.kind != "local":
+            continue
+        checked += 1
+        assert np.allclose(got.poses[-1, :2], base.poses[-1, :2], atol=1e-6)
+        length = strategies.arc_length_m
+        assert length(got.poses)[-1] <= length(base.poses)[-1] + 1e-9
+        assert _valid(ex, got.poses)
+        g = ex.grid
+        clusters = frontier_clusters(
+            ex.frontier_targets(), g.origin_xy_m, g.resolution_m,
+            sc.planner.frontier_min_cluster_cells, strategies.bridge_cells(sc),
+            ex.frontier_links(),
+        )
+        cells = np.concatenate([c.cell_xy for c in clusters])
+        assert strategies._sees_cluster(ex, got.poses[-1], cells)
+        changed += not np.allclose(got.poses[-1], base.poses[-1])
+    assert checked >= 2 and changed >= 1
+
+
+def test_the_frontier_baseline_takes_no_re_headed_end_that_loses_sight_of_its_frontier(
+    tmp_path, monkeypatch
+):
+    """A variant shorter than the tree path but ending with the lidar turned away from every
+    frontier cell is not driven; the same variant facing the frontier is."""
+    sc, ex, _ = _corridor_known(tmp_path, "frontier")
+    ex.scenario = dataclasses.replace(
+        sc, planner=dataclasses.replace(sc.planner, end_headings=True)
+    )
+    g = ex.grid
+    cells = np.concatenate([
+        c.cell_xy for c in frontier_clusters(
+            ex.frontier_targets(), g.origin_xy_m, g.resolution_m,
+            sc.planner.frontier_min_cluster_cells, strategies.bridge_cells(sc),
+            ex.frontier_links(),
+        )
+    ])
+    for facing, driven in ((False, False), (True, True)):
+        def variant(ex_, end, facing=facing):
+            d = cells - end[:2]
+            k = int(np.argmin(np.hypot(d[:, 0], d[:, 1])))
+            yaw = math.atan2(d[k, 1], d[k, 0]) + (0.0 if facing else math.pi)
+            return [(np.array([ex_.plan_pose(), [end[0], end[1], yaw]]), np.ones(2, np.int8))]
+
+        monkeypatch.setattr(strategies, "end_variants", variant)
+        ex.rng = np.random.default_rng(0)
+        got = strategies.TreeFrontier().plan(ex)
+        assert got.kind == "local"
+        assert (len(got.poses) == 2) is driven
