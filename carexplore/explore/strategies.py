@@ -605,8 +605,9 @@ def end_variants(ex: Any, end: NDArray[np.float64]) -> list[tuple[NDArray, NDArr
     Why: a tree vertex's heading is a random draw, and the path to it must end there. The MI
     rule favours short paths (a scan's new cells per metre fall off with length), so the car
     drove one 1-1.5 m path after another and each ended at a random heading: on the unseen
-    ring hall, seed 0, the corridor legs were 1.23-1.53 x their straight length, at 0.8 of the
-    car's top speed."""
+    ring hall, seed 0, the long corridor legs were 1.10-1.53 x their straight length (both
+    methods), at 0.80-0.86 of the car's top speed. Measured neutral over 36 runs (README,
+    "After e4fe402"): the car still brakes at every path's end."""
     start = np.asarray(ex.plan_pose(), dtype=np.float64)
     dx, dy = float(end[0] - start[0]), float(end[1] - start[1])
     if math.hypot(dx, dy) < _MIN_CHORD_M:
