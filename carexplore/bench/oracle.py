@@ -48,7 +48,7 @@ from carexplore.config import Scenario
 from carexplore.errors import UserError
 from carexplore.mapping import raycast
 from carexplore.mapping.frame import GridFrame
-from carexplore.plan.routes import GridRoutes, body_center_offset_m, fit_radius_m
+from carexplore.plan.routes import GridRoutes, body_center_offset_m, fit_radius_m, route_chain
 from carexplore.plan.tree import arc_length_m
 from carexplore.sim import scenario as scenario_mod
 from carexplore.sim.scenario import list_scenarios, load_scenario
@@ -234,17 +234,14 @@ def oracle_tour(scenario: Scenario, *, spacing_m: float = 0.5, cover: float = 0.
     dist, pred = dijkstra(routes.graph, directed=False, indices=nodes, return_predecessors=True)
     dist = dist[:, nodes]
     views = [at_start, *(sets[c] for c in chosen)]
-    legs_seen: dict[tuple[int, int], tuple[list[NDArray[np.int64]], NDArray[np.float64]]] = {}
-
+    @functools.cache  # each leg is ray-cast once: by prune_tour, then along the final tour
     def leg(a: int, b: int) -> tuple[list[NDArray[np.int64]], NDArray[np.float64]]:
         """What a drive from node a to b sees on the way (a view every `spacing_m` between
         them) and the distances of those views from a."""
-        if (a, b) not in legs_seen:
-            way, way_m = _route_samples(pred[a], int(nodes[a]), int(nodes[b]), frame, spacing_m)
-            cells = visible_cells(truth, frame, frame.flat_to_world(way[1:-1]),
-                                  scenario.sensor.range_m)
-            legs_seen[(a, b)] = (cells, way_m[1:-1])
-        return legs_seen[(a, b)]
+        way, way_m = _route_samples(pred[a], int(nodes[a]), int(nodes[b]), frame, spacing_m)
+        cells = visible_cells(truth, frame, frame.flat_to_world(way[1:-1]),
+                              scenario.sensor.range_m)
+        return cells, way_m[1:-1]
 
     @functools.cache  # prune_tour asks for each leg's cells at every pass and trial
     def on_way(a: int, b: int) -> NDArray[np.int64]:
@@ -279,10 +276,7 @@ def _route_samples(
 ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
     """The flat cells every `spacing_m` of route length along the shortest route a -> b (from
     `pred_row`, a's Dijkstra predecessors), a and b included, and their distances [m] from a."""
-    chain = [b]
-    while chain[-1] != a:
-        chain.append(int(pred_row[chain[-1]]))
-    cells = np.asarray(chain[::-1], dtype=np.int64)
+    cells = route_chain(pred_row, a, b)
     s = arc_length_m(frame.flat_to_world(cells))
     marks = np.arange(spacing_m, s[-1] - 0.5 * spacing_m, spacing_m)
     pick = np.unique(np.concatenate([[0], np.searchsorted(s, marks), [len(s) - 1]]))

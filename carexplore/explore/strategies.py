@@ -595,12 +595,12 @@ _SAME_HEADING_RAD = math.radians(10.0)
 _MIN_CHORD_M = 0.2
 
 
-def end_variants(ex: Any, end: NDArray[np.float64]) -> list[tuple[NDArray, NDArray]]:
+def end_variants(ex: Any, ends: NDArray[np.float64]) -> list[tuple[NDArray, NDArray]]:
     """(`planner.end_headings`) Checked single Reeds-Shepp curves (poses, gears) from the car to
-    `end`'s position at other headings: along the chord from the car (facing away from it when
-    `end` lies behind, as a reversing car does), the car's own heading, and the tangent of the
-    circular arc through both (2 chord - heading). Headings within `_SAME_HEADING_RAD` of
-    `end`'s or of one already tried are skipped.
+    each of `ends`' (n, 3) positions at other headings, in order: along the chord from the car
+    (facing away from it when the end lies behind, as a reversing car does), the car's own
+    heading, and the tangent of the circular arc through both (2 chord - heading). Headings
+    within `_SAME_HEADING_RAD` of the end's own or of one already tried are skipped.
 
     Why: a tree vertex's heading is a random draw, and the path to it must end there. The MI
     rule favours short paths (a scan's new cells per metre fall off with length), so the car
@@ -609,27 +609,28 @@ def end_variants(ex: Any, end: NDArray[np.float64]) -> list[tuple[NDArray, NDArr
     methods), at 0.80-0.86 of the car's top speed. Measured neutral over 36 runs (README,
     "After e4fe402"): the car still brakes at every path's end."""
     start = np.asarray(ex.plan_pose(), dtype=np.float64)
-    dx, dy = float(end[0] - start[0]), float(end[1] - start[1])
-    if math.hypot(dx, dy) < _MIN_CHORD_M:
-        return []
-    chord = math.atan2(dy, dx)
-    if math.cos(chord - float(start[2])) < 0.0:
-        chord += math.pi
-    tried = [float(end[2])]
-    out = []
     g = ex.grid
-    free = ex.planner_free()
+    free = ex.planner_free()  # both masks once for every end: each is a pass over the grid
     occupied = g.occupied_mask()
-    for h in (chord, float(start[2]), 2.0 * chord - float(start[2])):
-        if min(abs(math.remainder(h - t, 2.0 * math.pi)) for t in tried) < _SAME_HEADING_RAD:
+    out = []
+    for end in np.asarray(ends, dtype=np.float64).reshape(-1, 3):
+        dx, dy = float(end[0] - start[0]), float(end[1] - start[1])
+        if math.hypot(dx, dy) < _MIN_CHORD_M:
             continue
-        tried.append(h)
-        target = np.array([end[0], end[1], math.remainder(h, 2.0 * math.pi)])
-        poses, gears = ex.planner.rs_path(start, target)
-        if ex.planner.is_valid_path(
-            poses, free, g.origin_xy_m, g.resolution_m, occupied_mask=occupied
-        ):
-            out.append((poses, gears))
+        chord = math.atan2(dy, dx)
+        if math.cos(chord - float(start[2])) < 0.0:
+            chord += math.pi
+        tried = [float(end[2])]
+        for h in (chord, float(start[2]), 2.0 * chord - float(start[2])):
+            if min(abs(math.remainder(h - t, 2.0 * math.pi)) for t in tried) < _SAME_HEADING_RAD:
+                continue
+            tried.append(h)
+            target = np.array([end[0], end[1], math.remainder(h, 2.0 * math.pi)])
+            poses, gears = ex.planner.rs_path(start, target)
+            if ex.planner.is_valid_path(
+                poses, free, g.origin_xy_m, g.resolution_m, occupied_mask=occupied
+            ):
+                out.append((poses, gears))
     return out
 
 
@@ -739,8 +740,7 @@ class TreeMI(_TreeBase):
         top = top[np.isfinite(rates[top])]
         paths = [ex.tree_path(tree, int(u)) for u in top]
         if ex.scenario.planner.end_headings:
-            for u in top:
-                paths += end_variants(ex, tree.poses[int(u)])
+            paths += end_variants(ex, tree.poses[top])
         spacing = ex.scenario.mi.pose_spacing_m
         samples = [path_samples(p, spacing) for p, _ in paths]
         lengths = np.array([arc_length_m(p)[-1] for p, _ in paths])

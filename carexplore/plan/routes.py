@@ -80,6 +80,17 @@ def grid_graph(traversable: NDArray[np.bool_], resolution_m: float) -> csr_matri
     )
 
 
+def route_chain(pred: NDArray[np.integer], source: int, flat: int) -> NDArray[np.int64]:
+    """Flat indices of the shortest route from `source` to `flat` (source first), by following
+    `pred`, the Dijkstra predecessors of a search from `source` (scipy's, -9999 where none)."""
+    chain = [int(flat)]
+    while chain[-1] != source and chain[-1] >= 0:
+        chain.append(int(pred[chain[-1]]))
+    if chain[-1] < 0:
+        raise ValueError(f"cell {flat} is not reachable from cell {source}")
+    return np.asarray(chain[::-1], dtype=np.int64)
+
+
 class GridRoutes:
     """Dijkstra distances [m] and shortest paths from a start point over the traversable cells.
 
@@ -125,12 +136,7 @@ class GridRoutes:
 
     def cell_chain(self, flat: int) -> NDArray[np.int64]:
         """Flat indices of the shortest route from the start to `flat` (start first)."""
-        chain = [int(flat)]
-        while chain[-1] != self.start and chain[-1] >= 0:
-            chain.append(int(self.pred[chain[-1]]))
-        if chain[-1] < 0:
-            raise ValueError(f"cell {flat} is not reachable from the start")
-        return np.asarray(chain[::-1], dtype=np.int64)
+        return route_chain(self.pred, self.start, flat)
 
     def path_to(self, flat: int, *, shortcut: bool = False) -> NDArray[np.float64]:
         """(K,3) poses at the route cell centres, start to `flat`, yaw along the motion.
