@@ -357,6 +357,20 @@ class PlannerConfig:
         20.0, "a global goal whose route distance has not shrunk by 0.2 m for this long is "
         "marked unreachable", _gt(0.0),
     )
+    # explore.strategies `GlobalReach.recovered`. A viewpoint the car reaches only into a pose
+    # where no tree leaves it: on the unseen fan room (approx-fsmi, seed 0) the car drove back
+    # to one 0.3 m away after each of four recoveries, 18 s standing, before the patience rule
+    # gave it up; by the pillar junction of the unseen grid (frontier, seed 0) 40 s went on
+    # recoveries among neighbouring viewpoints. 0 turns the rule off.
+    goal_recoveries: int = _f(
+        2, "a global goal within a route hop (3 m) is given up at this many recoveries "
+        "begun while the car headed for it (0: off)", _ge(0), "recoveries",
+    )
+    trap_cost: float = _f(
+        50.0, "a goal given up by goal_recoveries leaves a trap on the way to it (0.7 m round "
+        "the point 0.8 m along its route): routes weigh each metre through it as 1 + this "
+        "many (0: no traps)", _ge(0.0), "m/m",
+    )
     # explore.loop `Explorer._plan_ahead`; off, the car brakes to a stop at every path's end and
     # plans there. Off by default: it lifts coverage on large maps, but with it approx-fsmi
     # drives farther than frontier to 90% on hall, slam_room and warehouse (seed 0; without

@@ -42,6 +42,9 @@ class _Scripted:
         self.legs = list(legs_m)
         self.calls: list[tuple[np.ndarray, np.ndarray]] = []
 
+    def recovered(self, ex: Explorer) -> None:
+        pass
+
     def plan(self, ex: Explorer) -> Decision:
         start = ex.plan_pose().copy()
         self.calls.append((start, ex.world.pose.copy()))

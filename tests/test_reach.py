@@ -199,6 +199,35 @@ def test_routes_on_an_open_grid_are_octile_distances_and_connected():
     assert np.isinf(GridRoutes(free, f, 0.0, (1.05, 1.05)).dist_m[10, 40])
 
 
+def test_costly_cells_weigh_their_steps_and_routes_go_round_them_where_they_can():
+    """`GridRoutes(costly=, cost_factor=)`: along a corridor every step into or out of a
+    costly cell weighs cost_factor x its length (closed form); with a way round, the route
+    takes it when the detour is cheaper and goes through when it is not; nothing becomes
+    unreachable; no costly cell changes nothing."""
+    free = np.zeros((9, 30), dtype=bool)
+    free[3:6, :] = True  # 3 cells wide: only the middle row 4 clears the cell diagonal
+    f = GridFrame((0.0, 0.0), 0.1, free.shape)
+    start = (0.05, 0.45)  # cell (4, 0)
+    costly = np.zeros_like(free)
+    costly[3:6, 10:13] = True  # across the corridor: 4 steps of row 4 touch it
+    r = GridRoutes(free, f, 0.0, start, costly=costly, cost_factor=7.0)
+    assert r.dist_m[4, 28] == pytest.approx(0.1 * (28 - 4) + 0.1 * 7.0 * 4, rel=1e-12)
+    assert r.dist_m[4, 9] == pytest.approx(0.9, rel=1e-12)  # short of the costly cells
+    plain = GridRoutes(free, f, 0.0, start)
+    assert plain.dist_m[4, 28] == pytest.approx(2.8, rel=1e-12)
+    # A bay beside the costly cells (rows 0-2): a way round them, a little longer.
+    free[0:3, 8:15] = True
+    for factor, through in ((7.0, False), (1.01, True)):
+        r = GridRoutes(free, f, 0.0, start, costly=costly, cost_factor=factor)
+        chain = r.cell_chain(4 * 30 + 28)
+        assert bool(costly.ravel()[chain].any()) is through
+        assert np.isfinite(r.dist_m[4, 11])  # still reachable
+    assert np.array_equal(
+        GridRoutes(free, f, 0.0, start, costly=np.zeros_like(free), cost_factor=7.0).dist_m,
+        GridRoutes(free, f, 0.0, start).dist_m,
+    )
+
+
 def _clearance_m(xy, free, frame, step_m=0.005):
     """[m] the least distance from the polyline xy (sampled every `step_m`) to the centre of a
     cell that is not free (brute force over every such cell)."""
@@ -412,6 +441,71 @@ def test_a_nearby_goal_with_no_way_toward_it_is_given_up_after_a_few_replans(tmp
     wait(1, 0.1)
     assert reach.goal is None and reach.unreachable == 1
     assert ex.bad_goal.ravel()[goal.flat]
+
+
+def test_a_nearby_goal_is_given_up_at_its_second_recovery(tmp_path):
+    """`planner.goal_recoveries` (2): recoveries the loop begins while the car heads for a goal
+    within a hop's reach (the last decision a global drive, hop, turn or wait) count toward it,
+    and the second gives it up (a bad goal, counted unreachable). A recovery during a local
+    path, or toward a farther goal, does not count; a new goal starts again from none; 0 turns
+    the rule off. Driven through `Explorer._recover`, as the loop calls it."""
+    sc, ex, routes = _corridor_known(tmp_path, "frontier")
+    reach = ex.strategy.reach
+    goal = reach.choose(ex, routes, by_mi=False)
+    assert goal.dist_m > strategies._HOP_MAX_M
+    near = dataclasses.replace(goal, dist_m=0.5)
+
+    def recover(kind: str) -> None:
+        ex.last_decision = strategies.Decision(kind=kind)
+        ex._recover()
+
+    for kind in ("global", "hop", "turn"):
+        reach.goal, reach._recoveries, reach.unreachable = near, 0, 0
+        ex.bad_goal[:] = False
+        recover(kind)
+        assert reach.goal is near and reach.unreachable == 0
+        recover(kind)
+        assert reach.goal is None and reach.unreachable == 1
+        assert ex.bad_goal.ravel()[goal.flat]
+    # Each give-up left a trap on the goal's route, 0.6 m from the car: routes now weigh it.
+    assert ex.route_trap.any()
+    trap_xy = ex.frame.cell_to_world(*np.nonzero(ex.route_trap))
+    route = routes.path_to(goal.flat)[:, :2]
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(route, axis=0).T))])
+    at = route[np.searchsorted(s, strategies._TRAP_AHEAD_M)]
+    assert np.hypot(*(trap_xy.mean(axis=0) - at)) < 0.1
+    assert np.hypot(*(trap_xy - at).T).max() <= strategies._TRAP_RADIUS_M + 0.05
+    # In the open room the routes now go round the trap, a little longer than before.
+    after = routes_for(ex)
+    assert not ex.route_trap.ravel()[after.cell_chain(goal.flat)].any()
+    assert routes.dist_m.ravel()[goal.flat] < after.dist_m.ravel()[goal.flat] < math.inf
+    ex.route_trap[:] = False
+
+    ex.bad_goal[:] = False
+    reach.goal, reach.unreachable = near, 0
+    for _ in range(4):
+        recover("local")  # a local path's recovery says nothing about the goal
+    reach.goal = goal  # the same goal, 3 m or more away by route
+    for _ in range(4):
+        recover("global")
+    assert reach.goal is goal and reach.unreachable == 0
+
+    reach.goal = near
+    reach._recoveries = 0
+    recover("global")
+    other = dataclasses.replace(near, flat=int(np.flatnonzero(routes.reachable.ravel())[0]))
+    assert np.hypot(*(ex.frame.flat_to_world(other.flat) - ex.frame.flat_to_world(near.flat))) > 1
+    reach.pursue(ex, other)  # a new goal: its count starts from none
+    recover("global")
+    assert reach.goal is other and reach.unreachable == 0
+
+    ex.scenario = dataclasses.replace(
+        sc, planner=dataclasses.replace(sc.planner, goal_recoveries=0)
+    )
+    reach.goal, reach._recoveries = near, 0
+    for _ in range(4):
+        recover("global")
+    assert reach.goal is near and reach.unreachable == 0
 
 
 def test_a_route_hop_is_one_checked_reeds_shepp_curve_along_the_route(tmp_path):

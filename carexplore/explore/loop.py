@@ -212,6 +212,8 @@ class Explorer:
         self._started = False
         self._given_up = np.zeros(self.grid.shape, dtype=bool)  # unknown cells given up on
         self.bad_goal = np.zeros(self.grid.shape, dtype=bool)  # cells no longer goal candidates
+        # cells that routes weigh by planner.trap_cost (strategies `GlobalReach._mark_trap`)
+        self.route_trap = np.zeros(self.grid.shape, dtype=bool)
         self._swept = np.zeros(self.grid.shape, dtype=bool)  # where the body has been
         self._stamp_swept(self.world.pose)
         self._blocked = False
@@ -606,6 +608,7 @@ class Explorer:
         were tried: with the map's bare-body test they rarely passed, without it
         they touched walls the lidar had not seen (12 contacts in that run instead of 1)."""
         self.recoveries += 1
+        self.strategy.recovered(self)
         self._anchor_xy = self.world.pose[:2].copy()
         self._anchor_t = self.t_s
         pose = self.world.pose

@@ -79,6 +79,11 @@ _MAX_WAITS = 5
 _SAME_GOAL_M = 0.5
 # The current goal is kept unless another is better by this factor (no dithering between two).
 _GOAL_HYSTERESIS = 1.25
+# [m] a trap (`GlobalReach._mark_trap`): its centre this far along the goal's route, its radius
+_TRAP_AHEAD_M = 0.8
+_TRAP_RADIUS_M = 0.7
+# The decision kinds that head for the global goal (`GlobalReach.recovered`); a wait is "global"
+_GOAL_KINDS = ("global", "hop", "turn")
 
 
 @dataclass(frozen=True)
@@ -102,6 +107,8 @@ class Strategy(Protocol):
     def plan(self, ex: Any) -> Decision: ...
 
     def path_still_valid(self, ex: Any, poses: NDArray[np.float64]) -> bool: ...
+
+    def recovered(self, ex: Any) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -139,6 +146,8 @@ def routes_for(ex: Any) -> GridRoutes:
         fit_radius_m(sc.robot, sc.planner.margin_m),
         centre,
         start_radius_m=fit_radius_m(sc.robot, 0.0),
+        costly=ex.route_trap,
+        cost_factor=1.0 + sc.planner.trap_cost,
     )
 
 
@@ -309,6 +318,7 @@ class GlobalReach:
         # in between does not reset the count; a new goal does), and when the first was [s]
         self._waits = 0
         self._first_wait_t = 0.0
+        self._recoveries = 0  # recoveries begun while heading for this goal (`recovered`)
         self.unreachable = 0  # goals given up for lack of progress
 
     def choose(
@@ -378,6 +388,7 @@ class GlobalReach:
         )
         if not same:
             self._waits = 0
+            self._recoveries = 0
         if not same or goal.dist_m < self._best_d - _PROGRESS_M:
             self._best_d = goal.dist_m
             self._since_t = ex.t_s
@@ -412,6 +423,42 @@ class GlobalReach:
         ):
             self._give_up(ex, g)
 
+    def recovered(self, ex: Any) -> None:
+        """The loop begins a recovery (a contact, the stuck rule, a near miss). One begun while
+        the car heads for a goal within `_HOP_MAX_M` by route (the last decision a global
+        drive, hop, turn or wait) counts toward it; at `planner.goal_recoveries` the goal is
+        given up like one that made no progress. Where the car reaches a viewpoint only into a
+        pose no tree leaves, the recovery backs it out and the next replan drives it back: a
+        loop of recoveries the patience rule ends only after `goal_patience_s` (the unseen fan
+        room, approx-fsmi, seed 0: four recoveries and 18 s standing 0.3 m from one goal).
+        A farther goal's recovery is about the way there, not the goal."""
+        limit = ex.scenario.planner.goal_recoveries
+        d = ex.last_decision
+        g = self.goal
+        if limit == 0 or g is None or d is None or d.kind not in _GOAL_KINDS:
+            return
+        if g.dist_m > _HOP_MAX_M:
+            return
+        self._recoveries += 1
+        if self._recoveries >= limit:
+            self._mark_trap(ex, g)
+            self._give_up(ex, g)
+
+    def _mark_trap(self, ex: Any, goal: Goal) -> None:
+        """Where the car failed at a goal by recoveries, the way there is a trap for routes
+        (`planner.trap_cost`): a disk of `_TRAP_RADIUS_M` round the point `_TRAP_AHEAD_M`
+        along the goal's route from the car (the goal itself when nearer). Routes are disk
+        fits and ignore the turning radius: on the unseen grid a 0.6 m strip between a post and
+        a corridor's wall fits the car's width but not a 90 deg turn, and the frontier
+        baseline gave up one viewpoint beyond it after another, recovering there 18 times
+        (84.6 -> 49.7%, seed 0). Ahead of the car, not round it: a disk round the car would
+        weigh the way back out as much as the way on."""
+        if ex.scenario.planner.trap_cost <= 0.0:
+            return
+        xy, s = _route_arc(routes_for(ex), goal)
+        x, y = (float(np.interp(_TRAP_AHEAD_M, s, xy[:, k])) for k in (0, 1))
+        ex.route_trap |= ex.frame.disk_mask(x, y, _TRAP_RADIUS_M)
+
     def _give_up(self, ex: Any, goal: Goal) -> None:
         c = ex.frame.flat_to_world(goal.flat)
         ex.bad_goal |= ex.frame.disk_mask(c[0], c[1], _SAME_GOAL_M)
@@ -419,6 +466,7 @@ class GlobalReach:
         self.goal = None
         self._best_d = math.inf
         self._waits = 0
+        self._recoveries = 0
 
     def toward(self, ex: Any, tree: Tree, routes: GridRoutes, goal: Goal) -> int:
         """The vertex to drive for `goal`: among vertices whose body centre is at least
@@ -663,6 +711,9 @@ class _TreeBase:
             occupied_mask=g.occupied_mask(),
         )
 
+    def recovered(self, ex: Any) -> None:
+        self.reach.recovered(ex)
+
     def _global(self, ex: Any, tree: Tree) -> Decision:
         routes = routes_for(ex)
         goal = self.reach.choose(ex, routes, self.by_mi)
@@ -823,6 +874,9 @@ CANDIDATE_SPACING_M = 0.5
 
 class _GridBase:
     uses_tree = False
+
+    def recovered(self, ex: Any) -> None:
+        """The ground robot's goals are routes on the grid: nothing to give up."""
 
     def path_still_valid(self, ex: Any, poses: NDArray[np.float64]) -> bool:
         iy, ix = ex.frame.clip(*ex.frame.world_to_cell(poses[:, 0], poses[:, 1]))

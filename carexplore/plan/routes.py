@@ -58,9 +58,16 @@ def traversable_cells(
     return free & (clearance >= radius_m + _SQRT2 * frame.resolution_m)
 
 
-def grid_graph(traversable: NDArray[np.bool_], resolution_m: float) -> csr_matrix:
+def grid_graph(
+    traversable: NDArray[np.bool_],
+    resolution_m: float,
+    costly: NDArray[np.bool_] | None = None,
+    cost_factor: float = 1.0,
+) -> csr_matrix:
     """8-connected graph over traversable cells (flat indices), edge weights in metres; a
-    diagonal step needs both its side cells traversable (no corner cutting)."""
+    diagonal step needs both its side cells traversable (no corner cutting). A step into or out
+    of a `costly` cell weighs `cost_factor` x its length (a place the car failed at: routes
+    go round it where another way exists, through it where none does)."""
     ny, nx = traversable.shape
     idx = np.arange(ny * nx).reshape(ny, nx)
     rows, cols, w = [], [], []
@@ -72,7 +79,11 @@ def grid_graph(traversable: NDArray[np.bool_], resolution_m: float) -> csr_matri
             ok &= traversable[y0 + dy : y1 + dy, x0:x1] & traversable[y0:y1, x0 + dx : x1 + dx]
         rows.append(idx[y0:y1, x0:x1][ok])
         cols.append(idx[y0 + dy : y1 + dy, x0 + dx : x1 + dx][ok])
-        w.append(np.full(int(ok.sum()), resolution_m * math.hypot(dx, dy)))
+        step = np.full(int(ok.sum()), resolution_m * math.hypot(dx, dy))
+        if costly is not None:
+            hit = (costly[y0:y1, x0:x1] | costly[y0 + dy : y1 + dy, x0 + dx : x1 + dx])[ok]
+            step[hit] *= cost_factor
+        w.append(step)
     r, c, ww = np.concatenate(rows), np.concatenate(cols), np.concatenate(w)
     n = ny * nx
     return csr_matrix(
@@ -96,7 +107,9 @@ class GridRoutes:
 
     free: (ny, nx) bool cells the planner may use; radius_m: `fit_radius_m`; start_xy: where the
     robot's body centre is. The robot stands on its start cell and on the cells its body covers,
-    so those count as traversable (within `start_radius_m`) even where the map has narrowed."""
+    so those count as traversable (within `start_radius_m`) even where the map has narrowed.
+    costly, cost_factor: cells whose steps weigh `cost_factor` x their length (`grid_graph`);
+    distances are then route costs [m], not lengths."""
 
     def __init__(
         self,
@@ -106,6 +119,8 @@ class GridRoutes:
         start_xy: Any,
         *,
         start_radius_m: float = 0.0,
+        costly: NDArray[np.bool_] | None = None,
+        cost_factor: float = 1.0,
     ) -> None:
         self.frame = frame
         self.traversable = traversable_cells(free, frame, radius_m)
@@ -115,7 +130,9 @@ class GridRoutes:
         if start_radius_m > 0:
             self.traversable |= free & frame.disk_mask(x, y, start_radius_m)
         self.start = int(iy * frame.shape[1] + ix)
-        self.graph = grid_graph(self.traversable, frame.resolution_m)
+        if costly is not None and (cost_factor == 1.0 or not costly.any()):
+            costly = None
+        self.graph = grid_graph(self.traversable, frame.resolution_m, costly, cost_factor)
         dist, pred = dijkstra(
             self.graph, directed=False, indices=self.start, return_predecessors=True
         )
