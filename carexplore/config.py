@@ -361,7 +361,9 @@ class PlannerConfig:
     # where no tree leaves it: on the unseen fan room (approx-fsmi, seed 0) the car drove back
     # to one 0.3 m away after each of four recoveries, 18 s standing, before the patience rule
     # gave it up; by the pillar junction of the unseen grid (frontier, seed 0) 40 s went on
-    # recoveries among neighbouring viewpoints. 0 turns the rule off.
+    # recoveries among neighbouring viewpoints. Measured with trap_cost (README "After
+    # 8163fbb"): it acted in 6 of 72 runs; frontier on maze20, seeds 0-4, 66.9 -> 71.2% mean
+    # known (seed 0 84.6 -> 68.7%), recoveries 44 -> 24; fan8 changed only after 95% known.
     goal_recoveries: int = _f(
         2, "a global goal within a route hop (3 m) is given up at this many recoveries "
         "begun while the car headed for it (0: off)", _ge(0), "recoveries",
