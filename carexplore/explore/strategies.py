@@ -447,12 +447,13 @@ class GlobalReach:
     def _mark_trap(self, ex: Any, goal: Goal) -> None:
         """Where the car failed at a goal by recoveries, the way there is a trap for routes
         (`planner.trap_cost`): a disk of `_TRAP_RADIUS_M` round the point `_TRAP_AHEAD_M`
-        along the goal's route from the car (the goal itself when nearer). Routes are disk
-        fits and ignore the turning radius: on the unseen grid a 0.6 m strip between a post and
-        a corridor's wall fits the car's width but not a 90 deg turn, and the frontier
-        baseline gave up one viewpoint beyond it after another, recovering there 18 times
-        (84.6 -> 49.7%, seed 0). Ahead of the car, not round it: a disk round the car would
-        weigh the way back out as much as the way on."""
+        along the goal's route from the car. Routes are disk fits and ignore the turning
+        radius: on the unseen grid a 0.6 m strip between a post and a corridor's wall fits the
+        car's width but not a 90 deg turn; with the give-up rule
+        alone the frontier baseline gave up one viewpoint beyond it after another, recovering
+        there 18 times (84.6 -> 49.7%, seed 0; 68.7% with traps). Ahead of the car, not round
+        it: a disk round the car would weigh the way back out as much as the way on. A route
+        shorter than `_TRAP_AHEAD_M` puts the trap at the goal."""
         if ex.scenario.planner.trap_cost <= 0.0:
             return
         xy, s = _route_arc(routes_for(ex), goal)
