@@ -499,10 +499,24 @@ def test_a_nearby_goal_is_given_up_at_its_second_recovery(tmp_path):
     recover("global")
     assert reach.goal is other and reach.unreachable == 0
 
+    # A goal the scans since its replan have cut off (its cell no longer known free): it is
+    # given up all the same, with no route to put a trap on.
+    reach.goal, reach._recoveries, reach.unreachable = near, 0, 0
+    iy, ix = np.unravel_index(goal.flat, ex.grid.shape)
+    saved = ex.grid.logodds[iy - 6 : iy + 7, ix - 6 : ix + 7].copy()
+    ex.grid.logodds[iy - 6 : iy + 7, ix - 6 : ix + 7] = ex.scenario.map.logodds_max
+    assert not routes_for(ex).reachable.ravel()[goal.flat]
+    trap_before = ex.route_trap.copy()
+    recover("global")
+    recover("global")
+    assert reach.goal is None and reach.unreachable == 1
+    assert np.array_equal(ex.route_trap, trap_before)
+    ex.grid.logodds[iy - 6 : iy + 7, ix - 6 : ix + 7] = saved
+
     ex.scenario = dataclasses.replace(
         sc, planner=dataclasses.replace(sc.planner, goal_recoveries=0)
     )
-    reach.goal, reach._recoveries = near, 0
+    reach.goal, reach._recoveries, reach.unreachable = near, 0, 0
     for _ in range(4):
         recover("global")
     assert reach.goal is near and reach.unreachable == 0

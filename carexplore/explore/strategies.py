@@ -456,7 +456,12 @@ class GlobalReach:
         shorter than `_TRAP_AHEAD_M` puts the trap at the goal."""
         if ex.scenario.planner.trap_cost <= 0.0:
             return
-        xy, s = _route_arc(routes_for(ex), goal)
+        routes = routes_for(ex)
+        # The goal was chosen at the last replan; the scans since may have cut it off (a wall
+        # seen beside it), and then it has no route to put a trap on.
+        if not routes.reachable.ravel()[goal.flat]:
+            return
+        xy, s = _route_arc(routes, goal)
         x, y = (float(np.interp(_TRAP_AHEAD_M, s, xy[:, k])) for k in (0, 1))
         ex.route_trap |= ex.frame.disk_mask(x, y, _TRAP_RADIUS_M)
 
