@@ -323,6 +323,12 @@ class PlannerConfig:
         "passes the planner's validity rule on the known-free cells (off: where a disk fits)",
     )
     goal_spacing_m: float = _f(0.25, "lattice spacing of the global goal candidates", _gt(0.0))
+    viewpoint_turn_rad: float = _f(
+        0.0, "a car's global-goal viewpoint heads along its route's last leg (the way the car "
+        "arrives), turned toward its nearest frontier cell only as far as keeps that cell "
+        "within this of the lidar's axis (0: facing the cell, as before)",
+        _between(0.0, math.pi),
+    )
     # Opt-in. Measured at 8, seed 0, approx-fsmi: hall28 d90 110.9 -> 96.9 m, but warehouse
     # 28.9 -> 50.7 m and apt12 45.3 -> 52.2 m, farther than frontier (README "After 155b051").
     goal_headings: int = _f(

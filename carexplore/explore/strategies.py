@@ -206,6 +206,8 @@ def _viewpoints_of(
     yaw = np.arctan2(target[:, 1] - centre[:, 1], target[:, 0] - centre[:, 0])
     if sc.robot.kind == "ground":
         yaw = np.zeros_like(yaw)
+    elif sc.planner.viewpoint_turn_rad > 0:
+        yaw = _toward_arrival(yaw, arrival_yaw(routes, flat), sc.planner.viewpoint_turn_rad)
     poses = _poses_at(centre, yaw, body_center_offset_m(sc.robot))
     if sc.robot.kind != "ground" and sc.planner.viewpoint_fits:
         # A disk that fits is not a car that fits facing the frontier: by a wall, the pose that
@@ -215,6 +217,34 @@ def _viewpoints_of(
         fits = ex.planner.poses_valid(poses, ex.planner_free(), g.origin_xy_m, g.resolution_m)
         flat, poses = flat[fits], poses[fits]
     return flat, poses
+
+
+# [cells] how far back along its route a viewpoint's arrival heading is taken (`arrival_yaw`):
+# one 8-connected step is a 45 deg quantum; six (0.3 m at 5 cm) average the staircase out
+_ARRIVAL_STEPS = 6
+
+
+def arrival_yaw(routes: GridRoutes, flat: NDArray[np.int64]) -> NDArray[np.float64]:
+    """(C,) [rad] the heading in which a route from the start arrives at each cell `flat`: along
+    the chord from the cell `_ARRIVAL_STEPS` back on its shortest route (the Dijkstra
+    predecessors) to it; 0 where the cell is the start."""
+    back = np.asarray(flat, dtype=np.int64).copy()
+    for _ in range(_ARRIVAL_STEPS):
+        prev = routes.pred[back]
+        back = np.where(prev >= 0, prev, back)
+    a = routes.frame.flat_to_world(back)
+    b = routes.frame.flat_to_world(np.asarray(flat, dtype=np.int64))
+    d = b - a
+    return np.where(np.any(d != 0, axis=1), np.arctan2(d[:, 1], d[:, 0]), 0.0)
+
+
+def _toward_arrival(
+    facing: NDArray[np.float64], arrival: NDArray[np.float64], max_off_rad: float
+) -> NDArray[np.float64]:
+    """(C,) [rad] the headings nearest `arrival` that keep the bearings `facing` within
+    `max_off_rad` of them: `arrival` itself where the bearing lies within that of it already."""
+    off = np.angle(np.exp(1j * (arrival - facing)))  # arrival - facing, wrapped to [-pi, pi]
+    return np.angle(np.exp(1j * (facing + np.clip(off, -max_off_rad, max_off_rad))))
 
 
 def _body_centres(poses: NDArray[np.float64], off_m: float) -> NDArray[np.float64]:
