@@ -1044,6 +1044,56 @@ def test_viewpoint_fits_keeps_only_car_poses_that_pass_the_validity_rule(tmp_pat
     assert np.array_equal(kept, flat[valid]) and np.allclose(kept_poses, poses[valid])
 
 
+def test_a_viewpoint_heads_along_its_arrival_turned_only_as_far_as_its_frontier_needs(tmp_path):
+    """planner.viewpoint_turn_deg: with the corridor and a 1.1 m strip of the far room known,
+    each viewpoint keeps its cell and its body centre, and heads along the chord from the cell
+    six steps back on its shortest route (brute force: the route's own cell chain) to it, or,
+    where that puts its nearest frontier cell (the bearing it faced before) more than the
+    setting off the lidar's axis, exactly that far off, on the arrival's side."""
+    sc = _scenario(tmp_path, TWO_ROOMS, "two_rooms")
+    ex = Explorer(sc, "frontier", 0, duration_s=1.0)
+    ex.start()
+    _mark_known(ex, ex.frame.centers()[..., 0] < 10.6)
+    routes = routes_for(ex)
+    flat, facing = viewpoints(ex, routes, sc.planner.goal_spacing_m)
+    limit = math.radians(70.0)
+    ex.scenario = dataclasses.replace(
+        sc, planner=dataclasses.replace(sc.planner, viewpoint_turn_rad=limit)
+    )
+    flat_t, turned = viewpoints(ex, routes, sc.planner.goal_spacing_m)
+    assert flat.size > 10 and np.array_equal(flat_t, flat)
+    off = strategies.body_center_offset_m(sc.robot)
+
+    def centre(p):
+        return p[:, :2] + off * np.column_stack([np.cos(p[:, 2]), np.sin(p[:, 2])])
+
+    assert np.allclose(centre(turned), centre(facing), atol=1e-9)
+    clipped = 0
+    for f, p_face, p_turn in zip(flat, facing, turned, strict=True):
+        chain = routes.cell_chain(int(f))
+        a, b = ex.frame.flat_to_world(chain[[max(0, len(chain) - 7), -1]])
+        arrival = math.atan2(b[1] - a[1], b[0] - a[0])
+        rel = math.remainder(arrival - p_face[2], 2.0 * math.pi)
+        want = arrival if abs(rel) <= limit else p_face[2] + math.copysign(limit, rel)
+        clipped += abs(rel) > limit
+        assert math.remainder(p_turn[2] - want, 2.0 * math.pi) == pytest.approx(0.0, abs=1e-9)
+    assert 0 < clipped < len(flat)  # both cases are met
+    # near the start the chord begins at the start; at the start itself there is none
+    east = routes.start + 3  # three cells east of the start, along the corridor
+    assert strategies.arrival_yaw(routes, np.array([routes.start, east])) == pytest.approx(
+        [0.0, 0.0], abs=1e-12
+    )
+    north = routes.start + 3 * ex.frame.shape[1]
+    assert strategies.arrival_yaw(routes, np.array([north]))[0] == pytest.approx(math.pi / 2)
+    # the closed form, across the wrap at +-180 deg
+    got = strategies._toward_arrival(
+        np.radians([0.0, 0.0, 170.0, 170.0, -30.0]),
+        np.radians([100.0, -100.0, -170.0, -80.0, 20.0]),
+        limit,
+    )
+    assert np.allclose(np.degrees(got), [70.0, -70.0, -170.0, -120.0, 20.0])
+
+
 def _corridor_goals(tmp_path: Path, **planner):
     """`_corridor_known` for approx-fsmi with `planner` settings, and its viewpoints: (scenario,
     explorer, routes, flat (C,), poses (C, 3), route distances (C,) [m])."""
