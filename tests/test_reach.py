@@ -443,6 +443,40 @@ def test_a_nearby_goal_with_no_way_toward_it_is_given_up_after_a_few_replans(tmp
     assert ex.bad_goal.ravel()[goal.flat]
 
 
+@pytest.mark.parametrize("on", [False, True])
+def test_a_goal_the_car_stands_on_facing_it_is_given_up_at_the_first_wait(tmp_path, on):
+    """planner.goal_reached_give_up: a goal within _PROGRESS_M by route whose heading the car
+    faces within _TURN_RAD is given up at the first wait (marked a bad goal), even from a tree
+    of the root alone; one farther off, or one the car faces away from, is not. Off, the first
+    wait gives nothing up."""
+    sc, ex, routes = _corridor_known(tmp_path, "frontier")
+    sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, goal_reached_give_up=on))
+    ex.scenario = sc
+    reach = GlobalReach()
+    goal = reach.choose(ex, routes, by_mi=False)
+    tree = ex.grow_tree()
+    root_only = dataclasses.replace(tree, poses=tree.poses[:1], cost_m=tree.cost_m[:1])
+    yaw = float(ex.plan_pose()[2])
+    limit = strategies._TURN_RAD
+    cases = [  # (route distance [m], goal heading off the car's [rad], given up when on)
+        (strategies._PROGRESS_M, limit - 0.01, True),
+        (0.1, -0.5 * limit, True),
+        (strategies._PROGRESS_M + 0.05, 0.0, False),
+        (0.1, limit + 0.05, False),
+    ]
+    for dist, off, gives_up in cases:
+        for t in (tree, root_only):
+            pose = goal.pose.copy()
+            pose[2] = yaw + off
+            reach.goal = dataclasses.replace(goal, dist_m=dist, pose=pose)
+            reach._waits = 0
+            ex.bad_goal[:] = False
+            reach.waited(ex, t)
+            given_up = reach.goal is None
+            assert given_up == (on and gives_up), (dist, off, t is tree)
+            assert bool(ex.bad_goal.ravel()[goal.flat]) == given_up
+
+
 def test_a_nearby_goal_is_given_up_at_its_second_recovery(tmp_path):
     """`planner.goal_recoveries` (2): recoveries the loop begins while the car heads for a goal
     within a hop's reach (the last decision a global drive, hop, turn or wait) count toward it,

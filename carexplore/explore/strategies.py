@@ -438,13 +438,23 @@ class GlobalReach:
         stuck rule's recovery is for. Nor do five replans a tenth of a second apart (a replan
         that drives nothing is followed by another the next step): on an unseen apartment
         with 5 cm posts the car, boxed in by posts at a doorway, gave up all five viewpoints of
-        the room behind it in 6 s, and a fifth of the map was never seen."""
+        the room behind it in 6 s, and a fifth of the map was never seen.
+
+        With `planner.goal_reached_give_up`, a goal within `_PROGRESS_M` of the car by route,
+        whose heading the car faces within `_TURN_RAD` (its frontier in the lidar's view), is
+        given up at the first wait: the car stands on it (no vertex can come `_PROGRESS_M`
+        nearer), and what a scan from there sees, its scans see."""
+        g = self.goal
+        if ex.scenario.planner.goal_reached_give_up and g is not None and g.dist_m <= _PROGRESS_M:
+            yaw = float(ex.plan_pose()[2])
+            if abs(math.remainder(yaw - float(g.pose[2]), 2.0 * math.pi)) <= _TURN_RAD:
+                self._give_up(ex, g)
+                return
         if len(tree.poses) <= 1:
             return
         if self._waits == 0:
             self._first_wait_t = ex.t_s
         self._waits += 1
-        g = self.goal
         if (
             g is not None
             and g.dist_m <= _HOP_MAX_M
