@@ -348,9 +348,8 @@ class PlannerConfig:
         "those is the goal (0: one scan)", _ge(0), "goals",
     )
     goal_reached_give_up: bool = _f(
-        False, "a global goal the car stands on (within 0.2 m by route, facing its heading "
-        "within 60 deg) and cannot get nearer to is given up at the first wait, not after "
-        "five over stuck_s",
+        False, "a global goal the car stands on (within 0.2 m by route) that no hop or turn "
+        "gets it to is given up at the first wait, not after five over stuck_s",
     )
     stuck_s: float = _f(
         3.0, "a car that has not moved stuck_radius_m for this long recovers by retracing its "

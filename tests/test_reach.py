@@ -444,11 +444,10 @@ def test_a_nearby_goal_with_no_way_toward_it_is_given_up_after_a_few_replans(tmp
 
 
 @pytest.mark.parametrize("on", [False, True])
-def test_a_goal_the_car_stands_on_facing_it_is_given_up_at_the_first_wait(tmp_path, on):
-    """planner.goal_reached_give_up: a goal within _PROGRESS_M by route whose heading the car
-    faces within _TURN_RAD is given up at the first wait (marked a bad goal), even from a tree
-    of the root alone; one farther off, or one the car faces away from, is not. Off, the first
-    wait gives nothing up."""
+def test_a_goal_the_car_stands_on_is_given_up_at_the_first_wait(tmp_path, on):
+    """planner.goal_reached_give_up: a goal within _PROGRESS_M by route is given up at the
+    first wait (marked a bad goal) whichever way the car faces, even from a tree of the root
+    alone; one farther off is not. Off, the first wait gives nothing up."""
     sc, ex, routes = _corridor_known(tmp_path, "frontier")
     sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, goal_reached_give_up=on))
     ex.scenario = sc
@@ -457,12 +456,11 @@ def test_a_goal_the_car_stands_on_facing_it_is_given_up_at_the_first_wait(tmp_pa
     tree = ex.grow_tree()
     root_only = dataclasses.replace(tree, poses=tree.poses[:1], cost_m=tree.cost_m[:1])
     yaw = float(ex.plan_pose()[2])
-    limit = strategies._TURN_RAD
     cases = [  # (route distance [m], goal heading off the car's [rad], given up when on)
-        (strategies._PROGRESS_M, limit - 0.01, True),
-        (0.1, -0.5 * limit, True),
+        (strategies._PROGRESS_M, 0.5, True),
+        (0.1, -math.pi, True),
         (strategies._PROGRESS_M + 0.05, 0.0, False),
-        (0.1, limit + 0.05, False),
+        (0.4, 2.0, False),
     ]
     for dist, off, gives_up in cases:
         for t in (tree, root_only):
