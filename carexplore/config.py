@@ -323,10 +323,17 @@ class PlannerConfig:
         "passes the planner's validity rule on the known-free cells (off: where a disk fits)",
     )
     goal_spacing_m: float = _f(0.25, "lattice spacing of the global goal candidates", _gt(0.0))
+    # explore.strategies `arrival_yaw`. A viewpoint facing its frontier may face across the way
+    # the car comes: by the unseen grid's post junction (maze20, approx-fsmi, seeds 1 and 3)
+    # the car waited and recovered there for 19-26 s, 1-2 m from viewpoints it could not turn
+    # to. Opt-in: at 70 deg those two runs rose 93.4 -> 99.7% and 59.6 -> 91.6%, but over the
+    # 48-run bench (seed 0) the mean known fell 98.00 -> 97.07% (approx-fsmi) and 97.52 ->
+    # 95.99% (frontier), at 35 deg to 97.25% and 97.33%; maze20 approx-fsmi 83.9 -> 57.2% (35)
+    # / 67.5% (70) (README "After dfaf1d0").
     viewpoint_turn_rad: float = _f(
         0.0, "a car's global-goal viewpoint heads along its route's last leg (the way the car "
         "arrives), turned toward its nearest frontier cell only as far as keeps that cell "
-        "within this of the lidar's axis (0: facing the cell, as before)",
+        "within this of the lidar's axis (0: facing the cell)",
         _between(0.0, math.pi),
     )
     # Opt-in. Measured at 8, seed 0, approx-fsmi: hall28 d90 110.9 -> 96.9 m, but warehouse
@@ -347,6 +354,8 @@ class PlannerConfig:
         "(lidar along it) and the goal's own scan, as a local path is scored; the best of "
         "those is the goal (0: one scan)", _ge(0), "goals",
     )
+    # explore.strategies `GlobalReach.waited`. Opt-in: seed 0, 48 runs, 41 identical; maze20
+    # frontier seeds 0-4 mean 71.2 -> 75.3%, approx-fsmi 80.1 -> 79.9% (README "After dfaf1d0").
     goal_reached_give_up: bool = _f(
         False, "a global goal the car stands on (within 0.2 m by route) that no hop or turn "
         "gets it to is given up at the first wait, not after five over stuck_s",
