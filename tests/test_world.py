@@ -568,6 +568,46 @@ def test_ros_map_png_and_ascii_pgm_give_the_same_walls(tmp_path):
         assert np.allclose(np.array(ros_map_walls(other)), base)
 
 
+def test_a_map_at_half_the_pixel_size_is_the_same_world(tmp_path):
+    """Real maps come at 0.025, 0.05 or 0.1 m per pixel. The office map with a 2 x 2 unknown
+    speck in open floor (0.01 m^2, `SPECK_MAX_M2`), written at 0.05 m and again with every pixel
+    split into 2 x 2 at 0.025 m, draws the same world: the same walls, bounds and reachable free
+    area, and the speck is floor at both sizes (the speck and crop rules are in metres, not
+    pixels). A rule counted in pixels would double the margin or drop the speck."""
+    from carexplore.sim.rosmap import write_ros_map
+    from carexplore.sim.scenario import reachable_area_m2
+
+    ros = load_ros_map(MAPS / "office.yaml")
+    img = np.where(ros.free, 254, np.where(ros.occupied, 0, 205)).astype(np.uint8)
+    img[20:22, 60:62] = 205  # a speck well inside the floor (the start room's lower part)
+    assert ros.free[19:23, 59:63].all()  # open floor round the speck-to-be
+    img = np.pad(img, 40, constant_values=205)  # 2 m of unknown canvas round it: crops
+    fine = img.repeat(2, axis=0).repeat(2, axis=1)
+    origin = (ros.origin_xy_m[0] - 2.0, ros.origin_xy_m[1] - 2.0)
+    write_ros_map(tmp_path, "coarse", img, 0.05, origin, "test", "test")
+    write_ros_map(tmp_path, "fine", fine, 0.025, origin, "test", "test")
+    coarse_map = load_ros_map(tmp_path / "coarse.yaml")
+    fine_map = load_ros_map(tmp_path / "fine.yaml")
+    assert fine_map.resolution_m == 0.025
+    assert fine_map.free.shape == (2 * coarse_map.free.shape[0], 2 * coarse_map.free.shape[1])
+    assert coarse_map.free.shape[0] < img.shape[0]  # the canvas was cropped
+    assert fine_map.bounds_m == pytest.approx(coarse_map.bounds_m, abs=1e-9)
+    cx, cy = coarse_map.origin_xy_m  # the speck's pixel in the cropped coarse map:
+    iy = round((ros.origin_xy_m[1] - cy) / 0.05) + 20
+    ix = round((ros.origin_xy_m[0] - cx) / 0.05) + 60
+    assert coarse_map.floor[iy : iy + 2, ix : ix + 2].all()
+    assert fine_map.floor[2 * iy : 2 * iy + 4, 2 * ix : 2 * ix + 4].all()
+
+    def walls(m):
+        return sorted(tuple(np.round(s.ravel(), 9)) for s in ros_map_walls(m))
+
+    assert walls(fine_map) == walls(coarse_map)
+    a, b = load_scenario(tmp_path / "coarse.yaml"), load_scenario(tmp_path / "fine.yaml")
+    assert b.bounds_m == pytest.approx(a.bounds_m, abs=1e-9)
+    assert reachable_area_m2(b) == pytest.approx(reachable_area_m2(a), rel=1e-12)
+    assert not World(b).collides(np.array(b.start_pose))
+
+
 def _integrate(start, pieces, wheelbase, ds=0.02):
     """Poses and gears of a path driven by (steer [rad], signed length [m]) pieces."""
     p = np.array(start, dtype=np.float64)
