@@ -682,15 +682,38 @@ def test_a_bare_maps_start_is_in_its_largest_region_of_floor(tmp_path):
     assert 0.8 * loop.sum() * res**2 < area <= loop.sum() * res**2  # the loop's, not the room's
 
 
-def _unseen_maps_module():
-    """`worlds/maps/make_unseen_maps.py`, a script outside the package, loaded as a module."""
+def _unseen_maps_module(name: str = "make_unseen_maps"):
+    """`worlds/maps/NAME.py`, a script outside the package, loaded as a module."""
     import importlib.util
 
-    path = Path(__file__).resolve().parent.parent / "worlds" / "maps" / "make_unseen_maps.py"
-    spec = importlib.util.spec_from_file_location("make_unseen_maps", path)
+    path = Path(__file__).resolve().parent.parent / "worlds" / "maps" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
+
+
+def test_the_resampling_script_splits_pixels_and_joins_blocks_as_a_brute_force_loop(tmp_path):
+    """`worlds/maps/resample_map.py`: split, every pixel becomes factor x factor copies; joined,
+    a block is occupied if any pixel is, else unknown if any is, else free (a wall never
+    opens), checked block by block on a seeded random map; and a map written with it loads at
+    the new pixel size with the same free area when split."""
+    mod = _unseen_maps_module("resample_map")
+    rng = np.random.default_rng(4)
+    img = rng.choice(np.array([254, 0, 205], np.uint8), size=(9, 11), p=[0.8, 0.1, 0.1])
+    up = mod.resampled(img, 3)
+    assert up.shape == (27, 33)
+    assert all(up[y, x] == img[y // 3, x // 3] for y in range(27) for x in range(33))
+    down = mod.resampled(img, -2)
+    assert down.shape == (4, 5)  # the last row and column fill no block
+    for y in range(4):
+        for x in range(5):
+            b = set(img[2 * y : 2 * y + 2, 2 * x : 2 * x + 2].ravel().tolist())
+            assert down[y, x] == (0 if 0 in b else 205 if 205 in b else 254)
+    mod.main(MAPS / "office.yaml", tmp_path / "fine.yaml", 2)
+    fine, ros = load_ros_map(tmp_path / "fine.yaml"), load_ros_map(MAPS / "office.yaml")
+    assert fine.resolution_m == 0.025
+    assert fine.free.sum() * 0.025**2 == pytest.approx(ros.free.sum() * 0.05**2)
 
 
 def test_the_unseen_map_generator_writes_its_documented_maps(tmp_path):
