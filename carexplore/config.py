@@ -354,10 +354,13 @@ class PlannerConfig:
         "(lidar along it) and the goal's own scan, as a local path is scored; the best of "
         "those is the goal (0: one scan)", _ge(0), "goals",
     )
-    # explore.strategies `GlobalReach.waited`. Opt-in: seed 0, 48 runs, 41 identical; maze20
-    # frontier seeds 0-4 mean 71.2 -> 75.3%, approx-fsmi 80.1 -> 79.9% (README "After dfaf1d0").
+    # explore.strategies `GlobalReach.waited`. On after 908a066: seeds 0-2 on the 24 bench
+    # worlds, 144 runs, 118 identical, the same runs >= 95% and the same d90 pairs won,
+    # recoveries 98 -> 80, frontier mean 96.32 -> 96.46%, approx-fsmi 98.30 -> 98.29%; the
+    # held-out maps and lab seeds 0-9 the same but for one frontier run's recoveries (README
+    # "After dfaf1d0: a goal the car stands on").
     goal_reached_give_up: bool = _f(
-        False, "a global goal the car stands on (within 0.2 m by route) that no hop or turn "
+        True, "a global goal the car stands on (within 0.2 m by route) that no hop or turn "
         "gets it to is given up at the first wait, not after five over stuck_s",
     )
     stuck_s: float = _f(

@@ -440,7 +440,7 @@ class GlobalReach:
         with 5 cm posts the car, boxed in by posts at a doorway, gave up all five viewpoints of
         the room behind it in 6 s, and a fifth of the map was never seen.
 
-        With `planner.goal_reached_give_up`, a goal within `_PROGRESS_M` of the car by route
+        With `planner.goal_reached_give_up` (the default), a goal within `_PROGRESS_M` of the car by route
         is given up at the first wait: the car stands on it (no vertex can come `_PROGRESS_M`
         nearer). Facing its heading within `_TURN_RAD`, what a scan from there sees, the car's
         scans see; facing further off, the turn to it just failed, and standing still does not
