@@ -57,6 +57,9 @@ from carexplore.sim.world import World
 _BACKOFF_SPEED_MPS = 0.3
 # [m] how far a blind back-off reverses (the lidar does not see behind the car: keep it short)
 _BACKOFF_M = 0.3
+# [rad] the headings a recovery's look-around turn tries, relative to the car's, in order: the
+# lidar's blind sector faces the car's back
+_LOOK_TURNS_RAD = (math.pi, 0.75 * math.pi, -0.75 * math.pi, 0.5 * math.pi, -0.5 * math.pi)
 # [m] a car that drove less than this since the last recovery began did not move: that recovery
 # was blocked at its first step
 _STILL_M = 0.01
@@ -226,6 +229,8 @@ class Explorer:
         self._escaping = False  # ... and a checked way out (`Planner.escape`): driven history
         self.escapes = 0  # recoveries that drove `Planner.escape`'s curve instead of waiting
         self._escape_at_m = -math.inf  # [m] path_length_m when the last escape began
+        self.look_arounds = 0  # recoveries that drove a checked turn to face the unseen
+        self._look_xy: np.ndarray | None = None  # [m] where the last look-around began
         self._explored_count = 0
         self._history: deque[tuple[np.ndarray, int, float]] = deque()  # (pose, gear, step m)
         self._history_m = 0.0
@@ -563,11 +568,16 @@ class Explorer:
         within `frontier_reach_m` with a clear line of sight are ones it cannot see from
         anywhere near (the inside of an obstacle whose outline the grid renders with gaps); the
         frontier rule would choose them again for ever, so they stop counting as unknown."""
+        iy, ix = self._targets_faced(self.world.sensor_pose())
+        self._given_up[iy, ix] = True
+
+    def _targets_faced(self, sensor: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(iy, ix) of the frontier targets a lidar at `sensor` (x, y, yaw) faces within
+        `frontier_reach_m` with a clear line of sight over known-free or driven cells."""
         sc = self.scenario
-        sensor = self.world.sensor_pose()
         iy, ix = np.nonzero(self.frontier_targets())
         if iy.size == 0:
-            return
+            return iy, ix
         xy = self.frame.cell_to_world(iy, ix)
         d = xy - sensor[:2]
         dist = np.hypot(d[:, 0], d[:, 1])
@@ -577,10 +587,10 @@ class Explorer:
             ok &= np.abs(bearing) <= 0.5 * sc.sensor.fov_rad
         iy, ix = iy[ok], ix[ok]
         if iy.size == 0:
-            return
+            return iy, ix
         # A clear line of sight over known-free (or driven) cells: the lidar could see them.
         clear = line_of_sight(self.planner_free(), self.frame, sensor[None, :2], xy[ok])
-        self._given_up[iy[clear], ix[clear]] = True
+        return iy[clear], ix[clear]
 
     def _stamp_swept(self, pose: np.ndarray) -> None:
         extra = self.planner.sweep_allowance_m if self.planner is not None else 0.0
@@ -649,7 +659,7 @@ class Explorer:
         # No trajectory to retrace (an escape restarted it, and retraces used it up): a checked
         # escape first. The blind back-off is not checked against the map (the 1.2 m grid,
         # approx-fsmi, seed 2: into a known wall at 113.0 s).
-        if self._escape():
+        if self._escape() or self._look_around():
             return
         back = np.array([pose[0], pose[1], pose[2]])
         n = max(2, int(_BACKOFF_M / 0.05) + 1)
@@ -689,6 +699,55 @@ class Explorer:
             self._history.clear()
             self._history_m = 0.0
         self._set_path(way[0], way[1], recovering=True, escaping=True)
+        return True
+
+    def _look_around(self) -> bool:
+        """Where a recovery has no trajectory to retrace and no escape, a checked multi-point
+        turn (`Planner.turn`, every pose valid on the known-free map) to the heading of
+        `_LOOK_TURNS_RAD` whose lidar would face the most frontier targets (`_targets_faced`:
+        within `frontier_reach_m`, in sight; the first on ties): it then sees what lay behind
+        the car, instead of a blind back-off into it, and the targets it faced at the turn's
+        end are given up there as at any path's end (`_give_up_seen`), so turns for the same
+        targets do not repeat. Its steps join the history, as an escape's do. Once per place
+        (not again within `planner.stuck_radius_m` of where the last one began): a car still
+        boxed in there backs off blindly, as before. False where none is tried, none fits, or
+        none would face a target.
+
+        A car started diagonally at a 1.2 m dead end's end, 0.3 m from its corner (an unseen
+        grid, frontier, a random start): the way out lay in the lidar's blind sector, so no
+        route or tree left the start; the second blind back-off touched the unseen wall behind
+        it, and the car stood wedged for the rest of its 40 s (2% known)."""
+        p = self.scenario.planner
+        pose = self.world.pose.copy()
+        if self.planner is None or (
+            self._look_xy is not None
+            and math.hypot(*(pose[:2] - self._look_xy)) <= p.stuck_radius_m
+        ):
+            return False
+        g = self.grid
+        s = self.scenario.sensor
+        mount = (s.mount_x_m, s.mount_y_m, s.mount_yaw_rad)
+        free, occupied = self.planner_free(), g.occupied_mask()
+        way, best = None, 0
+        for rel in _LOOK_TURNS_RAD:
+            turn = self.planner.turn(
+                free, g.origin_xy_m, g.resolution_m, pose, float(pose[2]) + rel,
+                occupied_mask=occupied,
+            )
+            if turn is None:
+                continue
+            xs, ys, yaw, _ = scoring.sensor_poses(turn[0][-1:], mount, s.fov_rad, 1)
+            seen = self._targets_faced(np.array([xs[0], ys[0], yaw[0]]))[0].size
+            if seen > best:
+                way, best = turn, seen
+        if way is None:
+            return False
+        self.look_arounds += 1
+        self._look_xy = pose[:2].copy()
+        if self._history and self._off_trail(self._history[-1][0]):
+            self._history.clear()  # as for an escape: its steps start a trajectory of their own
+            self._history_m = 0.0
+        self._set_path(way[0], way[1], recovering=True, escaping=True, precise=True)
         return True
 
     def _settle_retrace(self) -> None:
@@ -763,6 +822,12 @@ class Explorer:
             # with 35% known. Its empty replans run into the stuck rule's back-offs instead.
             moved = self.path_length_m >= sc.planner.retrace_m
             if self._explored_count >= _EXPLORED_CONFIRMATIONS and moved:
+                # Unless a turn would show never-observed cells: a car boxed in by what it has
+                # not seen (its back at a dead end) has no route to any frontier, but the
+                # frontiers it cannot reach may be unknown space, not walls.
+                if self._look_around():
+                    self._explored_count = 0
+                    return
                 self._stop("explored")
                 return
             if d.poses is None:
@@ -904,6 +969,7 @@ class Explorer:
             **coverage_metrics(self._t_log, self._d_log, self._f_log),
             "recoveries": self.recoveries,
             "escapes": self.escapes,
+            "look_arounds": self.look_arounds,
             "path_aborts": self.path_aborts,
             "turns": self.turns,
             "planner_time_caps": self.planner_time_caps,
