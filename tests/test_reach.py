@@ -1025,6 +1025,96 @@ def test_a_car_boxed_in_at_its_start_backs_out_instead_of_stopping(tmp_path):
     assert s["explored_fraction"] > 0.9
 
 
+# A 4 m x 3 m room with a dead end 1.2 m wide and 2 m long off its top wall; the start is near
+# the dead end's end, set per test.
+DEAD_END = """
+name = "dead_end"
+duration_s = 40.0
+[world]
+bounds_m = [-0.25, -0.25, 4.25, 5.25]
+[[world.walls]]
+polyline = [[0.0, 0.0], [4.0, 0.0], [4.0, 3.0], [2.6, 3.0], [2.6, 5.0], [1.4, 5.0], [1.4, 3.0],
+            [0.0, 3.0], [0.0, 0.0]]
+[start]
+START
+[robot]
+kind = "car"
+[sensor]
+noise_std_m = 0.03
+[map]
+logodds_min = -12.0
+[planner]
+node_limit = 100
+"""
+
+
+@pytest.mark.parametrize("start", [(2.0, 4.1, 90.0), (2.0, 3.9, 120.0)])
+def test_a_car_at_a_dead_ends_end_turns_to_look_back_instead_of_stopping(tmp_path, start):
+    """Regression: started at a dead end's end facing its end wall (or the corner), with the
+    way out in the lidar's blind sector behind it, no route led from the start to a frontier;
+    after its stuck back-offs the car stopped as "explored" with 8-14% known (approx-fsmi,
+    seeds 0 and 1). A checked multi-point turn to face the frontier targets behind it
+    (`Explorer._look_around`) shows it the way out; it explores the room without a contact."""
+    x, y, yaw = start
+    text = DEAD_END.replace("START", f"x = {x}\ny = {y}\nyaw_deg = {yaw}")
+    sc = _scenario(tmp_path, text, "dead_end")
+    ex = _run(Explorer(sc, "approx-fsmi", 0))
+    s = ex.summary()
+    assert s["look_arounds"] >= 1
+    assert s["collisions"] == 0
+    assert s["explored_fraction"] > 0.95
+
+
+def test_a_look_around_faces_the_most_targets_and_is_not_repeated_in_place(tmp_path):
+    """The look-around turn the car takes ends facing at least as many frontier targets as
+    every other candidate turn (`_LOOK_TURNS_RAD`) that fits, more than none; asked again
+    where it began, there is none; and a run's look-arounds stay few (each gives up the
+    targets it faced at its end)."""
+    from carexplore.explore import loop as loop_mod
+    from carexplore.plan import scoring
+
+    text = DEAD_END.replace("START", "x = 2.0\ny = 4.1\nyaw_deg = 90.0")
+    sc = _scenario(tmp_path, text, "dead_end")
+    ex = Explorer(sc, "approx-fsmi", 0)
+    ex.start()
+    taken = []
+    orig = ex._look_around
+
+    def spy():
+        pose = ex.world.pose.copy()
+        ok = orig()
+        if ok:
+            taken.append((pose, ex._path.copy()))
+        return ok
+
+    ex._look_around = spy
+    while not ex.done and not taken:
+        ex.step()
+    assert taken, "no look-around in the run"
+    pose, path = taken[0]
+    s = sc.sensor
+    mount = (s.mount_x_m, s.mount_y_m, s.mount_yaw_rad)
+    g = ex.grid
+
+    def faced(end):
+        xs, ys, yaw, _ = scoring.sensor_poses(end[None, :], mount, s.fov_rad, 1)
+        return ex._targets_faced(np.array([xs[0], ys[0], yaw[0]]))[0].size
+
+    # the map is as it was when the turn was chosen: it is chosen before the car moves
+    counts = []
+    for rel in loop_mod._LOOK_TURNS_RAD:
+        turn = ex.planner.turn(ex.planner_free(), g.origin_xy_m, g.resolution_m, pose,
+                               float(pose[2]) + rel, occupied_mask=g.occupied_mask())
+        counts.append(-1 if turn is None else faced(turn[0][-1]))
+    assert faced(path[-1]) == max(counts) > 0
+    assert abs(math.remainder(path[-1, 2] - pose[2], math.tau)) > math.radians(45)
+    # where it began, not again
+    ex.world.set_pose(pose)
+    assert orig() is False
+    ex2 = _run(Explorer(sc, "approx-fsmi", 0))
+    assert 1 <= ex2.look_arounds <= 3
+
+
 # -- determinism under load ----------------------------------------------------------------------
 
 
