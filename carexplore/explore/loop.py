@@ -703,7 +703,7 @@ class Explorer:
 
     def _look_around(self) -> bool:
         """Where a recovery has no trajectory to retrace and no escape, a checked multi-point
-        turn (`Planner.turn`, every pose valid on the known-free map) to the heading of
+        turn (`Planner.turn`, every pose passing the planner's validity rule) to the heading of
         `_LOOK_TURNS_RAD` whose lidar would face the most frontier targets (`_targets_faced`:
         within `frontier_reach_m`, in sight; the first on ties): it then sees what lay behind
         the car, instead of a blind back-off into it, and the targets it faced at the turn's

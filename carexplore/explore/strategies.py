@@ -440,12 +440,12 @@ class GlobalReach:
         with 5 cm posts the car, boxed in by posts at a doorway, gave up all five viewpoints of
         the room behind it in 6 s, and a fifth of the map was never seen.
 
-        With `planner.goal_reached_give_up` (the default), a goal within `_PROGRESS_M` of the car by route
-        is given up at the first wait: the car stands on it (no vertex can come `_PROGRESS_M`
-        nearer). Facing its heading within `_TURN_RAD`, what a scan from there sees, the car's
-        scans see; facing further off, the turn to it just failed, and standing still does not
-        make room (unseen grid, approx-fsmi, seed 0: 3 s at a time on goals 0.07-0.17 m off,
-        facing 139-176 deg away, in corridors too narrow to turn round)."""
+        With `planner.goal_reached_give_up` (the default), a goal within `_PROGRESS_M` of the car by
+        route is given up at the first wait: the car stands on it (no vertex can come `_PROGRESS_M`
+        nearer). Facing its heading within `_TURN_RAD`, what a scan from there sees, the car's scans
+        see; facing further off, the turn to it just failed, and standing still does not make room
+        (unseen grid, approx-fsmi, seed 0: 3 s at a time on goals 0.07-0.17 m off, facing 139-176
+        deg away, in corridors too narrow to turn round)."""
         g = self.goal
         if ex.scenario.planner.goal_reached_give_up and g is not None and g.dist_m <= _PROGRESS_M:
             self._give_up(ex, g)
