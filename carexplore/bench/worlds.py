@@ -8,9 +8,9 @@ max(180 s, 0.7 s per m^2 of reachable free area) — free cells 4-connected to t
 (`--out`/worlds.md, worlds.csv, worlds.json) one row per world, method and seed: explored
 fraction, t90/d90 and t95/d95 (simulated time [s] and path length [m] at which 90% / 95% of the
 reachable free area was first known), collisions, recoveries, stop reason and wall time
-(worlds.csv and worlds.json also: path aborts, escapes, the metres driven in reverse and the
-gear changes). The explored-fraction and coverage columns are deterministic for a seed; wall
-times are not (the machine may be shared).
+(worlds.csv and worlds.json also: path aborts, escapes, the metres driven in reverse, the
+gear changes and look-arounds). The explored-fraction and coverage columns are deterministic
+for a seed; wall times are not (the machine may be shared).
 """
 
 from __future__ import annotations
@@ -48,6 +48,7 @@ COLUMNS = (
     "escapes",  # recoveries that drove `Planner.escape`'s curve (appended: scripts read by name)
     "reverse_m",  # [m] of path_m driven in reverse
     "gear_changes",
+    "look_arounds",  # checked turns to face the frontier targets the car could not reach
 )
 
 
@@ -188,6 +189,7 @@ def run(args: argparse.Namespace) -> int:
                 "escapes": s.get("escapes", 0),
                 "reverse_m": s.get("reverse_m"),
                 "gear_changes": s.get("gear_changes"),
+                "look_arounds": s.get("look_arounds", 0),
             }
         )
     text = table(rows)
