@@ -1037,15 +1037,7 @@ polyline = [[0.0, 0.0], [4.0, 0.0], [4.0, 3.0], [2.6, 3.0], [2.6, 5.0], [1.4, 5.
             [0.0, 3.0], [0.0, 0.0]]
 [start]
 START
-[robot]
-kind = "car"
-[sensor]
-noise_std_m = 0.03
-[map]
-logodds_min = -12.0
-[planner]
-node_limit = 100
-"""
+""" + TWO_ROOMS[TWO_ROOMS.index("[robot]") :].replace("node_limit = 120", "node_limit = 100")
 
 
 @pytest.mark.parametrize("start", [(2.0, 4.1, 90.0), (2.0, 3.9, 120.0)])
