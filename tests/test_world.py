@@ -11,7 +11,12 @@ import numpy as np
 import pytest
 
 from carexplore.config import RobotConfig, Scenario
-from carexplore.sim.rosmap import free_pixel_edge_count, load_ros_map, ros_map_walls
+from carexplore.sim.rosmap import (
+    free_pixel_edge_count,
+    load_ros_map,
+    ros_map_walls,
+    trinary_image,
+)
 from carexplore.sim.scenario import box_polyline, list_scenarios, load_scenario
 from carexplore.sim.vehicle import PathFollower, bicycle_step
 from carexplore.sim.world import World, car_outline, grid_shape, rasterize_segments
@@ -544,7 +549,7 @@ def test_a_map_yaml_with_a_byte_order_mark_and_crlf_lines_loads_and_non_utf8_is_
 
 def test_ros_map_png_and_ascii_pgm_give_the_same_walls(tmp_path):
     ros = load_ros_map(MAPS / "office.yaml")
-    grey = np.where(ros.free, 254, np.where(ros.occupied, 0, 205)).astype(np.uint8)[::-1]
+    grey = trinary_image(ros)[::-1]
     yaml = (MAPS / "office.yaml").read_text()
     mpimg.imsave(tmp_path / "office.png", np.stack([grey] * 3, axis=2))
     (tmp_path / "png.yaml").write_text(yaml.replace("office.pgm", "office.png"))
@@ -578,7 +583,7 @@ def test_a_map_at_half_the_pixel_size_is_the_same_world(tmp_path):
     from carexplore.sim.scenario import reachable_area_m2
 
     ros = load_ros_map(MAPS / "office.yaml")
-    img = np.where(ros.free, 254, np.where(ros.occupied, 0, 205)).astype(np.uint8)
+    img = trinary_image(ros)
     img[20:22, 60:62] = 205  # a speck well inside the floor (the start room's lower part)
     assert ros.free[19:23, 59:63].all()  # open floor round the speck-to-be
     img = np.pad(img, 40, constant_values=205)  # 2 m of unknown canvas round it: crops

@@ -411,6 +411,12 @@ def free_pixel_edge_count(free: NDArray[np.bool_]) -> int:
 
 
 
+def trinary_image(ros: RosMap) -> NDArray[np.uint8]:
+    """(ny, nx) uint8, row iy along +y: the map in map_server's trinary grey as `write_ros_map`
+    takes it (254 free, 0 occupied, `SAVER_UNKNOWN` otherwise; unobserved floor stays unknown)."""
+    return np.where(ros.free, 254, np.where(ros.occupied, 0, SAVER_UNKNOWN)).astype(np.uint8)
+
+
 def write_ros_map(
     folder: Path, name: str, img: NDArray[np.uint8], resolution_m: float,
     origin_xy_m: tuple[float, float], comment: str, writer: str,

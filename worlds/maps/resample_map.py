@@ -7,7 +7,8 @@ closes, as a coarser SLAM map would draw it.
 
 Reads the map as carexplore does (`sim.rosmap.load_ros_map`: cropped to its floor, specks of
 unobserved floor kept unknown) and writes map_server's trinary convention
-(`sim.rosmap.write_ros_map`). The README's "Other pixel sizes" rows were made with it."""
+(`sim.rosmap.trinary_image`, `sim.rosmap.write_ros_map`). The README's "Other pixel sizes"
+rows were made with it."""
 
 from __future__ import annotations
 
@@ -16,7 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from carexplore.sim.rosmap import load_ros_map, write_ros_map
+from carexplore.sim.rosmap import SAVER_UNKNOWN, load_ros_map, trinary_image, write_ros_map
+
+FREE, OCC = 254, 0
 
 
 def resampled(img: np.ndarray, factor: int) -> np.ndarray:
@@ -29,15 +32,15 @@ def resampled(img: np.ndarray, factor: int) -> np.ndarray:
     ny, nx = img.shape[0] // k * k, img.shape[1] // k * k
     blocks = img[:ny, :nx].reshape(ny // k, k, nx // k, k).swapaxes(1, 2)
     blocks = blocks.reshape(ny // k, nx // k, k * k)
-    out = np.full(blocks.shape[:2], 254, np.uint8)
-    out[(blocks == 205).any(axis=-1)] = 205
-    out[(blocks == 0).any(axis=-1)] = 0
+    out = np.full(blocks.shape[:2], FREE, np.uint8)
+    out[(blocks == SAVER_UNKNOWN).any(axis=-1)] = SAVER_UNKNOWN
+    out[(blocks == OCC).any(axis=-1)] = OCC
     return out
 
 
 def main(src: Path, dst: Path, factor: int) -> None:
     ros = load_ros_map(src)
-    img = np.where(ros.free, 254, np.where(ros.occupied, 0, 205)).astype(np.uint8)
+    img = trinary_image(ros)
     res = ros.resolution_m * -factor if factor < 0 else ros.resolution_m / factor
     out = resampled(img, factor)
     write_ros_map(dst.parent, dst.stem, out, res, ros.origin_xy_m,
