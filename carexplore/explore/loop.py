@@ -229,7 +229,7 @@ class Explorer:
         self._escaping = False  # ... and a checked way out (`Planner.escape`): driven history
         self.escapes = 0  # recoveries that drove `Planner.escape`'s curve instead of waiting
         self._escape_at_m = -math.inf  # [m] path_length_m when the last escape began
-        self.look_arounds = 0  # recoveries that drove a checked turn to face the unseen
+        self.look_arounds = 0  # checked turns to face unreached targets (`_look_around`)
         self._look_xy: np.ndarray | None = None  # [m] where the last look-around began
         self._explored_count = 0
         self._history: deque[tuple[np.ndarray, int, float]] = deque()  # (pose, gear, step m)
@@ -702,16 +702,16 @@ class Explorer:
         return True
 
     def _look_around(self) -> bool:
-        """Where a recovery has no trajectory to retrace and no escape, a checked multi-point
-        turn (`Planner.turn`, every pose passing the planner's validity rule) to the heading of
-        `_LOOK_TURNS_RAD` whose lidar would face the most frontier targets (`_targets_faced`:
-        within `frontier_reach_m`, in sight; the first on ties): it then sees what lay behind
-        the car, instead of a blind back-off into it, and the targets it faced at the turn's
-        end are given up there as at any path's end (`_give_up_seen`), so turns for the same
-        targets do not repeat. Its steps join the history, as an escape's do. Once per place
-        (not again within `planner.stuck_radius_m` of where the last one began): a car still
-        boxed in there backs off blindly, as before. False where none is tried, none fits, or
-        none would face a target.
+        """Where a recovery has no trajectory to retrace and no escape, or a run would stop as
+        "explored" (`_step`), a checked multi-point turn (`Planner.turn`, every pose passing the
+        planner's validity rule) to the heading of `_LOOK_TURNS_RAD` whose lidar would face the
+        most frontier targets (`_targets_faced`: within `frontier_reach_m`, in sight; the first
+        on ties): it then sees what lay behind the car, instead of a blind back-off into it, and
+        the targets it faced at the turn's end are given up there as at any path's end
+        (`_give_up_seen`), so turns for the same targets do not repeat. Its steps join the
+        history, as an escape's do. Once per place (not again within `planner.stuck_radius_m` of
+        where the last one began): a car still boxed in there backs off blindly or stops, as before.
+        False where none is tried, none fits, or none would face a target.
 
         A car started diagonally at a 1.2 m dead end's end, 0.3 m from its corner (an unseen
         grid, frontier, a random start): the way out lay in the lidar's blind sector, so no
@@ -822,9 +822,9 @@ class Explorer:
             # with 35% known. Its empty replans run into the stuck rule's back-offs instead.
             moved = self.path_length_m >= sc.planner.retrace_m
             if self._explored_count >= _EXPLORED_CONFIRMATIONS and moved:
-                # Unless a turn would show never-observed cells: a car boxed in by what it has
-                # not seen (its back at a dead end) has no route to any frontier, but the
-                # frontiers it cannot reach may be unknown space, not walls.
+                # Unless a turn would face frontier targets: a car boxed in by what it has not
+                # seen (its back at a dead end) has no route to any frontier, but the targets
+                # it cannot reach may border unknown space behind it, not walls.
                 if self._look_around():
                     self._explored_count = 0
                     return
