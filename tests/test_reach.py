@@ -1100,11 +1100,28 @@ def test_a_look_around_faces_the_most_targets_and_is_not_repeated_in_place(tmp_p
         counts.append(-1 if turn is None else faced(turn[0][-1]))
     assert faced(path[-1]) == max(counts) > 0
     assert abs(math.remainder(path[-1, 2] - pose[2], math.tau)) > math.radians(45)
-    # where it began, not again
+    # where it began, again up to the cap, then not; farther away, again
     ex.world.set_pose(pose)
+    for _ in range(loop_mod._LOOKS_PER_PLACE - 1):
+        assert orig() is True
     assert orig() is False
+    assert ex._looks_here == loop_mod._LOOKS_PER_PLACE
     ex2 = _run(Explorer(sc, "approx-fsmi", 0))
     assert 1 <= ex2.look_arounds <= 3
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_look_around_that_leaves_the_way_out_unseen_is_followed_by_another(tmp_path, seed):
+    """Regression: at the dead end's end facing its end wall (frontier, seed 1), the one turn
+    that fitted ended at 28 deg with the way out's near half still in the blind sector; with
+    one look-around per place the run stopped as "explored" at 25% known. A second turn from
+    there faces what the first left unseen."""
+    text = DEAD_END.replace("START", "x = 2.0\ny = 4.1\nyaw_deg = 90.0")
+    sc = _scenario(tmp_path, text, "dead_end")
+    ex = _run(Explorer(sc, "frontier", seed))
+    s = ex.summary()
+    assert s["collisions"] == 0
+    assert s["explored_fraction"] > 0.95
 
 
 # -- determinism under load ----------------------------------------------------------------------

@@ -60,6 +60,10 @@ _BACKOFF_M = 0.3
 # [rad] the headings a recovery's look-around turn tries, relative to the car's, in order: the
 # lidar's blind sector faces the car's back
 _LOOK_TURNS_RAD = (math.pi, 0.75 * math.pi, -0.75 * math.pi, 0.5 * math.pi, -0.5 * math.pi)
+# look-arounds allowed in one place (within `planner.stuck_radius_m` of where the first began): in
+# a 1.2 m dead end few turns fit, and the first may leave part of the way out in the blind
+# sector; a cap, not once, and still no livelock
+_LOOKS_PER_PLACE = 3
 # [m] a car that drove less than this since the last recovery began did not move: that recovery
 # was blocked at its first step
 _STILL_M = 0.01
@@ -230,7 +234,8 @@ class Explorer:
         self.escapes = 0  # recoveries that drove `Planner.escape`'s curve instead of waiting
         self._escape_at_m = -math.inf  # [m] path_length_m when the last escape began
         self.look_arounds = 0  # checked turns to face unreached targets (`_look_around`)
-        self._look_xy: np.ndarray | None = None  # [m] where the last look-around began
+        self._look_xy: np.ndarray | None = None  # [m] where this place's first look-around began
+        self._looks_here = 0  # look-arounds begun within stuck_radius_m of _look_xy
         self._explored_count = 0
         self._history: deque[tuple[np.ndarray, int, float]] = deque()  # (pose, gear, step m)
         self._history_m = 0.0
@@ -709,9 +714,15 @@ class Explorer:
         on ties): it then sees what lay behind the car, instead of a blind back-off into it, and
         the targets it faced at the turn's end are given up there as at any path's end
         (`_give_up_seen`), so turns for the same targets do not repeat. Its steps join the
-        history, as an escape's do. Once per place (not again within `planner.stuck_radius_m` of
-        where the last one began): a car still boxed in there backs off blindly or stops, as before.
-        False where none is tried, none fits, or none would face a target.
+        history, as an escape's do. At most `_LOOKS_PER_PLACE` in one place (within
+        `planner.stuck_radius_m` of where its first began): a car still boxed in there backs off
+        blindly or stops, as before. False where none is tried, none fits, or none would face a
+        target.
+
+        Once per place was too few: at the same dead end's end facing its end wall (frontier,
+        seed 1), the one turn of five that fitted ended at 28 deg, with the way out's near half
+        still in the blind sector; no route left the start, and the run stopped as "explored"
+        at 25% known, though a second turn from there (to 154 deg) faced 9 targets.
 
         A car started diagonally at a 1.2 m dead end's end, 0.3 m from its corner (an unseen
         grid, frontier, a random start): the way out lay in the lidar's blind sector, so no
@@ -719,10 +730,13 @@ class Explorer:
         it, and the car stood wedged for the rest of its 40 s (2% known)."""
         p = self.scenario.planner
         pose = self.world.pose.copy()
-        if self.planner is None or (
+        if self.planner is None:
+            return False
+        here = (
             self._look_xy is not None
             and math.hypot(*(pose[:2] - self._look_xy)) <= p.stuck_radius_m
-        ):
+        )
+        if here and self._looks_here >= _LOOKS_PER_PLACE:
             return False
         g = self.grid
         s = self.scenario.sensor
@@ -743,7 +757,9 @@ class Explorer:
         if way is None:
             return False
         self.look_arounds += 1
-        self._look_xy = pose[:2].copy()
+        if not here:
+            self._look_xy, self._looks_here = pose[:2].copy(), 0
+        self._looks_here += 1
         if self._history and self._off_trail(self._history[-1][0]):
             self._history.clear()  # as for an escape: its steps start a trajectory of their own
             self._history_m = 0.0
