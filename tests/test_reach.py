@@ -1110,6 +1110,51 @@ def test_a_look_around_faces_the_most_targets_and_is_not_repeated_in_place(tmp_p
     assert 1 <= ex2.look_arounds <= 3
 
 
+@pytest.mark.parametrize(
+    "faced, best",
+    [
+        ({1.0: 2, -0.75: 5, 0.5: 9, -0.5: 4}, 0.5),  # the most, not the first that fits
+        ({1.0: 4, 0.75: 1, -0.5: 4}, 1.0),  # ties: the first in `_LOOK_TURNS_RAD`
+        ({0.75: 0, -0.5: 0}, None),  # none would face a target: none is taken
+    ],
+)
+def test_a_look_around_takes_the_turn_facing_the_most_targets(tmp_path, monkeypatch, faced, best):
+    """The choice rule alone: `Planner.turn` fits only the turns (relative headings, in units
+    of pi) in `faced`, and `_targets_faced` at each one's end counts what `faced` says."""
+    from carexplore.explore import loop as loop_mod
+
+    text = DEAD_END.replace("START", "x = 2.0\ny = 3.5\nyaw_deg = 90.0")
+    ex = Explorer(_scenario(tmp_path, text, "dead_end"), "approx-fsmi", 0)
+    ex.start()
+    pose = ex.world.pose.copy()
+    mount_yaw = ex.scenario.sensor.mount_yaw_rad
+
+    def rel_of(yaw):
+        return round(math.remainder(yaw - pose[2], math.tau) / math.pi, 2) % 2.0
+
+    table = {r % 2.0: n for r, n in faced.items()}
+
+    def turn(free, origin, res, start, target_yaw, *, occupied_mask=None):
+        if rel_of(target_yaw) not in table:
+            return None
+        end = [start[0], start[1], target_yaw]
+        return np.array([start, end]), np.ones(2, dtype=np.int8)
+
+    def targets_faced(sensor):
+        n = table[rel_of(sensor[2] - mount_yaw)]
+        return np.arange(n), np.arange(n)
+
+    assert set(table) <= {round(r / math.pi, 2) % 2.0 for r in loop_mod._LOOK_TURNS_RAD}
+    monkeypatch.setattr(ex.planner, "turn", turn)
+    monkeypatch.setattr(ex, "_targets_faced", targets_faced)
+    took = ex._look_around()
+    if best is None:
+        assert took is False and ex.look_arounds == 0
+        return
+    assert took is True and ex.look_arounds == 1
+    assert rel_of(ex._path[-1, 2]) == best % 2.0
+
+
 @pytest.mark.parametrize("seed", [0, 1])
 def test_a_look_around_that_leaves_the_way_out_unseen_is_followed_by_another(tmp_path, seed):
     """Regression: at the dead end's end facing its end wall (frontier, seed 1), the one turn
