@@ -740,18 +740,27 @@ def test_the_unseen_map_generator_writes_its_documented_maps(tmp_path):
         assert sc.robot.kind == "car" and sc.duration_s >= 180.0 and len(sc.walls) > 4, name
 
 
-def test_the_held_out_maps_load_and_keep_their_plans_inside_the_image(tmp_path):
-    """`make_unseen_maps.py --held-out` writes its five rotated re-renders, each loads as a
-    bare map scenario, and no rotated plan reaches its image's border: no free pixel lies within
-    2 px of it, so the 2 px wall drawn round the free space is whole and no room opens onto
-    the edge of the grid (the closest, lab10_r11, has its wall 2 px inside)."""
+@pytest.mark.parametrize(
+    "kind, expected",
+    [
+        ("held_out", ["apt12_r8", "floor16_r5", "hall28_r2", "lab10_r11", "office6_r15"]),
+        ("fresh", ["clinic10", "hall25", "house14", "open12", "school18"]),
+    ],
+)
+def test_the_held_out_maps_load_and_keep_their_plans_inside_the_image(tmp_path, kind, expected):
+    """`make_unseen_maps.py --held-out` writes its five rotated re-renders (and `--fresh` its
+    five new layouts), each loads as a bare map scenario, and no rotated plan reaches its
+    image's border: no free pixel lies within 2 px of it, so the 2 px wall drawn round the free
+    space is whole and no room opens onto the edge of the grid (the closest, lab10_r11, has
+    its wall 2 px inside)."""
     from PIL import Image
 
     mod = _unseen_maps_module()
-    mod.held_out(tmp_path)
+    getattr(mod, kind)(tmp_path)
     names = sorted(p.stem for p in tmp_path.glob("*.yaml"))
-    assert names == ["apt12_r8", "floor16_r5", "hall28_r2", "lab10_r11", "office6_r15"]
+    assert names == expected
     for name in names:
+        assert kind == "held_out" or name in mod.__doc__
         img = np.asarray(Image.open(tmp_path / f"{name}.pgm"))
         free = img == mod.FREE
         border = np.ones_like(free)

@@ -3,7 +3,8 @@ table): `uv run python worlds/maps/make_unseen_maps.py OUT_DIR`, then e.g.
 `uv run run.py OUT_DIR/hall28.yaml --method approx-fsmi,frontier --no-record`.
 With `--held-out` it writes five other maps instead (`held_out`: five of these layouts at other
 rotations and noise seeds), for checks on maps that no setting was chosen on; with `--families`,
-five maps of layout families the others do not have (`families`, the second table).
+five maps of layout families the others do not have (`families`, the second table); with
+`--fresh`, five more new layouts (`fresh`, the third table).
 
 Nothing in `worlds/` or the tests uses them: they stand for the real ROS map_server maps the
 project is tried on. Like `make_slam_map.py`: 0.05 m pixels, map_server's trinary convention,
@@ -44,6 +45,19 @@ yaw_deg = 0` (0.3 m from the desk, facing it), and `worlds/maps/slam_room.yaml` 
 | cafe14 | a 14 m x 10 m open plan rotated -3 deg: eleven tables, a counter, 25 chairs' legs |
 | fan8 | an 8 m x 6 m room whose 1 m door opens onto space the SLAM run never entered: the rays |
 |  | through it left a fan of free pixels (1-pixel lines at its far end) in the unknown |
+
+`--fresh` (`fresh`; made after 5759151 and run once there, no setting chosen on them):
+
+| file | what |
+| --- | --- |
+| house14 | an L-shaped house rotated 6 deg: three rooms in a 14 m x 6 m wing, 0.9 m doors, a |
+|  | 6 m x 5 m wing above through a 0.9 m door; beds, a table, round tables; specks |
+| hall25 | a 25 m x 12 m hall rotated -4 deg: eight pillars in two rows, four shelves at 30 deg |
+| school18 | an 18 m x 10 m floor rotated 3 deg: a 2 m corridor, three classrooms each side |
+|  | through 1 m doors, desks in rows; specks |
+| open12 | a pentagonal room 12 m across rotated 10 deg: five round tables, a box |
+| clinic10 | a 10 m x 8 m clinic rotated -6 deg: a 2 m hall, four 2.5 m rooms each side through |
+|  | 0.8 m doors, a bed and a cabinet in each; specks |
 """
 
 import sys
@@ -396,12 +410,116 @@ def families(out: Path) -> None:
     print(f"wrote {len(list(out.glob('*.yaml')))} maps to {out}")
 
 
+def _house_rooms(U, V):
+    """Three rooms in a 14 m x 6 m wing, a 6 m x 5 m wing above the first two; 0.9 m doors."""
+    outline = _box(U, V, 0, 0, 14, 6) | _box(U, V, 0, 5.9, 6, 11)
+    r = outline.copy()
+    for wl in (_box(U, V, 4.4, 0, 4.6, 6), _box(U, V, 9.4, 0, 9.6, 6), _box(U, V, 0, 5.9, 6, 6.1)):
+        r &= ~wl
+    r |= _box(U, V, 4.3, 2.0, 4.7, 2.9) | _box(U, V, 9.3, 3.5, 9.7, 4.4)
+    r |= _box(U, V, 2.5, 5.8, 3.4, 6.2)
+    return r & outline
+
+
+def _house_solid(U, V):
+    s = _box(U, V, 1.0, 1.0, 3.0, 2.0) | _box(U, V, 6.0, 3.5, 8.0, 5.0)
+    s |= _box(U, V, 11.0, 0.5, 13.5, 1.3) | _box(U, V, 1.0, 8.5, 2.5, 10.5)
+    s |= ((U - 12.0) ** 2 + (V - 4.0) ** 2 < 0.4**2) | ((U - 4.0) ** 2 + (V - 8.5) ** 2 < 0.5**2)
+    return s
+
+
+def _hall25_solid(U, V):
+    """Eight 0.6 m pillars in two rows, four 3 m x 0.6 m shelves at 30 deg."""
+    s = np.zeros_like(U, dtype=bool)
+    for px in (5.0, 10.0, 15.0, 20.0):
+        for py in (4.0, 8.0):
+            s |= (U - px) ** 2 + (V - py) ** 2 < 0.3**2
+    c, sn = np.cos(np.radians(30)), np.sin(np.radians(30))
+    for cx, cy in ((3.0, 1.8), (12.5, 2.0), (22.0, 10.0), (7.5, 10.2)):
+        a = (U - cx) * c + (V - cy) * sn
+        b = -(U - cx) * sn + (V - cy) * c
+        s |= (np.abs(a) < 1.5) & (np.abs(b) < 0.3)
+    return s
+
+
+def _school_rooms(U, V):
+    """A 2 m corridor along the middle, three classrooms each side through 1 m doors."""
+    outline = _box(U, V, 0, 0, 18, 10)
+    r = outline & ~_box(U, V, 0, 3.9, 18, 4.0) & ~_box(U, V, 0, 6.0, 18, 6.1)
+    for x in (6.0, 12.0):
+        r &= ~_box(U, V, x - 0.05, 0, x + 0.05, 4.0) & ~_box(U, V, x - 0.05, 6.0, x + 0.05, 10)
+    for x0 in (2.5, 8.5, 14.5):
+        r |= _box(U, V, x0, 3.85, x0 + 1.0, 4.05) | _box(U, V, x0 + 0.5, 5.95, x0 + 1.5, 6.15)
+    return r & outline
+
+
+def _school_solid(U, V):
+    s = np.zeros_like(U, dtype=bool)
+    for x0 in (1.0, 7.0, 13.0):
+        s |= _box(U, V, x0, 1.2, x0 + 1.2, 1.8) | _box(U, V, x0 + 2.6, 1.2, x0 + 3.8, 1.8)
+        s |= _box(U, V, x0 + 1.0, 8.0, x0 + 3.0, 8.8)
+    return s
+
+
+def _open_rooms(U, V):
+    """A regular pentagon with a 6 m circumradius about (6, 6)."""
+    sector = np.pi / 5
+    a = np.mod(np.arctan2(V - 6.0, U - 6.0) + sector, 2 * sector) - sector
+    return np.hypot(U - 6.0, V - 6.0) < 6.0 * np.cos(sector) / np.cos(a)
+
+
+def _open_solid(U, V):
+    s = _box(U, V, 5.5, 1.5, 6.5, 2.5)
+    for cx, cy, r in ((4.0, 4.0, 0.5), (8.0, 4.5, 0.5), (6.0, 8.0, 0.6), (3.0, 7.5, 0.3),
+                      (9.0, 7.5, 0.3)):
+        s |= (U - cx) ** 2 + (V - cy) ** 2 < r**2
+    return s
+
+
+def _clinic_rooms(U, V):
+    """A 2 m hall, four 2.5 m rooms each side through 0.8 m doors."""
+    outline = _box(U, V, 0, 0, 10, 8)
+    r = outline & ~_box(U, V, 0, 2.95, 10, 3.05) & ~_box(U, V, 0, 4.95, 10, 5.05)
+    for x in (2.5, 5.0, 7.5):
+        r &= ~_box(U, V, x - 0.05, 0, x + 0.05, 3.0) & ~_box(U, V, x - 0.05, 5.0, x + 0.05, 8)
+    for x0 in (0.8, 3.3, 5.8, 8.3):
+        r |= _box(U, V, x0, 2.9, x0 + 0.8, 3.1) | _box(U, V, x0 + 0.2, 4.9, x0 + 1.0, 5.1)
+    return r & outline
+
+
+def _clinic_solid(U, V):
+    s = np.zeros_like(U, dtype=bool)
+    for x0 in (0.3, 2.8, 5.3, 7.8):
+        s |= _box(U, V, x0, 0.3, x0 + 1.0, 1.2) | _box(U, V, x0 + 0.9, 6.8, x0 + 1.9, 7.7)
+    return s
+
+
+def _one_room(w, h):
+    """One open w x h [m] room."""
+    return lambda U, V: _box(U, V, 0, 0, w, h)
+
+
+def fresh(out: Path) -> None:
+    """Five more layouts (a house, a hall with slanted shelves, a school floor, a pentagonal
+    room, a clinic), made after every setting was chosen: a check on maps none was tuned on."""
+    out.mkdir(parents=True, exist_ok=True)
+    _render(out, "house14", (14, 11), _house_solid, _house_rooms, 6.0, 201, SPECKS)
+    _render(out, "hall25", (25, 12), _hall25_solid, _one_room(25, 12), -4.0, 202, 0.0)
+    _render(out, "school18", (18, 10), _school_solid, _school_rooms, 3.0, 203, SPECKS)
+    _render(out, "open12", (12, 12), _open_solid, _open_rooms, 10.0, 204, 0.0)
+    _render(out, "clinic10", (10, 8), _clinic_solid, _clinic_rooms, -6.0, 205, SPECKS)
+    print(f"wrote {len(list(out.glob('*.yaml')))} maps to {out}")
+
+
 if __name__ == "__main__":
-    args = [a for a in sys.argv[1:] if a not in ("--held-out", "--families")]
+    flags = ("--held-out", "--families", "--fresh")
+    args = [a for a in sys.argv[1:] if a not in flags]
     target = Path(args[0] if args else "unseen_maps")
     if "--held-out" in sys.argv[1:]:
         held_out(target)
     elif "--families" in sys.argv[1:]:
         families(target)
+    elif "--fresh" in sys.argv[1:]:
+        fresh(target)
     else:
         main(target)
