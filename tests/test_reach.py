@@ -1110,6 +1110,26 @@ def test_a_look_around_faces_the_most_targets_and_is_not_repeated_in_place(tmp_p
     assert 1 <= ex2.look_arounds <= 3
 
 
+def test_a_car_boxed_in_at_a_corner_looks_round_when_stuck_instead_of_retracing(tmp_path):
+    """Regression (a tight random start on the unseen office floor, frontier, seed 528): in a
+    room's corner facing the wall, no tree edge left the car (unseen space behind it); the
+    stuck rule's recovery retraced a few centimetres of its trajectory and the car waited
+    again, six times in 20 s, 0.07 m from its start with 2.3% known. A stuck recovery where
+    the last tree was the root alone looks round first: by 20 s the car is metres away."""
+    from tests.test_world import _unseen_maps_module
+
+    mod = _unseen_maps_module()
+    mod._render(tmp_path, "floor16", (16, 10), mod._floor_solid, mod._floor_rooms, 2.0, 21, 0.0)
+    start = (0.675, 9.075, math.radians(109.26))
+    sc = dataclasses.replace(load_scenario(tmp_path / "floor16.yaml"), start_pose=start)
+    ex = _run(Explorer(sc, "frontier", 528, duration_s=20.0))
+    s = ex.summary()
+    assert s["collisions"] == 0
+    assert s["look_arounds"] >= 1
+    assert math.hypot(ex.world.pose[0] - start[0], ex.world.pose[1] - start[1]) > 1.0
+    assert s["explored_fraction"] > 0.1
+
+
 @pytest.mark.parametrize(
     "faced, best",
     [

@@ -236,6 +236,7 @@ class Explorer:
         self.look_arounds = 0  # checked turns to face unreached targets (`_look_around`)
         self._look_xy: np.ndarray | None = None  # [m] where this place's first look-around began
         self._looks_here = 0  # look-arounds begun within stuck_radius_m of _look_xy
+        self._boxed = False  # the last tree was the root alone: no edge left the car
         self._explored_count = 0
         self._history: deque[tuple[np.ndarray, int, float]] = deque()  # (pose, gear, step m)
         self._history_m = 0.0
@@ -414,6 +415,7 @@ class Explorer:
         if stats is not None and stats.hit_time_cap:
             self.planner_time_caps += 1
         self.sink.log_tree(self.t_s, tree_strips(tree))
+        self._boxed = len(tree.poses) <= 1
         return tree
 
     def tree_path(self, tree: Tree, v: int) -> tuple[np.ndarray, np.ndarray]:
@@ -607,7 +609,7 @@ class Explorer:
         return self.strategy.path_still_valid(self, self._path)
 
     # -- recovery -------------------------------------------------------------------------
-    def _recover(self) -> None:
+    def _recover(self, *, stuck: bool = False) -> None:
         """Retrace the driven trajectory in the opposite gear for up to `planner.retrace_m`
         (every pose of it was collision-free); with no trajectory yet, back off blindly and
         slowly for `_BACKOFF_M`. Counted in `recoveries`.
@@ -630,6 +632,12 @@ class Explorer:
         still = self.path_length_m - self._rec_at_m < _STILL_M
         self._rec_at_m = self.path_length_m
         self._settle_retrace()
+        # Stuck (no contact) where no tree edge leaves the car: what boxes it in is unseen
+        # space behind it, which a retrace of a few centimetres does not show. A car started in
+        # a room's corner facing the wall (an unseen office floor, frontier, a tight random
+        # start) retraced and waited ten times in 32 s, 11% known at 40 s.
+        if stuck and self._boxed and self._look_around():
+            return
         # Wedged (a car across a 1.2 m corridor of an unseen office grid, its nose at one wall:
         # a blind back-off into the other wall at every control step, 1815 recoveries in 180 s),
         # or off the trajectory after a retrace it did not track (a retrace from there begins
@@ -707,7 +715,8 @@ class Explorer:
         return True
 
     def _look_around(self) -> bool:
-        """Where a recovery has no trajectory to retrace and no escape, or a run would stop as
+        """Where a recovery has no trajectory to retrace and no escape, where the stuck rule
+        fires and the last tree was the root alone (`_recover`), or where a run would stop as
         "explored" (`_step`), a checked multi-point turn (`Planner.turn`, every pose passing the
         planner's validity rule) to the heading of `_LOOK_TURNS_RAD` whose lidar would face the
         most frontier targets (`_targets_faced`: within `frontier_reach_m`, in sight; the first
@@ -904,7 +913,7 @@ class Explorer:
         """No motion beyond `stuck_radius_m` for `stuck_s`: a recovery, not a silent livelock."""
         p = self.scenario.planner
         if self.t_s - self._anchor_t >= p.stuck_s:
-            self._recover()
+            self._recover(stuck=True)
 
     def _advance_time(self, dt_s: float, steer: float, speed: float) -> None:
         before = self.world.pose.copy()
