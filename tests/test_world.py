@@ -9,6 +9,7 @@ from pathlib import Path
 import matplotlib.image as mpimg
 import numpy as np
 import pytest
+from scipy import ndimage
 
 from carexplore.config import RobotConfig, Scenario
 from carexplore.sim.rosmap import (
@@ -745,14 +746,15 @@ def test_the_unseen_map_generator_writes_its_documented_maps(tmp_path):
     [
         ("held_out", ["apt12_r8", "floor16_r5", "hall28_r2", "lab10_r11", "office6_r15"]),
         ("fresh", ["clinic10", "hall25", "house14", "open12", "school18"]),
+        ("slam", ["apt12_slam", "clinic10_slam", "hall25_slam", "house14_slam", "school18_slam"]),
     ],
 )
 def test_the_held_out_maps_load_and_keep_their_plans_inside_the_image(tmp_path, kind, expected):
-    """`make_unseen_maps.py --held-out` writes its five rotated re-renders (and `--fresh` its
-    five new layouts), each loads as a bare map scenario, and no rotated plan reaches its
-    image's border: no free pixel lies within 2 px of it, so the 2 px wall drawn round the free
-    space is whole and no room opens onto the edge of the grid (the closest, lab10_r11, has
-    its wall 2 px inside)."""
+    """`make_unseen_maps.py --held-out` writes its five rotated re-renders (`--fresh` its five
+    new layouts, `--slam` its five scanned maps), each loads as a bare map scenario, and no
+    rotated plan reaches its image's border: no free pixel lies within 2 px of it, so the 2 px
+    wall drawn round the free space is whole and no room opens onto the edge of the grid (the
+    closest, lab10_r11, has its wall 2 px inside)."""
     from PIL import Image
 
     mod = _unseen_maps_module()
@@ -768,3 +770,37 @@ def test_the_held_out_maps_load_and_keep_their_plans_inside_the_image(tmp_path, 
         assert free.any() and not (free & border).any(), name
         sc = load_scenario(tmp_path / f"{name}.yaml")
         assert sc.robot.kind == "car" and len(sc.walls) > 4, name
+
+
+def test_a_scanned_map_is_what_its_scans_saw_of_the_true_plan(tmp_path):
+    """`make_unseen_maps._slam_render` on a 4 m x 3 m room with a box, scanned along a line
+    0.5 m from one wall, against the true plan: no free pixel lies more than 3 px (the largest
+    drift plus noise at this range) inside a true wall or the box, every occupied pixel lies
+    within 3 px of one, the box's interior and the floor right behind it (which no ray from the
+    route reaches) stay unknown, the floor along the route is free, and the same bytes come out
+    twice."""
+    from PIL import Image
+
+    mod = _unseen_maps_module()
+    room = lambda U, V: mod._box(U, V, 0, 0, 4, 3)  # noqa: E731
+    box = lambda U, V: mod._box(U, V, 1.5, 1.5, 2.5, 2.0)  # noqa: E731
+    route = [(0.5, 0.5), (3.5, 0.5)]
+    for out in ("a", "b"):
+        (tmp_path / out).mkdir()
+        mod._slam_render(tmp_path / out, "scan", (4, 3), box, room, 0.0, 7, route)
+    raw = (tmp_path / "a" / "scan.pgm").read_bytes()
+    assert raw == (tmp_path / "b" / "scan.pgm").read_bytes()
+    img = np.asarray(Image.open(tmp_path / "a" / "scan.pgm"))[::-1]  # row iy along +y
+    h, w = img.shape
+    X, Y = np.meshgrid((np.arange(w) + 0.5) * mod.RES - 1.0, (np.arange(h) + 0.5) * mod.RES - 1.0)
+    solid = ~room(X, Y) | box(X, Y)
+    near = ndimage.binary_dilation(solid, iterations=3) & ~ndimage.binary_erosion(
+        solid, iterations=3, border_value=1)
+    free, occ = img == mod.FREE, img == mod.OCC
+    assert not (free & ndimage.binary_erosion(solid, iterations=3, border_value=1)).any()
+    assert occ.any() and not (occ & ~near).any()
+    inner = mod._box(X, Y, 1.65, 1.65, 2.35, 1.85)
+    behind = mod._box(X, Y, 1.9, 2.1, 2.1, 2.3)
+    assert (img[inner | behind] == mod.UNK).all()
+    assert free[mod._box(X, Y, 0.5, 0.3, 3.5, 0.7)].all()
+    assert free.sum() > 0.8 * (~solid).sum()  # most of the floor was seen

@@ -4,7 +4,8 @@ table): `uv run python worlds/maps/make_unseen_maps.py OUT_DIR`, then e.g.
 With `--held-out` it writes five other maps instead (`held_out`: five of these layouts at other
 rotations and noise seeds), for checks on maps that no setting was chosen on; with `--families`,
 five maps of layout families the others do not have (`families`, the second table); with
-`--fresh`, five more new layouts (`fresh`, the third table).
+`--fresh`, five more new layouts (`fresh`, the third table); with `--slam`, five maps made the
+way a SLAM run makes them (`slam`, the fourth table).
 
 Nothing in `worlds/` or the tests uses them: they stand for the real ROS map_server maps the
 project is tried on. Like `make_slam_map.py`: 0.05 m pixels, map_server's trinary convention,
@@ -58,6 +59,21 @@ yaw_deg = 0` (0.3 m from the desk, facing it), and `worlds/maps/slam_room.yaml` 
 | open12 | a pentagonal room 12 m across rotated 10 deg: five round tables, a box |
 | clinic10 | a 10 m x 8 m clinic rotated -6 deg: a 2 m hall, four 2.5 m rooms each side through |
 |  | 0.8 m doors, a bed and a cabinet in each; specks |
+
+`--slam` (`slam`; made after f97cce8, no setting chosen on them): not rendered plans but what a
+mapping robot's scans saw (`_slam_render`: a 360 deg, 8 m lidar every 0.2 m along a route, range
+noise, a drifting pose estimate, map_server's thresholds). Floor in the shadow of furniture and
+of door frames stays unknown, as do the parts of rooms the route only looked into; walls are as
+thick as the drift smears them; free pixels may meet unknown ones with no wall pixel between.
+
+| file | what |
+| --- | --- |
+| school18_slam | the school floor rotated -2 deg; the route enters two of the six classrooms |
+| clinic10_slam | the clinic rotated 4 deg; the route enters two of the eight rooms |
+| house14_slam | the house rotated -3 deg; the route goes through the three rooms of the long wing |
+|  | and looks into the wing above from its door |
+| hall25_slam | the hall with slanted shelves rotated 2 deg; a route along the middle and the top |
+| apt12_slam | the apartment rotated -5 deg; the route enters two rooms and looks into the third |
 """
 
 import sys
@@ -511,8 +527,99 @@ def fresh(out: Path) -> None:
     print(f"wrote {len(list(out.glob('*.yaml')))} maps to {out}")
 
 
+# A SLAM run's map, not a rendered plan: a robot drives `route` (plan coordinates [m]) through
+# the true plan with a 360 deg lidar, and the map is what its scans saw. Floor shadowed by
+# furniture and the parts of rooms seen only through a door stay unknown, walls are as thick
+# as the drift of its pose estimate smears them, and free pixels may meet unknown ones with
+# no occupied pixel between (a wall seen at a grazing angle, a room's far end beyond range).
+SLAM_RANGE_M = 8.0  # [m] the mapping robot's lidar (an RPLidar-class scanner)
+SLAM_BEAMS = 1080  # over 360 deg
+SLAM_STEP_M = 0.2  # [m] between scans along the route
+SLAM_SIGMA_M = 0.02  # [m] range noise
+SLAM_DRIFT_M, SLAM_DRIFT_RAD = 0.04, 0.01  # the pose estimate's largest error
+L_FREE, L_OCC = -0.4, 0.9  # log-odds per scan that passes a pixel / ends in it
+L_FREE_MAX, L_OCC_MIN = -1.41, 0.62  # map_server's free_thresh 0.196, occupied_thresh 0.65
+
+
+def _slam_render(out, name, size_m, solid_fn, rooms_fn, rot_deg, seed, route):
+    rng = np.random.default_rng(seed)
+    w, h = int(size_m[0] / RES) + 40, int(size_m[1] / RES) + 40
+    x = (np.arange(w) + 0.5) * RES - 1.0
+    y = (np.arange(h) + 0.5) * RES - 1.0
+    X, Y = np.meshgrid(x, y)
+    c = np.radians(rot_deg)
+    cx, cy = size_m[0] / 2, size_m[1] / 2
+    U = (X - cx) * np.cos(c) + (Y - cy) * np.sin(c) + cx
+    V = -(X - cx) * np.sin(c) + (Y - cy) * np.cos(c) + cy
+    truth = np.pad(~rooms_fn(U, V) | solid_fn(U, V), 1, constant_values=True)
+    # the route in world coordinates, a scan every SLAM_STEP_M, heading along it
+    r = np.asarray(route, dtype=float)
+    seg = np.hypot(*np.diff(r, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    si = np.arange(0.0, s[-1], SLAM_STEP_M)
+    u, v = np.interp(si, s, r[:, 0]), np.interp(si, s, r[:, 1])
+    px = cx + (u - cx) * np.cos(c) - (v - cy) * np.sin(c)
+    py = cy + (u - cx) * np.sin(c) + (v - cy) * np.cos(c)
+    ang = np.linspace(0.0, 2 * np.pi, SLAM_BEAMS, endpoint=False)
+    steps = np.arange(0.0, SLAM_RANGE_M, RES / 2)
+    logodds = np.zeros((h, w))
+    err = np.zeros(3)  # the pose estimate's error (x, y [m], yaw [rad]): a bounded random walk
+    lim = np.array([SLAM_DRIFT_M, SLAM_DRIFT_M, SLAM_DRIFT_RAD])
+    for k in range(len(px)):
+        err = np.clip(err + rng.normal(0, [0.004, 0.004, 0.001]), -lim, lim)
+        a = ang[:, None]
+        ix = np.floor((px[k] + steps * np.cos(a) + 1.0) / RES).astype(int) + 1
+        iy = np.floor((py[k] + steps * np.sin(a) + 1.0) / RES).astype(int) + 1
+        inside = (ix >= 0) & (ix < w + 2) & (iy >= 0) & (iy < h + 2)
+        hit = ~inside | truth[np.clip(iy, 0, h + 1), np.clip(ix, 0, w + 1)]
+        first = np.where(hit.any(axis=1), hit.argmax(axis=1), len(steps))
+        rng_m = np.minimum(steps[np.minimum(first, len(steps) - 1)], SLAM_RANGE_M)
+        got = first < len(steps)
+        rng_m = rng_m + rng.normal(0, SLAM_SIGMA_M, rng_m.shape) * got
+        # inserted at the estimated pose
+        ex, ey, eth = px[k] + err[0], py[k] + err[1], ang + err[2]
+        ts = steps[None, :]
+        fx = np.floor((ex + ts * np.cos(eth)[:, None] + 1.0) / RES).astype(int)
+        fy = np.floor((ey + ts * np.sin(eth)[:, None] + 1.0) / RES).astype(int)
+        passed = (ts < (rng_m - RES)[:, None]) & (fx >= 0) & (fx < w) & (fy >= 0) & (fy < h)
+        free_px = np.unique(fy[passed] * w + fx[passed])
+        hx = np.floor((ex + rng_m * np.cos(eth) + 1.0) / RES).astype(int)
+        hy = np.floor((ey + rng_m * np.sin(eth) + 1.0) / RES).astype(int)
+        ok = got & (hx >= 0) & (hx < w) & (hy >= 0) & (hy < h)
+        occ_px = np.unique(hy[ok] * w + hx[ok])
+        logodds.ravel()[free_px] += L_FREE
+        logodds.ravel()[occ_px] += L_OCC
+    img = np.full((h, w), UNK, np.uint8)
+    img[logodds < L_FREE_MAX] = FREE
+    img[logodds > L_OCC_MIN] = OCC
+    _write(out, name, img, (-1.0, -1.0))
+    return img
+
+
+def slam(out: Path) -> None:
+    """Five maps made as a SLAM run makes them (`_slam_render`), on five of the plans above at
+    new rotations, each from a route that leaves some rooms seen only through their doors."""
+    out.mkdir(parents=True, exist_ok=True)
+    _slam_render(out, "school18_slam", (18, 10), _school_solid, _school_rooms, -2.0, 301,
+                 [(1.0, 5.0), (3.0, 5.0), (3.0, 2.5), (1.5, 2.5), (4.5, 2.8), (3.0, 3.0),
+                  (3.0, 5.0), (9.5, 5.0), (9.5, 7.3), (8.0, 7.2), (11.0, 7.4), (9.5, 7.0),
+                  (9.5, 5.0), (17.0, 5.0)])
+    _slam_render(out, "clinic10_slam", (10, 8), _clinic_solid, _clinic_rooms, 4.0, 302,
+                 [(0.6, 4.0), (3.7, 4.0), (3.7, 1.8), (3.7, 4.0), (8.9, 4.0), (8.9, 6.3),
+                  (8.9, 4.0), (9.5, 4.0)])
+    _slam_render(out, "house14_slam", (14, 11), _house_solid, _house_rooms, -3.0, 303,
+                 [(2.0, 3.5), (3.5, 2.45), (6.5, 2.45), (8.0, 2.5), (9.5, 3.95), (11.5, 3.0),
+                  (12.5, 2.5), (9.5, 3.95), (7.0, 2.45), (3.5, 2.45), (2.95, 4.5), (2.95, 7.5)])
+    _slam_render(out, "hall25_slam", (25, 12), _hall25_solid, _one_room(25, 12), 2.0, 304,
+                 [(1.5, 6.0), (23.0, 6.0), (23.0, 10.5), (12.0, 10.5)])
+    _slam_render(out, "apt12_slam", (12, 9), _apt_solid, _apt_rooms, -5.0, 305,
+                 [(3.0, 6.0), (4.6, 5.0), (4.6, 3.0), (3.0, 2.0), (4.6, 3.0), (6.0, 2.6),
+                  (8.0, 2.6), (6.0, 2.6), (4.6, 5.0), (6.0, 6.6)])
+    print(f"wrote {len(list(out.glob('*.yaml')))} maps to {out}")
+
+
 if __name__ == "__main__":
-    flags = ("--held-out", "--families", "--fresh")
+    flags = ("--held-out", "--families", "--fresh", "--slam")
     args = [a for a in sys.argv[1:] if a not in flags]
     target = Path(args[0] if args else "unseen_maps")
     if "--held-out" in sys.argv[1:]:
@@ -521,5 +628,7 @@ if __name__ == "__main__":
         families(target)
     elif "--fresh" in sys.argv[1:]:
         fresh(target)
+    elif "--slam" in sys.argv[1:]:
+        slam(target)
     else:
         main(target)
