@@ -124,17 +124,22 @@ def hall20(out: Path) -> None:
     _write(out, "hall20", img, (-0.5, -0.5))
 
 
+def _plan_grid(size_m, rot_deg):
+    """(h, w, U, V): an image with a 1 m margin round a `size_m` plan (origin (-1, -1)) and the
+    plan coordinates [m] of its pixel centres, the plan turned by `rot_deg` about its centre."""
+    w, h = int(size_m[0] / RES) + 40, int(size_m[1] / RES) + 40
+    X, Y = np.meshgrid((np.arange(w) + 0.5) * RES - 1.0, (np.arange(h) + 0.5) * RES - 1.0)
+    c = np.radians(rot_deg)
+    cx, cy = size_m[0] / 2, size_m[1] / 2
+    U = (X - cx) * np.cos(c) + (Y - cy) * np.sin(c) + cx
+    V = -(X - cx) * np.sin(c) + (Y - cy) * np.cos(c) + cy
+    return h, w, U, V
+
+
 def _render(out, name, size_m, solid_fn, rooms_fn, rot_deg, seed, speck, marks_fn=None):
     """`marks_fn`: occupied marks in free space (chair legs, a walker's dots), drawn last."""
     rng = np.random.default_rng(seed)
-    w, h = int(size_m[0] / RES) + 40, int(size_m[1] / RES) + 40
-    x = (np.arange(w) + 0.5) * RES - 1.0
-    y = (np.arange(h) + 0.5) * RES - 1.0
-    X, Y = np.meshgrid(x, y)
-    c = np.radians(rot_deg)
-    cx, cy = size_m[0] / 2, size_m[1] / 2
-    U = (X - cx) * np.cos(c) + (Y - cy) * np.sin(c) + cx  # plan coordinates
-    V = -(X - cx) * np.sin(c) + (Y - cy) * np.cos(c) + cy
+    h, w, U, V = _plan_grid(size_m, rot_deg)
     room = rooms_fn(U, V)
     solid = solid_fn(U, V)
     dist = ndimage.distance_transform_edt(room)
@@ -542,15 +547,14 @@ L_FREE_MAX, L_OCC_MIN = -1.41, 0.62  # map_server's free_thresh 0.196, occupied_
 
 
 def _slam_render(out, name, size_m, solid_fn, rooms_fn, rot_deg, seed, route):
+    """Writes the map a SLAM run makes of the plan (`rooms_fn` less `solid_fn`, as `_render`
+    takes them) driving `route`: a scan every SLAM_STEP_M, each beam cast through the true plan
+    and entered at the drifting pose estimate (free along it, occupied at its end), the
+    log-odds thresholded as map_server's map_saver does."""
     rng = np.random.default_rng(seed)
-    w, h = int(size_m[0] / RES) + 40, int(size_m[1] / RES) + 40
-    x = (np.arange(w) + 0.5) * RES - 1.0
-    y = (np.arange(h) + 0.5) * RES - 1.0
-    X, Y = np.meshgrid(x, y)
+    h, w, U, V = _plan_grid(size_m, rot_deg)
     c = np.radians(rot_deg)
     cx, cy = size_m[0] / 2, size_m[1] / 2
-    U = (X - cx) * np.cos(c) + (Y - cy) * np.sin(c) + cx
-    V = -(X - cx) * np.sin(c) + (Y - cy) * np.cos(c) + cy
     truth = np.pad(~rooms_fn(U, V) | solid_fn(U, V), 1, constant_values=True)
     # the route in world coordinates, a scan every SLAM_STEP_M, heading along it
     r = np.asarray(route, dtype=float)
