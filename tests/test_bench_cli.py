@@ -105,3 +105,33 @@ def test_bench_worlds_refuses_two_maps_of_one_name(capsys, tmp_path):
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "are all named 'map'" in err
     assert not out.exists()
+
+
+def test_bench_worlds_takes_a_folder_of_maps_as_its_world_files_in_name_order(capsys, tmp_path):
+    """A folder in `--worlds` (`bench worlds`, `bench oracle`) stands for the world files in it
+    (.toml, .yaml), in name order: a folder of map_server maps runs as it is. An image is not a
+    world; a folder and a
+    file in it name that file twice; a folder with no world file is one line, exit 2."""
+    folder = tmp_path / "maps"
+    _room_map(folder, "room_b")
+    _room_map(folder, "room_a")
+    out = tmp_path / "out"
+    argv = ["worlds", "--worlds", str(folder), "--methods", "frontier", "--out", str(out)]
+    assert main(argv) == 0
+    rows = json.loads((out / "worlds.json").read_text())
+    assert [r["world"] for r in rows] == ["room_a", "room_b"]
+    assert main(["oracle", "--worlds", str(folder), "--out", str(tmp_path / "oracle")]) == 0
+    rows = json.loads((tmp_path / "oracle" / "oracle.json").read_text())
+    assert [r["world"] for r in rows] == ["room_a", "room_b"]
+    (tmp_path / "notes").mkdir()
+    (tmp_path / "notes" / "room.pgm").write_bytes((folder / "room_a.pgm").read_bytes())
+    for bad, needle in [
+        (f"{folder},{folder / 'room_a.yaml'}", "room_a.yaml twice"),
+        (str(tmp_path / "notes"), "holds no world file"),
+    ]:
+        with pytest.raises(SystemExit) as exc:
+            main(["worlds", "--worlds", bad, "--out", str(tmp_path / "none")])
+        assert exc.value.code == 2
+        err = capsys.readouterr().err.strip()
+        assert "\n" not in err and needle in err, err
+    assert not (tmp_path / "none").exists()

@@ -1,5 +1,5 @@
-"""What the `location` and `replan` benchmarks share: a mid-exploration map, a tree on it, the
-CPU's name, CSV writing, comma lists and the one-line usage error."""
+"""What the benchmarks share: a mid-exploration map, a tree on it, the CPU's name, CSV writing,
+comma lists, world lists and the one-line usage error."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 from carexplore.config import Scenario
+from carexplore.sim.scenario import list_scenarios
 
 
 def add_map_arguments(parser: argparse.ArgumentParser) -> None:
@@ -86,3 +87,35 @@ def parse_list(prog: str, text: str, kind, what: str) -> list:
     if not values:
         fail(prog, f"{what} is empty")
     return values
+
+
+# a folder given to --worlds stands for the world files in it
+WORLD_SUFFIXES = (".toml", ".yaml", ".yml")
+
+
+def world_list(prog: str, text: str) -> list[str]:
+    """`--worlds` of `bench worlds` and `bench oracle`: "all" (every world in `worlds/`), or a
+    comma list of names, files (a world TOML or a ROS map .yaml) and folders, each folder
+    standing for its world files in name order (not its subfolders): a folder of map_server
+    maps runs as it is. Each world once."""
+    if text == "all":
+        return list_scenarios()
+    items: list[str] = []
+    for t in (t.strip() for t in text.split(",")):
+        if not t:
+            continue
+        if Path(t).is_dir():
+            files = sorted(str(f) for f in Path(t).iterdir()
+                           if f.is_file() and f.suffix.lower() in WORLD_SUFFIXES)
+            if not files:
+                fail(prog, f"--worlds: the folder {t} holds no world file (.toml, or a map "
+                     ".yaml); give it files, or list the worlds themselves")
+            items += files
+        else:
+            items.append(t)
+    if not items:
+        fail(prog, "--worlds must be a non-empty comma list")
+    twice = sorted({t for t in items if items.count(t) > 1})
+    if twice:  # each would run (and be tabled) twice
+        fail(prog, f"--worlds names {', '.join(twice)} twice; list each once")
+    return items

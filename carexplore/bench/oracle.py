@@ -43,7 +43,7 @@ from numpy.typing import NDArray
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from carexplore.bench.common import fail, parse_list, write_csv, wrote_line
+from carexplore.bench.common import fail, world_list, write_csv, wrote_line
 from carexplore.config import Scenario
 from carexplore.errors import UserError
 from carexplore.mapping import raycast
@@ -51,7 +51,7 @@ from carexplore.mapping.frame import GridFrame
 from carexplore.plan.routes import GridRoutes, body_center_offset_m, fit_radius_m, route_chain
 from carexplore.plan.tree import arc_length_m
 from carexplore.sim import scenario as scenario_mod
-from carexplore.sim.scenario import list_scenarios, load_scenario
+from carexplore.sim.scenario import load_scenario
 from carexplore.sim.world import World
 
 _SQRT2 = math.sqrt(2.0)
@@ -346,7 +346,8 @@ def _cell(v: float | None) -> str:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--worlds", default="all",
-        help="comma list: names in worlds/, or paths to a TOML or map.yaml (default: all)",
+        help="comma list: names in worlds/, paths to a TOML or map.yaml, or folders of them "
+        "(default: all)",
     )
     parser.add_argument("--cover", type=float, default=0.95,
                         help="fraction of the reachable free area to see (default 0.95)")
@@ -356,10 +357,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    worlds = (
-        list_scenarios() if args.worlds == "all"
-        else parse_list("bench oracle", args.worlds, str.strip, "--worlds")
-    )
+    worlds = world_list("bench oracle", args.worlds)
     if not (0.0 < args.cover <= 1.0):
         fail("bench oracle", f"--cover must be a fraction in (0, 1], got {args.cover}")
     if not (math.isfinite(args.spacing) and args.spacing > 0):

@@ -23,11 +23,11 @@ from typing import Any
 
 from carexplore.app.pool import run_local
 from carexplore.app.runner import TrialSpec
-from carexplore.bench.common import fail
+from carexplore.bench.common import fail, world_list
 from carexplore.errors import UserError
 from carexplore.methods import validate_methods
 from carexplore.sim import scenario as scenario_mod
-from carexplore.sim.scenario import list_scenarios, load_scenario, with_settings
+from carexplore.sim.scenario import load_scenario, with_settings
 
 COLUMNS = (
     "world",
@@ -55,7 +55,8 @@ COLUMNS = (
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--worlds", default="all",
-        help="comma list: names in worlds/, or paths to a TOML or map.yaml (default: all)",
+        help="comma list: names in worlds/, paths to a TOML or map.yaml, or folders of them "
+        "(default: all)",
     )
     parser.add_argument(
         "--methods",
@@ -118,7 +119,7 @@ def _list(text: str, what: str) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    worlds = list_scenarios() if args.worlds == "all" else _list(args.worlds, "--worlds")
+    worlds = world_list("bench worlds", args.worlds)
     methods = _list(args.methods, "--methods")
     try:
         seeds = [int(s) for s in _list(args.seeds, "--seeds")]
