@@ -252,7 +252,7 @@ def test_the_cli_writes_its_table_and_refuses_a_bad_cover(tmp_path, capsys):
     ("argv", "needle"),
     [
         (["--worlds", "nope"], "unknown scenario 'nope'"),
-        (["--worlds", "lab,lab"], "named 'lab'"),
+        (["--worlds", "lab,lab"], "--worlds names lab twice"),
         (["--cover", "0"], "--cover must be a fraction"),
         (["--spacing", "0"], "--spacing must be a positive length"),
         (["--spacing", "nan"], "--spacing must be a positive length"),

@@ -167,3 +167,29 @@ def test_coverage_rows_rank_only_the_methods_that_reached_most_often():
     assert row == "| lab | t95 [s] | 50.0 ± 0.0 (2/3) | **80.0 ± 0.0 (3/3)** |"
     row = next(ln for ln in sweep.markdown(doc).splitlines() if ln.startswith("| lab | explored"))
     assert "**" not in row  # a tie is not a win
+
+
+def test_a_folder_is_swept_as_its_world_files_and_one_file_runs_alone(tmp_path, capsys):
+    """`run.py FOLDER`: a folder stands for the world files in it (`.toml`, `.yaml`, in name
+    order; an image is not a world), so a folder of maps is a sweep over them; a folder holding
+    one map is a plain run of it; a folder with none is one line, exit 2, nothing written."""
+    maps = Path(__file__).resolve().parent.parent / "worlds" / "maps"
+    folder = tmp_path / "maps"
+    folder.mkdir()
+    for name in ("room_b", "room_a"):
+        (folder / f"{name}.yaml").write_text(
+            (maps / "office.yaml").read_text().replace("office.pgm", str(maps / "office.pgm")))
+    argv = ["--method", "frontier", "--duration", "1", "--no-record", "--quiet"]
+    assert main([str(folder), *argv, "--out", str(tmp_path / "sweep")]) == 0
+    doc = _strict((tmp_path / "sweep" / "sweep.json").read_text())
+    assert list(doc["worlds"]) == ["room_a", "room_b"]
+    (folder / "room_b.yaml").unlink()
+    assert main([str(folder), *argv, "--out", str(tmp_path / "one")]) == 0
+    assert json.loads((tmp_path / "one" / "room_a_frontier_seed0" / "summary.json").read_text())[
+        "scenario"] == "room_a"
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "empty" / "office.pgm").write_bytes((maps / "office.pgm").read_bytes())
+    rc = main([str(tmp_path / "empty"), *argv, "--out", str(tmp_path / "none")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "holds no world file" in err and "Traceback" not in err
+    assert not (tmp_path / "none").exists()

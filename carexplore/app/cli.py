@@ -47,7 +47,8 @@ def build_parser() -> argparse.ArgumentParser:
         nargs="?",
         default=DEFAULT_SCENARIO,
         help="a name in worlds/ or a path to a TOML or ROS map .yaml, or a comma list of "
-        "them for a sweep over worlds (OUT/sweep.json, sweep.md, one comparison per world) "
+        "them for a sweep over worlds (OUT/sweep.json, sweep.md, one comparison per world); "
+        "a folder stands for the world files in it "
         f"(default: {DEFAULT_SCENARIO})",
     )
     p.add_argument(
@@ -147,10 +148,14 @@ def _run(argv: list[str]) -> int:
 
     from carexplore.app.runner import TrialSpec, format_summary, run_trial
     from carexplore.methods import INFO_METHODS, SLOW_METHODS, validate_methods
-    from carexplore.sim.scenario import load_scenario, with_settings
+    from carexplore.sim.scenario import expand_worlds, load_scenario, with_settings
 
     args = build_parser().parse_args(argv)
     worlds = _comma_list(args.scenario)
+    if any(Path(w).is_dir() for w in worlds):  # a folder: its world files
+        worlds = expand_worlds(worlds, "SCENARIO")
+        if len(worlds) == 1:
+            args.scenario = worlds[0]
     names = worlds if len(worlds) > 1 else [args.scenario]
     # every world loaded once and failing early, before any file is written
     scenario = [with_settings(load_scenario(w), args.settings) for w in names][0]

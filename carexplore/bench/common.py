@@ -10,7 +10,8 @@ import sys
 from pathlib import Path
 
 from carexplore.config import Scenario
-from carexplore.sim.scenario import list_scenarios
+from carexplore.errors import UserError
+from carexplore.sim.scenario import expand_worlds, list_scenarios
 
 
 def add_map_arguments(parser: argparse.ArgumentParser) -> None:
@@ -89,30 +90,17 @@ def parse_list(prog: str, text: str, kind, what: str) -> list:
     return values
 
 
-# a folder given to --worlds stands for the world files in it
-WORLD_SUFFIXES = (".toml", ".yaml", ".yml")
-
 
 def world_list(prog: str, text: str) -> list[str]:
     """`--worlds` of `bench worlds` and `bench oracle`: "all" (every world in `worlds/`), or a
     comma list of names, files (a world TOML or a ROS map .yaml) and folders, each folder
-    standing for its world files in name order (not its subfolders): a folder of map_server
-    maps runs as it is. Each world once."""
+    standing for its world files (`sim.scenario.expand_worlds`). Each world once."""
     if text == "all":
         return list_scenarios()
-    items: list[str] = []
-    for t in (t.strip() for t in text.split(",")):
-        if not t:
-            continue
-        if Path(t).is_dir():
-            files = sorted(str(f) for f in Path(t).iterdir()
-                           if f.is_file() and f.suffix.lower() in WORLD_SUFFIXES)
-            if not files:
-                fail(prog, f"--worlds: the folder {t} holds no world file (.toml, or a map "
-                     ".yaml); give it files, or list the worlds themselves")
-            items += files
-        else:
-            items.append(t)
+    try:
+        items = expand_worlds([t.strip() for t in text.split(",") if t.strip()], "--worlds")
+    except UserError as e:
+        fail(prog, str(e))
     if not items:
         fail(prog, "--worlds must be a non-empty comma list")
     twice = sorted({t for t in items if items.count(t) > 1})

@@ -524,6 +524,29 @@ def list_scenarios() -> list[str]:
     return sorted(p.stem for p in WORLDS_DIR.glob("*.toml"))
 
 
+# a folder among the worlds named stands for the world files in it
+WORLD_SUFFIXES = (".toml", ".yaml", ".yml")
+
+
+def expand_worlds(items: list[str], what: str = "the worlds") -> list[str]:
+    """`items` (names, paths to a world TOML or a ROS map .yaml, and folders) with each folder
+    replaced by its world files in name order (not its subfolders): a folder of map_server
+    maps runs as it is. `ScenarioError` for a folder with no world file."""
+    out: list[str] = []
+    for t in items:
+        p = Path(t)
+        if not p.is_dir():
+            out.append(t)
+            continue
+        files = sorted(str(f) for f in p.iterdir()
+                       if f.is_file() and f.suffix.lower() in WORLD_SUFFIXES)
+        if not files:
+            raise ScenarioError(f"{what}: the folder {t} holds no world file (.toml, or a map "
+                                ".yaml); give it files, or list the worlds themselves")
+        out += files
+    return out
+
+
 def load_scenario(name_or_path: str | Path) -> Scenario:
     """A `Scenario` from a name in `worlds/`, a path to a .toml file, or a ROS map .yaml.
 
