@@ -90,7 +90,6 @@ def parse_list(prog: str, text: str, kind, what: str) -> list:
     return values
 
 
-
 def world_list(prog: str, text: str) -> list[str]:
     """`--worlds` of `bench worlds` and `bench oracle`: "all" (every world in `worlds/`), or a
     comma list of names, files (a world TOML or a ROS map .yaml) and folders, each folder
