@@ -193,3 +193,17 @@ def test_a_folder_is_swept_as_its_world_files_and_one_file_runs_alone(tmp_path, 
     err = capsys.readouterr().err
     assert rc == 2 and "holds no world file" in err and "Traceback" not in err
     assert not (tmp_path / "none").exists()
+
+
+def test_a_shipped_world_name_stays_that_world_beside_a_folder_of_that_name(tmp_path, monkeypatch):
+    """`run.py lab` run where the current directory holds a folder `lab/` (of maps, or of
+    anything) still means the shipped world, as `load_scenario` reads a one-part name (`./lab`
+    too); a longer path means the folder."""
+    from carexplore.sim.scenario import expand_worlds
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "lab").mkdir()
+    (tmp_path / "lab" / "room.yaml").write_text("image: room.pgm\n")
+    assert expand_worlds(["lab", "corridor"]) == ["lab", "corridor"]
+    assert expand_worlds([str(tmp_path / "lab")]) == [str(tmp_path / "lab" / "room.yaml")]
+    assert expand_worlds(["./lab"]) == ["./lab"]

@@ -152,8 +152,9 @@ def _run(argv: list[str]) -> int:
 
     args = build_parser().parse_args(argv)
     worlds = _comma_list(args.scenario)
-    if any(Path(w).is_dir() for w in worlds):  # a folder: its world files
-        worlds = expand_worlds(worlds, "SCENARIO")
+    expanded = expand_worlds(worlds, "SCENARIO")  # a folder: its world files
+    if expanded != worlds:
+        worlds = expanded
         if len(worlds) == 1:
             args.scenario = worlds[0]
     names = worlds if len(worlds) > 1 else [args.scenario]

@@ -531,11 +531,14 @@ WORLD_SUFFIXES = (".toml", ".yaml", ".yml")
 def expand_worlds(items: list[str], what: str = "the worlds") -> list[str]:
     """`items` (names, paths to a world TOML or a ROS map .yaml, and folders) with each folder
     replaced by its world files in name order (not its subfolders): a folder of map_server
-    maps runs as it is. `ScenarioError` for a folder with no world file."""
+    maps runs as it is. A shipped world's name stays that world, whatever folder of that name
+    the current directory holds (`run.py lab` beside a folder `lab/`). `ScenarioError` for a
+    folder with no world file."""
     out: list[str] = []
     for t in items:
         p = Path(t)
-        if not p.is_dir():
+        shipped = len(p.parts) == 1 and p.suffix == "" and (WORLDS_DIR / f"{t}.toml").is_file()
+        if shipped or not p.is_dir():
             out.append(t)
             continue
         files = sorted(str(f) for f in p.iterdir()
