@@ -566,18 +566,18 @@ def _slam_render(out, name, size_m, solid_fn, rooms_fn, rot_deg, seed, route):
     py = cy + (u - cx) * np.sin(c) + (v - cy) * np.cos(c)
     ang = np.linspace(0.0, 2 * np.pi, SLAM_BEAMS, endpoint=False)
     steps = np.arange(0.0, SLAM_RANGE_M, RES / 2)
+    ray_dx, ray_dy = steps * np.cos(ang[:, None]), steps * np.sin(ang[:, None])  # true beams
     logodds = np.zeros((h, w))
     err = np.zeros(3)  # the pose estimate's error (x, y [m], yaw [rad]): a bounded random walk
     lim = np.array([SLAM_DRIFT_M, SLAM_DRIFT_M, SLAM_DRIFT_RAD])
     for k in range(len(px)):
         err = np.clip(err + rng.normal(0, [0.004, 0.004, 0.001]), -lim, lim)
-        a = ang[:, None]
-        ix = np.floor((px[k] + steps * np.cos(a) + 1.0) / RES).astype(int) + 1
-        iy = np.floor((py[k] + steps * np.sin(a) + 1.0) / RES).astype(int) + 1
+        ix = np.floor((px[k] + ray_dx + 1.0) / RES).astype(int) + 1
+        iy = np.floor((py[k] + ray_dy + 1.0) / RES).astype(int) + 1
         inside = (ix >= 0) & (ix < w + 2) & (iy >= 0) & (iy < h + 2)
         hit = ~inside | truth[np.clip(iy, 0, h + 1), np.clip(ix, 0, w + 1)]
         first = np.where(hit.any(axis=1), hit.argmax(axis=1), len(steps))
-        rng_m = np.minimum(steps[np.minimum(first, len(steps) - 1)], SLAM_RANGE_M)
+        rng_m = steps[np.minimum(first, len(steps) - 1)]  # no hit: the last step
         got = first < len(steps)
         rng_m = rng_m + rng.normal(0, SLAM_SIGMA_M, rng_m.shape) * got
         # inserted at the estimated pose
