@@ -102,7 +102,12 @@ def world_list(prog: str, text: str) -> list[str]:
         fail(prog, str(e))
     if not items:
         fail(prog, "--worlds must be a non-empty comma list")
-    twice = sorted({t for t in items if items.count(t) > 1})
-    if twice:  # each would run (and be tabled) twice
-        fail(prog, f"--worlds names {', '.join(twice)} twice; list each once")
+    refuse_repeats(prog, items, "--worlds")
     return items
+
+
+def refuse_repeats(prog: str, items: list, what: str) -> None:
+    """An item listed twice would run (and be tabled) twice: one line, exit 2."""
+    twice = sorted({str(t) for t in items if items.count(t) > 1})
+    if twice:
+        fail(prog, f"{what} names {', '.join(twice)} twice; list each once")

@@ -23,7 +23,7 @@ from typing import Any
 
 from carexplore.app.pool import run_local
 from carexplore.app.runner import TrialSpec
-from carexplore.bench.common import fail, world_list
+from carexplore.bench.common import fail, refuse_repeats, world_list
 from carexplore.errors import UserError
 from carexplore.methods import validate_methods
 from carexplore.sim import scenario as scenario_mod
@@ -112,9 +112,7 @@ def _list(text: str, what: str) -> list[str]:
     items = [t.strip() for t in text.split(",") if t.strip()]
     if not items:
         fail("bench worlds", f"{what} must be a non-empty comma list")
-    twice = sorted({t for t in items if items.count(t) > 1})
-    if twice:  # each would run (and be tabled) twice
-        fail("bench worlds", f"{what} names {', '.join(twice)} twice; list each once")
+    refuse_repeats("bench worlds", items, what)
     return items
 
 

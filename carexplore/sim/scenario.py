@@ -524,6 +524,11 @@ def list_scenarios() -> list[str]:
     return sorted(p.stem for p in WORLDS_DIR.glob("*.toml"))
 
 
+def _bare_name(p: Path) -> bool:
+    """One part and no suffix: a name looked up in `worlds/` (`lab`, `./lab`), not a path."""
+    return p.suffix == "" and len(p.parts) == 1
+
+
 # a folder among the worlds named stands for the world files in it
 WORLD_SUFFIXES = (".toml", ".yaml", ".yml")
 
@@ -537,7 +542,7 @@ def expand_worlds(items: list[str], what: str = "the worlds") -> list[str]:
     out: list[str] = []
     for t in items:
         p = Path(t)
-        shipped = len(p.parts) == 1 and p.suffix == "" and (WORLDS_DIR / f"{t}.toml").is_file()
+        shipped = _bare_name(p) and (WORLDS_DIR / f"{t}.toml").is_file()
         if shipped or not p.is_dir():
             out.append(t)
             continue
@@ -559,7 +564,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     """
     text = str(name_or_path)
     p = Path(text)
-    if isinstance(name_or_path, str) and p.suffix == "" and len(p.parts) == 1:
+    if isinstance(name_or_path, str) and _bare_name(p):
         path = WORLDS_DIR / f"{text}.toml"
         if not path.is_file():
             raise ScenarioError(
