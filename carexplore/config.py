@@ -354,6 +354,20 @@ class PlannerConfig:
         "(lidar along it) and the goal's own scan, as a local path is scored; the best of "
         "those is the goal (0: one scan)", _ge(0), "goals",
     )
+    # explore.strategies `TreeMI._plan_tour`. The greedy rule leaves dead ends behind: on ring30
+    # (seed 0) the car passed an unseen room's door at 93 s for the corridor beyond and never
+    # came back (81.2% known at the budget).
+    tour: bool = _f(
+        False, "MI methods on the car visit the regions that hold global-goal viewpoints (squares "
+        "of tour_bin_m) in the order of the shortest open tour over them by route (at most 10, "
+        "the nearest), and drive only local paths that keep within tour_bin_m of the tour's "
+        "first region's best viewpoint or bring the car nearer to it",
+    )
+    tour_bin_m: float = _f(2.0, "the side of a tour region (`tour`)", _gt(0.0))
+    tour_unknown_cost: float = _f(
+        0.0, "the tour's legs between regions may cross cells not yet seen, each metre there "
+        "weighing this many metres (0: legs over known-free cells only)", _ge(0.0), "m/m",
+    )
     # explore.strategies `GlobalReach.waited`. On after 908a066: seeds 0-2 on the 24 bench
     # worlds, 144 runs, 118 identical, the same runs >= 95% and the same d90 pairs won,
     # recoveries 98 -> 80, frontier mean 96.32 -> 96.46%, approx-fsmi 98.30 -> 98.29%; the

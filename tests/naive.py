@@ -409,3 +409,16 @@ def score_tree(tree, p, n, cells, beam_mi, beams_per_location, threshold):
                         counted[r] = True
         path_mi[v] = total
     return path_mi, counted
+
+
+def open_tour(start_cost, cost):
+    """Every visiting order of the places, tried: (the cheapest order's cost, the cheapest cost
+    with each place first) for `carexplore.plan.tour.open_tour`."""
+    n = len(start_cost)
+    by_first = [math.inf] * n
+    for order in itertools.permutations(range(n)):
+        total = start_cost[order[0]]
+        for a, b in zip(order, order[1:], strict=False):
+            total += cost[a][b]
+        by_first[order[0]] = min(by_first[order[0]], total)
+    return min(by_first), by_first

@@ -51,7 +51,13 @@ from carexplore.plan.frontier import (
     in_view,
     line_of_sight,
 )
-from carexplore.plan.routes import GridRoutes, body_center_offset_m, fit_radius_m
+from carexplore.plan.routes import (
+    GridRoutes,
+    body_center_offset_m,
+    fit_radius_m,
+    open_distances,
+)
+from carexplore.plan.tour import open_tour
 from carexplore.plan.tree import (
     StarTree,
     Tree,
@@ -84,6 +90,10 @@ _TRAP_AHEAD_M = 0.8
 _TRAP_RADIUS_M = 0.7
 # The decision kinds that head for the global goal (`GlobalReach.recovered`); a wait is "global"
 _GOAL_KINDS = ("global", "hop", "turn")
+# (`planner.tour`) the most regions on a tour, the nearest by route (`plan.tour.MAX_NODES`)
+_TOUR_NODES = 10
+# [m] the current goal's region stays first while a tour that starts there is this little longer
+_TOUR_SLACK_M = 1.0
 
 
 @dataclass(frozen=True)
@@ -382,6 +392,62 @@ class GlobalReach:
             return goal
         self.pursue(ex, goal)
         return self.goal  # None where its patience ran out just now
+
+    def choose_tour(self, ex: Any, routes: GridRoutes) -> Goal | None:
+        """(`planner.tour`) The goal first on the shortest open tour (`plan.tour.open_tour`)
+        over the regions that hold viewpoints worth a scan: squares of `planner.tour_bin_m`
+        on the map's grid, each stood for by its viewpoint with the most MI in one scan
+        (§VI.B's gain; the nearest on ties), the `_TOUR_NODES` nearest by route; the car's legs
+        by known route, the others by `plan.routes.open_distances` (through unseen cells at
+        `planner.tour_unknown_cost`). The current goal's region stays first while a tour that
+        starts there is no more than `_TOUR_SLACK_M` longer. Occluded frontiers only: the
+        nearest viewpoint, as `choose` takes it. Pursued (`pursue`); None: no viewpoint left,
+        or its patience ran out just now."""
+        sc = ex.scenario
+        flat, poses = viewpoints(ex, routes, sc.planner.goal_spacing_m)
+        if flat.size == 0:
+            self.goal = None
+            return None
+        dist = routes.dist_m.ravel()[flat]
+        poses, gain = _scan_gains(ex, poses, dist)
+        rate = gain / np.maximum(dist, sc.planner.min_path_m)
+        cand = np.flatnonzero(rate > MIN_INFO_PER_M)
+        if cand.size == 0:
+            return self.choose(ex, routes, False)
+        region = self._region_ids(ex, flat)
+        # within each region, the most gain first, then the nearest; the first of each stands
+        by = cand[np.lexsort((dist[cand], -gain[cand], region[cand]))]
+        reps = by[np.r_[True, region[by][1:] != region[by][:-1]]]
+        reps = reps[np.argsort(dist[reps], kind="stable")[:_TOUR_NODES]]
+        # Between regions the way may run through space not yet seen: a corridor's frontier
+        # leads on to what lies beyond it (ring30, seed 0: by known routes alone, the corridor
+        # on and then back to an unseen room's door was the shorter tour, as the far side of
+        # the ring was 34 m away round the known half).
+        g = ex.grid
+        between = open_distances(
+            g.free_mask(), g.unknown_mask(), ex.frame,
+            fit_radius_m(sc.robot, sc.planner.margin_m), flat[reps],
+            sc.planner.tour_unknown_cost,
+        )
+        order, by_first = open_tour(dist[reps], between)
+        k = int(order[0])
+        if self.goal is not None:
+            same = np.flatnonzero(region[reps] == self._region_ids(ex, np.array([self.goal.flat])))
+            if same.size and by_first[same[0]] <= by_first[k] + _TOUR_SLACK_M:
+                k = int(same[0])
+        b = int(reps[k])
+        self.pursue(ex, Goal(int(flat[b]), poses[b], float(dist[b]), float(rate[b])))
+        return self.goal
+
+    @staticmethod
+    def _region_ids(ex: Any, flat: NDArray[np.int64]) -> NDArray[np.int64]:
+        """(n,) the tour region of each cell `flat`: a square of `planner.tour_bin_m` on the
+        map's grid, numbered row by row."""
+        bin_m = ex.scenario.planner.tour_bin_m
+        iy, ix = np.divmod(np.asarray(flat, dtype=np.int64), ex.frame.shape[1])
+        per = max(1, int(round(bin_m / ex.frame.resolution_m)))
+        cols = -(-ex.frame.shape[1] // per)
+        return (iy // per) * cols + ix // per
 
     def _route_rates(
         self,
@@ -796,6 +862,8 @@ class TreeMI(_TreeBase):
     def plan(self, ex: Any) -> Decision:
         tree = ex.grow_tree()
         score = ex.score(tree)
+        if ex.scenario.planner.tour:
+            return self._plan_tour(ex, tree, score)
         v, rate = ex.choose_vertex(tree, score)
         drive = None
         if v > 0 and rate > MIN_INFO_PER_M:
@@ -819,6 +887,41 @@ class TreeMI(_TreeBase):
             # 80.3% at 279 s; the same elsewhere).
             return _hop_or_wait(ex, self.reach, routes, goal, tree)
         return self._global(ex, tree)
+
+    def _plan_tour(self, ex: Any, tree: Tree, score: NDArray[np.float64]) -> Decision:
+        """(`planner.tour`) Local MI within the tour's first region: the goal is the tour's
+        (`GlobalReach.choose_tour`), and a local path counts only if it ends (body centre)
+        within `planner.tour_bin_m` of the goal by route, or nearer to it than the car is by
+        `_PROGRESS_M`; among those §VI.C's rule chooses. Without one worth driving, the car
+        heads for the goal as for any global goal (`GlobalReach.toward`, a hop, a turn)."""
+        sc = ex.scenario
+        routes = routes_for(ex)
+        goal = self.reach.choose_tour(ex, routes)
+        if goal is not None:
+            centre = _body_centres(tree.poses, body_center_offset_m(sc.robot))
+            d = routes.distances_from(goal.flat).ravel()[
+                ex.frame.flat_of_xy(centre[:, 0], centre[:, 1])
+            ]
+            d_root = d[0] if math.isfinite(d[0]) else goal.dist_m
+            keep = np.isfinite(d) & (
+                (d <= sc.planner.tour_bin_m) | (d <= d_root - _PROGRESS_M)
+            )
+            score = np.where(keep, score, 0.0)
+        v, rate = ex.choose_vertex(tree, score)
+        drive = None
+        if v > 0 and rate > MIN_INFO_PER_M:
+            drive, rate = self._as_driven(ex, tree, score, v, rate)
+        self.local_rate = rate
+        if drive is not None and rate > MIN_INFO_PER_M and (goal is None or not ex.map_stalled()):
+            poses, gears = drive
+            return Decision(poses, gears, explored=goal is None, kind="local")
+        if goal is None:
+            return Decision(explored=True)
+        u = self.reach.toward(ex, tree, routes, goal)
+        if u > 0:
+            poses, gears = ex.tree_path(tree, u)
+            return Decision(poses, gears, kind="global")
+        return _hop_or_wait(ex, self.reach, routes, goal, tree)
 
     def _as_driven(
         self, ex: Any, tree: Tree, score: NDArray[np.float64], v: int, rate: float

@@ -91,6 +91,29 @@ def grid_graph(
     )
 
 
+def open_distances(
+    known_free: NDArray[np.bool_],
+    unknown: NDArray[np.bool_],
+    frame: GridFrame,
+    radius_m: float,
+    flat: NDArray[np.int64],
+    unknown_cost: float,
+) -> NDArray[np.float64]:
+    """(n, n) [m] route distances between the cells `flat` (n,) where a disk of `radius_m`
+    fits (`traversable_cells`); inf: not connected. With `unknown_cost` > 0 the `unknown`
+    cells are passable too, a step into or out of one weighing `unknown_cost` x its length:
+    the optimistic distance through space not yet seen, as frontier planners take it (a
+    corridor's unseen stretch counts as open); 0: over `known_free` cells alone."""
+    flat = np.asarray(flat, dtype=np.int64)
+    if flat.size == 0:
+        return np.empty((0, 0))
+    through = unknown_cost > 0.0
+    ok = traversable_cells(known_free | unknown if through else known_free, frame, radius_m)
+    ok.ravel()[flat] = True  # a place stands where the robot may stand
+    graph = grid_graph(ok, frame.resolution_m, unknown if through else None, unknown_cost)
+    return dijkstra(graph, directed=False, indices=flat)[:, flat]
+
+
 def route_chain(pred: NDArray[np.integer], source: int, flat: int) -> NDArray[np.int64]:
     """Flat indices of the shortest route from `source` to `flat` (source first), by following
     `pred`, the Dijkstra predecessors of a search from `source` (scipy's, -9999 where none)."""
