@@ -356,7 +356,11 @@ class PlannerConfig:
     )
     # explore.strategies `TreeMI._plan_tour`. The greedy rule leaves dead ends behind: on ring30
     # (seed 0) the car passed an unseen room's door at 93 s for the corridor beyond and never
-    # came back (81.2% known at the budget).
+    # came back (81.2% known at the budget). Opt-in: measured with tour_min_gain 0.5, seed 0,
+    # approx-fsmi on the 23 car worlds of the bench, mean known 98.07 -> 98.55%, d90 geometric-
+    # mean ratio 0.924, maze20 83.0 -> 91.9%, ring30 81.2 -> 86.2%, but approx-fsmi drives
+    # farther than frontier to 90% on warehouse, floor16 and lab10 instead of fan8, maze20w
+    # and floor16_specks (README "After cc331aa").
     tour: bool = _f(
         False, "MI methods on the car visit the regions that hold global-goal viewpoints (squares "
         "of tour_bin_m) in the order of the shortest open tour over them by route (at most 10, "
@@ -364,6 +368,12 @@ class PlannerConfig:
         "first region's best viewpoint or bring the car nearer to it",
     )
     tour_bin_m: float = _f(2.0, "the side of a tour region (`tour`)", _gt(0.0))
+    # Seed 0, approx-fsmi, at 0 / 0.5 (d90 m): lab 21.7 / 11.9, warehouse 50.1 / 37.6, apt12
+    # 76.6 / 34.5, floor16 80.6% known / 134.1 m; low-MI regions near the car led the tour.
+    tour_min_gain: float = _f(
+        0.5, "a region counts on the tour only if its best viewpoint's one-scan MI is at "
+        "least this fraction of the best region's (0: every region with MI)", _between(0.0, 1.0),
+    )
     tour_unknown_cost: float = _f(
         0.0, "the tour's legs between regions may cross cells not yet seen, each metre there "
         "weighing this many metres (0: legs over known-free cells only)", _ge(0.0), "m/m",

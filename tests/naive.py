@@ -411,9 +411,9 @@ def score_tree(tree, p, n, cells, beam_mi, beams_per_location, threshold):
     return path_mi, counted
 
 
-def open_tour(start_cost, cost):
+def exact_open_tour(start_cost, cost):
     """Every visiting order of the places, tried: (the cheapest order's cost, the cheapest cost
-    with each place first) for `carexplore.plan.tour.open_tour`."""
+    with each place first) for `carexplore.plan.tour.exact_open_tour`."""
     n = len(start_cost)
     by_first = [math.inf] * n
     for order in itertools.permutations(range(n)):

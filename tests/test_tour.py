@@ -1,11 +1,12 @@
-"""The open tour (`plan.tour.open_tour`) against trying every visiting order (`tests/naive.py`)."""
+"""The exact open tour (`plan.tour.exact_open_tour`) against trying every visiting order
+(`tests/naive.py`)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from carexplore.plan.tour import MAX_NODES, open_tour
+from carexplore.plan.tour import MAX_NODES, exact_open_tour
 from tests import naive
 
 
@@ -19,8 +20,8 @@ def test_the_open_tour_is_the_cheapest_visiting_order(n):
     for _ in range(10):
         c0 = rng.uniform(0.0, 10.0, n)
         c = rng.uniform(0.0, 10.0, (n, n))  # not symmetric: the tour must not assume it
-        order, by_first = open_tour(c0, c)
-        best, naive_first = naive.open_tour(c0, c)
+        order, by_first = exact_open_tour(c0, c)
+        best, naive_first = naive.exact_open_tour(c0, c)
         assert sorted(order.tolist()) == list(range(n))
         assert _cost(order, c0, c) == pytest.approx(best, abs=1e-9)
         np.testing.assert_allclose(by_first, naive_first, atol=1e-9)
@@ -38,7 +39,7 @@ def test_a_dead_end_on_the_way_is_visited_before_the_corridor_on():
     c = np.zeros((3, 3))
     for (a, b), d in path.items():
         c[names.index(a), names.index(b)] = c[names.index(b), names.index(a)] = d
-    order, by_first = open_tour(c0, c)
+    order, by_first = exact_open_tour(c0, c)
     assert [names[k] for k in order] == ["dead", "next", "far"]
     assert by_first[names.index("dead")] == pytest.approx(11.5)
     assert by_first[names.index("next")] == pytest.approx(1.5 + 3.5 + 9.5)  # next, dead, far
@@ -47,17 +48,17 @@ def test_a_dead_end_on_the_way_is_visited_before_the_corridor_on():
 def test_unreachable_places_cost_inf_and_ties_go_to_the_lower_index():
     c0 = np.array([1.0, 1.0, np.inf])
     c = np.array([[0.0, 1.0, np.inf], [1.0, 0.0, np.inf], [np.inf, np.inf, 0.0]])
-    order, by_first = open_tour(c0, c)
+    order, by_first = exact_open_tour(c0, c)
     assert order[0] == 0
     assert np.isinf(by_first).all()  # no tour reaches the third place
-    order, by_first = open_tour(c0[:2], c[:2, :2])
+    order, by_first = exact_open_tour(c0[:2], c[:2, :2])
     assert order.tolist() == [0, 1] and by_first.tolist() == [2.0, 2.0]
 
 
 def test_bad_shapes_and_too_many_places_are_refused():
-    assert open_tour(np.empty(0), np.empty((0, 0)))[0].size == 0
+    assert exact_open_tour(np.empty(0), np.empty((0, 0)))[0].size == 0
     with pytest.raises(ValueError, match=r"cost must be \(2, 2\)"):
-        open_tour(np.zeros(2), np.zeros((3, 3)))
+        exact_open_tour(np.zeros(2), np.zeros((3, 3)))
     n = MAX_NODES + 1
     with pytest.raises(ValueError, match="at most"):
-        open_tour(np.zeros(n), np.zeros((n, n)))
+        exact_open_tour(np.zeros(n), np.zeros((n, n)))

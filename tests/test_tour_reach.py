@@ -79,7 +79,7 @@ def test_the_tour_goal_is_the_first_region_of_the_shortest_tour(
     regions = strategies.GlobalReach._region_ids(ex, places)
     assert len(set(regions.tolist())) == len(places)  # one viewpoint per region
     c0 = routes.dist_m.ravel()[places]
-    best, by_first = naive.open_tour(c0, seen["between"])
+    best, by_first = naive.exact_open_tour(c0, seen["between"])
     k = list(places).index(goal.flat)
     assert by_first[k] == pytest.approx(best)
     assert goal.dist_m == pytest.approx(c0[k])
@@ -141,3 +141,26 @@ def test_two_rooms_end_to_end_with_the_tour(tmp_path, unknown_cost):
     far = ex.truth_free & (ex.frame.centers()[..., 0] > 9.6)
     assert (ex.grid.free_mask() & far).sum() >= 0.9 * far.sum()
     assert math.isfinite(s["t95_s"])
+
+
+def test_with_tour_min_gain_one_only_the_richest_region_is_on_the_tour(tmp_path, monkeypatch):
+    """`planner.tour_min_gain` = 1: the tour holds the region whose best viewpoint has the most
+    one-scan MI, alone, and the goal is that viewpoint."""
+    sc, ex, routes = _corridor_known(tmp_path, "approx-fsmi")
+    ex.scenario = sc = _with_tour(sc, tour_min_gain=1.0)
+    c = ex.frame.centers()
+    ex.grid.logodds[(c[..., 0] < 1.0) & (c[..., 1] > 2.5)] = 0.0  # a second frontier, behind
+    routes = strategies.routes_for(ex)
+    seen = {}
+    real = strategies.exact_open_tour
+
+    def spy(c0, between):
+        seen["n"] = len(c0)
+        return real(c0, between)
+
+    monkeypatch.setattr(strategies, "exact_open_tour", spy)
+    goal = strategies.GlobalReach().choose_tour(ex, routes)
+    flat, poses = strategies.viewpoints(ex, routes, sc.planner.goal_spacing_m)
+    _, gain = strategies._scan_gains(ex, poses, routes.dist_m.ravel()[flat])
+    assert seen["n"] == 1
+    assert gain[list(flat).index(goal.flat)] == pytest.approx(gain.max())

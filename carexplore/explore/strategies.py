@@ -57,7 +57,7 @@ from carexplore.plan.routes import (
     fit_radius_m,
     open_distances,
 )
-from carexplore.plan.tour import open_tour
+from carexplore.plan.tour import exact_open_tour
 from carexplore.plan.tree import (
     StarTree,
     Tree,
@@ -394,15 +394,16 @@ class GlobalReach:
         return self.goal  # None where its patience ran out just now
 
     def choose_tour(self, ex: Any, routes: GridRoutes) -> Goal | None:
-        """(`planner.tour`) The goal first on the shortest open tour (`plan.tour.open_tour`)
-        over the regions that hold viewpoints worth a scan: squares of `planner.tour_bin_m`
-        on the map's grid, each stood for by its viewpoint with the most MI in one scan
-        (§VI.B's gain; the nearest on ties), the `_TOUR_NODES` nearest by route; the car's legs
-        by known route, the others by `plan.routes.open_distances` (through unseen cells at
-        `planner.tour_unknown_cost`). The current goal's region stays first while a tour that
-        starts there is no more than `_TOUR_SLACK_M` longer. Occluded frontiers only: the
-        nearest viewpoint, as `choose` takes it. Pursued (`pursue`); None: no viewpoint left,
-        or its patience ran out just now."""
+        """(`planner.tour`) The goal first on the shortest open tour
+        (`plan.tour.exact_open_tour`) over the regions that hold viewpoints worth a scan:
+        squares of `planner.tour_bin_m` on the map's grid, each stood for by its viewpoint with
+        the most MI in one scan (§VI.B's gain; the nearest on ties); those whose gain is at
+        least `planner.tour_min_gain` of the best region's, the `_TOUR_NODES` nearest by route.
+        The car's legs are by known route, the others by `plan.routes.open_distances` (through
+        unseen cells at `planner.tour_unknown_cost`). The current goal's region stays first
+        while a tour that starts there is no more than `_TOUR_SLACK_M` longer. Occluded
+        frontiers only: the nearest viewpoint, as `choose` takes it. Pursued (`pursue`); None:
+        no viewpoint left, or its patience ran out just now."""
         sc = ex.scenario
         flat, poses = viewpoints(ex, routes, sc.planner.goal_spacing_m)
         if flat.size == 0:
@@ -418,6 +419,7 @@ class GlobalReach:
         # within each region, the most gain first, then the nearest; the first of each stands
         by = cand[np.lexsort((dist[cand], -gain[cand], region[cand]))]
         reps = by[np.r_[True, region[by][1:] != region[by][:-1]]]
+        reps = reps[gain[reps] >= sc.planner.tour_min_gain * gain[reps].max()]
         reps = reps[np.argsort(dist[reps], kind="stable")[:_TOUR_NODES]]
         # Between regions the way may run through space not yet seen: a corridor's frontier
         # leads on to what lies beyond it (ring30, seed 0: by known routes alone, the corridor
@@ -429,7 +431,7 @@ class GlobalReach:
             fit_radius_m(sc.robot, sc.planner.margin_m), flat[reps],
             sc.planner.tour_unknown_cost,
         )
-        order, by_first = open_tour(dist[reps], between)
+        order, by_first = exact_open_tour(dist[reps], between)
         k = int(order[0])
         if self.goal is not None:
             same = np.flatnonzero(region[reps] == self._region_ids(ex, np.array([self.goal.flat])))

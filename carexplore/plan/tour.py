@@ -5,8 +5,10 @@ RA-L 2021) orders the regions still to explore by a travelling-salesman tour, so
 end passed on the way is finished then, not driven back to later. Here the tour is open (the
 robot does not come back to where it started) and exact: `explore.strategies` keeps at most
 `MAX_NODES` places, and Held-Karp's dynamic programme over their subsets (Held & Karp, 1962)
-costs 2^n n^2 steps, about a millisecond at n = 10. Hand-written because scipy has no tour
-solver and networkx (not a dependency) has only approximations for closed tours.
+costs 2^n n^2 steps, 16 ms at n = 10 on this machine. Hand-written because scipy has no tour
+solver and networkx (not a dependency) has only approximations for closed tours. The oracle of
+`bench.oracle` tours tens of viewpoints, beyond an exact table, with its own nearest-neighbour
+and 2-opt heuristic (`bench.oracle.open_tour`).
 """
 
 from __future__ import annotations
@@ -14,11 +16,11 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-# The most places `open_tour` accepts: its table has 2^n x n entries.
+# The most places `exact_open_tour` accepts: its table has 2^n x n entries.
 MAX_NODES = 12
 
 
-def open_tour(
+def exact_open_tour(
     start_cost: NDArray[np.float64], cost: NDArray[np.float64]
 ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
     """The cheapest open tour from a start through n places.
@@ -33,7 +35,7 @@ def open_tour(
     if c.shape != (n, n):
         raise ValueError(f"cost must be ({n}, {n}), got {c.shape}")
     if n > MAX_NODES:
-        raise ValueError(f"open_tour takes at most {MAX_NODES} places, got {n}")
+        raise ValueError(f"exact_open_tour takes at most {MAX_NODES} places, got {n}")
     if n == 0:
         return np.empty(0, np.int64), np.empty(0)
     full = (1 << n) - 1
