@@ -368,11 +368,9 @@ class GlobalReach:
         Without `track` it is only weighed (not made the goal, its patience not counted):
         `pursue` it to head for it."""
         sc = ex.scenario
-        flat, poses = viewpoints(ex, routes, sc.planner.goal_spacing_m)
+        flat, poses, dist = self._viewpoints(ex, routes)
         if flat.size == 0:
-            self.goal = None
             return None
-        dist = routes.dist_m.ravel()[flat]
         if by_mi:
             poses, gain = _scan_gains(ex, poses, dist)
             rate = gain / np.maximum(dist, sc.planner.min_path_m)
@@ -393,6 +391,16 @@ class GlobalReach:
         self.pursue(ex, goal)
         return self.goal  # None where its patience ran out just now
 
+    def _viewpoints(
+        self, ex: Any, routes: GridRoutes
+    ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+        """`viewpoints` on the goal lattice and their route distances (flat, poses, dist_m);
+        where none is left, the current goal is dropped too."""
+        flat, poses = viewpoints(ex, routes, ex.scenario.planner.goal_spacing_m)
+        if flat.size == 0:
+            self.goal = None
+        return flat, poses, routes.dist_m.ravel()[flat]
+
     def choose_tour(self, ex: Any, routes: GridRoutes) -> Goal | None:
         """(`planner.tour`) The goal first on the shortest open tour
         (`plan.tour.exact_open_tour`) over the regions that hold viewpoints worth a scan:
@@ -405,11 +413,9 @@ class GlobalReach:
         frontiers only: the nearest viewpoint, as `choose` takes it. Pursued (`pursue`); None:
         no viewpoint left, or its patience ran out just now."""
         sc = ex.scenario
-        flat, poses = viewpoints(ex, routes, sc.planner.goal_spacing_m)
+        flat, poses, dist = self._viewpoints(ex, routes)
         if flat.size == 0:
-            self.goal = None
             return None
-        dist = routes.dist_m.ravel()[flat]
         poses, gain = _scan_gains(ex, poses, dist)
         rate = gain / np.maximum(dist, sc.planner.min_path_m)
         cand = np.flatnonzero(rate > MIN_INFO_PER_M)
