@@ -49,7 +49,7 @@ def test_unreachable_places_cost_inf_and_ties_go_to_the_lower_index():
     c0 = np.array([1.0, 1.0, np.inf])
     c = np.array([[0.0, 1.0, np.inf], [1.0, 0.0, np.inf], [np.inf, np.inf, 0.0]])
     order, by_first = exact_open_tour(c0, c)
-    assert order[0] == 0
+    assert order.tolist() == [0, 1, 2]
     assert np.isinf(by_first).all()  # no tour reaches the third place
     order, by_first = exact_open_tour(c0[:2], c[:2, :2])
     assert order.tolist() == [0, 1] and by_first.tolist() == [2.0, 2.0]

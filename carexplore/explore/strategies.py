@@ -427,10 +427,11 @@ class GlobalReach:
         reps = by[np.r_[True, region[by][1:] != region[by][:-1]]]
         reps = reps[gain[reps] >= sc.planner.tour_min_gain * gain[reps].max()]
         reps = reps[np.argsort(dist[reps], kind="stable")[:_TOUR_NODES]]
-        # Between regions the way may run through space not yet seen: a corridor's frontier
-        # leads on to what lies beyond it (ring30, seed 0: by known routes alone, the corridor
-        # on and then back to an unseen room's door was the shorter tour, as the far side of
-        # the ring was 34 m away round the known half).
+        # Over known cells a corridor's frontier is one place, not the way on to what lies
+        # beyond it (ring30, seed 0, at 76 s: the corridor on and then back to an unseen room's
+        # door was the shorter tour, the ring's far side 34 m round the known half). Through
+        # unseen cells (`tour_unknown_cost`) an unseen room looks like a passage instead:
+        # measured worse at 1 and 2 (README "After cc331aa").
         g = ex.grid
         between = open_distances(
             g.free_mask(), g.unknown_mask(), ex.frame,

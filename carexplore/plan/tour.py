@@ -28,7 +28,8 @@ def exact_open_tour(
     start_cost (n,): the cost of going from the start to each place; cost (n, n): from place
     i to place j (need not be symmetric; the diagonal is ignored). Returns (order (n,), the
     places in the cheapest visiting order; by_first (n,), the least total cost of a tour that
-    visits place k first). Ties go to the lower index. Costs may be inf (no way)."""
+    visits place k first). Ties go to the lower index. Costs may be inf (no way); where every
+    tour is, the order is the first place and then the rest in index order."""
     c0 = np.asarray(start_cost, dtype=np.float64)
     c = np.asarray(cost, dtype=np.float64)
     n = c0.shape[0]
@@ -60,7 +61,9 @@ def exact_open_tour(
     k = int(np.argmin(by_first))
     order = [k]
     s = full
-    while nxt[s, k] >= 0:
+    while nxt[s, k] >= 0 and (s >> int(nxt[s, k])) & 1 and nxt[s, k] != k:
         s, k = s ^ (1 << k), int(nxt[s, k])
         order.append(k)
+    # Where no tour is finite the table's choices say nothing: the rest in index order.
+    order += [j for j in range(n) if j not in order]
     return np.asarray(order, dtype=np.int64), by_first
