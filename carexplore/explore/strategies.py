@@ -597,9 +597,7 @@ class GlobalReach:
         frame = ex.frame
         to_goal = routes.distances_from(goal.flat).ravel()
         p = tree.poses
-        centre = _body_centres(p, body_center_offset_m(sc.robot))
-        d = to_goal[frame.flat_of_xy(centre[:, 0], centre[:, 1])]
-        d_root = d[0] if math.isfinite(d[0]) else goal.dist_m
+        centre, d, d_root = _vertex_routes(ex, tree, routes, goal)
         ok = np.isfinite(d) & (d <= d_root - _PROGRESS_M)
         # A tree path much longer than the route progress it buys is a detour (hall28, seed 0:
         # a 33 m winding tree path toward a goal 3 m away by route took 38 s).
@@ -628,6 +626,16 @@ class GlobalReach:
             yaw_err = np.abs(np.angle(np.exp(1j * (p[:, 2] - goal.pose[2]))))
             total = np.where(arrive, tree.cost_m + yaw_err * 0.5, np.inf)
         return int(np.argmin(total))
+
+
+def _vertex_routes(
+    ex: Any, tree: Tree, routes: GridRoutes, goal: Goal
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+    """The tree's vertices' body centres (V, 2), their route distances [m] to `goal` (V,) and
+    the root's (the goal's own distance where the root's cell has none)."""
+    centre = _body_centres(tree.poses, body_center_offset_m(ex.scenario.robot))
+    d = routes.distances_from(goal.flat).ravel()[ex.frame.flat_of_xy(centre[:, 0], centre[:, 1])]
+    return centre, d, d[0] if math.isfinite(d[0]) else goal.dist_m
 
 
 def _route_arc(routes: GridRoutes, goal: Goal) -> tuple[NDArray, NDArray]:
@@ -840,11 +848,16 @@ class _TreeBase:
         goal = self.reach.choose(ex, routes, self.by_mi)
         if goal is None:
             return Decision(explored=True)
-        v = self.reach.toward(ex, tree, routes, goal)
-        if v <= 0:
-            return _hop_or_wait(ex, self.reach, routes, goal, tree)
+        return _head_for(ex, self.reach, routes, goal, tree)
+
+
+def _head_for(ex: Any, reach: GlobalReach, routes: GridRoutes, goal: Goal, tree: Tree) -> Decision:
+    """Toward `goal`: the tree vertex `GlobalReach.toward` picks, else a hop, a turn or a wait."""
+    v = reach.toward(ex, tree, routes, goal)
+    if v > 0:
         poses, gears = ex.tree_path(tree, v)
         return Decision(poses, gears, kind="global")
+    return _hop_or_wait(ex, reach, routes, goal, tree)
 
 
 def _hop_or_wait(
@@ -873,11 +886,7 @@ class TreeMI(_TreeBase):
         score = ex.score(tree)
         if ex.scenario.planner.tour:
             return self._plan_tour(ex, tree, score)
-        v, rate = ex.choose_vertex(tree, score)
-        drive = None
-        if v > 0 and rate > MIN_INFO_PER_M:
-            drive, rate = self._as_driven(ex, tree, score, v, rate)
-        self.local_rate = rate
+        drive, rate = self._local(ex, tree, score)
         if drive is not None and rate > MIN_INFO_PER_M:
             routes = routes_for(ex)
             goal = self.reach.choose(ex, routes, True)
@@ -887,14 +896,10 @@ class TreeMI(_TreeBase):
                 poses, gears = drive
                 # No viewpoint left: what local MI remains is noise on known cells.
                 return Decision(poses, gears, explored=goal is None, kind="local")
-            u = self.reach.toward(ex, tree, routes, goal)
-            if u > 0:
-                poses, gears = ex.tree_path(tree, u)
-                return Decision(poses, gears, kind="global")
-            # No vertex heads for the better goal: a hop along its route, or wait for a new
-            # tree rather than drive the weaker local path (measured, hall seed 0: 88.1% vs
+            # Where no vertex heads for the better goal: a hop along its route, or wait for a
+            # new tree rather than drive the weaker local path (measured, hall seed 0: 88.1% vs
             # 80.3% at 279 s; the same elsewhere).
-            return _hop_or_wait(ex, self.reach, routes, goal, tree)
+            return _head_for(ex, self.reach, routes, goal, tree)
         return self._global(ex, tree)
 
     def _plan_tour(self, ex: Any, tree: Tree, score: NDArray[np.float64]) -> Decision:
@@ -907,30 +912,30 @@ class TreeMI(_TreeBase):
         routes = routes_for(ex)
         goal = self.reach.choose_tour(ex, routes)
         if goal is not None:
-            centre = _body_centres(tree.poses, body_center_offset_m(sc.robot))
-            d = routes.distances_from(goal.flat).ravel()[
-                ex.frame.flat_of_xy(centre[:, 0], centre[:, 1])
-            ]
-            d_root = d[0] if math.isfinite(d[0]) else goal.dist_m
+            _, d, d_root = _vertex_routes(ex, tree, routes, goal)
             keep = np.isfinite(d) & (
                 (d <= sc.planner.tour_bin_m) | (d <= d_root - _PROGRESS_M)
             )
             score = np.where(keep, score, 0.0)
-        v, rate = ex.choose_vertex(tree, score)
-        drive = None
-        if v > 0 and rate > MIN_INFO_PER_M:
-            drive, rate = self._as_driven(ex, tree, score, v, rate)
-        self.local_rate = rate
+        drive, rate = self._local(ex, tree, score)
         if drive is not None and rate > MIN_INFO_PER_M and (goal is None or not ex.map_stalled()):
             poses, gears = drive
             return Decision(poses, gears, explored=goal is None, kind="local")
         if goal is None:
             return Decision(explored=True)
-        u = self.reach.toward(ex, tree, routes, goal)
-        if u > 0:
-            poses, gears = ex.tree_path(tree, u)
-            return Decision(poses, gears, kind="global")
-        return _hop_or_wait(ex, self.reach, routes, goal, tree)
+        return _head_for(ex, self.reach, routes, goal, tree)
+
+    def _local(
+        self, ex: Any, tree: Tree, score: NDArray[np.float64]
+    ) -> tuple[tuple[NDArray, NDArray] | None, float]:
+        """§VI.C's local choice on the scored tree: the path to drive (None: no vertex with MI)
+        and its MI per metre, kept as `local_rate`."""
+        v, rate = ex.choose_vertex(tree, score)
+        drive = None
+        if v > 0 and rate > MIN_INFO_PER_M:
+            drive, rate = self._as_driven(ex, tree, score, v, rate)
+        self.local_rate = rate
+        return drive, rate
 
     def _as_driven(
         self, ex: Any, tree: Tree, score: NDArray[np.float64], v: int, rate: float
