@@ -5,7 +5,8 @@ With `--held-out` it writes five other maps instead (`held_out`: five of these l
 rotations and noise seeds), for checks on maps that no setting was chosen on; with `--families`,
 five maps of layout families the others do not have (`families`, the second table); with
 `--fresh`, five more new layouts (`fresh`, the third table); with `--slam`, five maps made the
-way a SLAM run makes them (`slam`, the fourth table).
+way a SLAM run makes them (`slam`, the fourth table); with `--blind`, five more layouts made
+after all of those had been run (`blind`, the fifth table).
 
 Nothing in `worlds/` or the tests uses them: they stand for the real ROS map_server maps the
 project is tried on. Like `make_slam_map.py`: 0.05 m pixels, map_server's trinary convention,
@@ -74,6 +75,23 @@ thick as the drift smears them; free pixels may meet unknown ones with no wall p
 |  | and looks into the wing above from its door |
 | hall25_slam | the hall with slanted shelves rotated 2 deg; a route along the middle and the top |
 | apt12_slam | the apartment rotated -5 deg; the route enters two rooms and looks into the third |
+
+`--blind` (`blind`; made after aaca15c and run once there, no setting chosen on them):
+
+| file | what |
+| --- | --- |
+| library16 | a 16 m x 11 m reading room rotated 5 deg: six 4 m shelf rows, 1.4 m aisles, round |
+|  | tables, a desk; two study rooms off its side through 0.9 m doors; specks |
+| dorm20_slam | a 20 m x 8 m dormitory floor rotated -2.5 deg, scanned: a 1.8 m corridor, five |
+|  | rooms each side through 0.9 m doors (a bed and a desk in each), a stair hall at its end; |
+|  | the route enters two rooms |
+| garage22 | a 22 m x 14 m parking garage rotated 1 deg: twelve 0.5 m pillars, six parked cars, a |
+|  | ramp wall, a stair core cut from one corner |
+| flat9 | a 9 m x 7 m flat rotated -8 deg: a living room, a kitchen with an island through a |
+|  | 1.2 m opening, a bedroom through a 0.8 m door whose bed stands 0.35 m inside it (no car |
+|  | passes: the bedroom and its bathroom are seen only through the door); specks |
+| lobby26_slam | a 26 m x 16 m lobby rotated 0.5 deg, scanned: a hall with sofa groups, a round |
+|  | atrium, an annex through a 1.2 m door, a corridor to two offices |
 """
 
 import sys
@@ -622,8 +640,146 @@ def slam(out: Path) -> None:
     print(f"wrote {len(list(out.glob('*.yaml')))} maps to {out}")
 
 
+def _library_rooms(U, V):
+    """A 16 m x 11 m reading room; two 3 m x 3.5 m study rooms along its right side behind a
+    wall at x = 12.9-13.0 m, each through a 0.9 m door."""
+    outline = _box(U, V, 0, 0, 16, 11)
+    r = outline & ~_box(U, V, 12.9, 0, 13.0, 7.2) & ~_box(U, V, 13.0, 3.45, 16, 3.55)
+    r &= ~_box(U, V, 13.0, 7.1, 16, 7.2)
+    r |= _box(U, V, 12.85, 1.2, 13.05, 2.1) | _box(U, V, 12.85, 5.0, 13.05, 5.9)
+    return r & outline
+
+
+def _library_solid(U, V):
+    """Six 4 m x 0.5 m shelf rows with 1.4 m aisles, a 2.5 m x 0.8 m desk, a table in each
+    study room, four round tables at the top."""
+    s = np.zeros_like(U, dtype=bool)
+    for i in range(6):
+        x0 = 1.5 + i * 1.9
+        s |= _box(U, V, x0, 1.5, x0 + 0.5, 5.5)
+    s |= _box(U, V, 4.0, 9.6, 6.5, 10.4)
+    s |= _box(U, V, 14.0, 1.2, 15.2, 2.2) | _box(U, V, 14.0, 4.8, 15.2, 5.8)
+    for cx in (2.5, 5.5, 8.5, 11.0):
+        s |= (U - cx) ** 2 + (V - 7.6) ** 2 < 0.45**2
+    return s
+
+
+def _dorm_rooms(U, V):
+    """A 20 m x 8 m floor: a 1.8 m corridor (y 3.1-4.9), five 4 m x 3 m rooms each side through
+    0.9 m doors, a 1.5 m x 8 m stair hall at the right end."""
+    outline = _box(U, V, 0, 0, 20, 8)
+    r = outline & ~_box(U, V, 0, 3.0, 18.5, 3.1) & ~_box(U, V, 0, 4.9, 18.5, 5.0)
+    for k in range(1, 5):
+        x = 3.7 * k
+        r &= ~_box(U, V, x - 0.05, 0, x + 0.05, 3.1) & ~_box(U, V, x - 0.05, 4.9, x + 0.05, 8)
+    r &= ~_box(U, V, 18.45, 0, 18.55, 3.1) & ~_box(U, V, 18.45, 4.9, 18.55, 8)
+    for k in range(5):
+        x0 = 3.7 * k + 1.4
+        r |= _box(U, V, x0, 2.95, x0 + 0.9, 3.15) | _box(U, V, x0 + 0.6, 4.85, x0 + 1.5, 5.05)
+    return r & outline
+
+
+def _dorm_solid(U, V):
+    """A bed (2 m x 0.9 m) against the outer wall and a desk in each room."""
+    s = np.zeros_like(U, dtype=bool)
+    for k in range(5):
+        x0 = 3.7 * k
+        s |= _box(U, V, x0 + 0.2, 0.2, x0 + 2.2, 1.1) | _box(U, V, x0 + 2.7, 1.8, x0 + 3.5, 2.4)
+        s |= _box(U, V, x0 + 1.3, 6.9, x0 + 3.3, 7.8) | _box(U, V, x0 + 0.2, 5.6, x0 + 0.8, 6.4)
+    return s
+
+
+def _garage_rooms(U, V):
+    """A 22 m x 14 m garage floor with a 4 m x 4 m stair core cut from its top left corner."""
+    return _box(U, V, 0, 0, 22, 14) & ~_box(U, V, 0, 10, 4, 14)
+
+
+def _garage_solid(U, V):
+    """A 4 x 3 grid of 0.5 m square pillars 5 m apart, six parked cars (4.2 m x 1.8 m), a
+    0.3 m x 5 m ramp wall."""
+    s = np.zeros_like(U, dtype=bool)
+    for px in (4.5, 9.5, 14.5, 19.5):
+        for py in (3.5, 7.5, 11.5):
+            s |= _box(U, V, px - 0.25, py - 0.25, px + 0.25, py + 0.25)
+    for cx, cy in ((6.0, 1.2), (12.0, 1.2), (17.0, 1.2), (7.0, 12.8), (12.0, 12.8),
+                   (17.0, 9.5)):
+        s |= _box(U, V, cx - 2.1, cy - 0.9, cx + 2.1, cy + 0.9)
+    s |= _box(U, V, 21.0 - 0.15, 4.0, 21.0 + 0.15, 9.0)
+    return s
+
+
+def _flat_rooms(U, V):
+    """A 9 m x 7 m flat: a living room (left), a kitchen (top right) through a 1.2 m opening,
+    a bedroom (bottom right) through a 0.8 m door, a 2 m x 2 m bathroom off the bedroom
+    through a 0.7 m door."""
+    outline = _box(U, V, 0, 0, 9, 7)
+    r = outline & ~_box(U, V, 4.95, 0, 5.05, 7) & ~_box(U, V, 5.05, 3.45, 9, 3.55)
+    r &= ~_box(U, V, 6.95, 0, 7.05, 2.0) & ~_box(U, V, 7.05, 1.95, 9, 2.05)
+    r |= _box(U, V, 4.9, 4.8, 5.1, 6.0) | _box(U, V, 4.9, 1.0, 5.1, 1.8)
+    r |= _box(U, V, 7.9, 1.9, 8.6, 2.1)
+    return r & outline
+
+
+def _flat_solid(U, V):
+    """A sofa, a round coffee table and a shelf (living room), an island (kitchen), a bed."""
+    s = _box(U, V, 0.3, 0.3, 2.5, 1.2) | ((U - 1.6) ** 2 + (V - 2.4) ** 2 < 0.35**2)
+    s |= _box(U, V, 0.2, 5.8, 3.0, 6.6) | _box(U, V, 6.2, 4.8, 7.8, 5.6)
+    s |= _box(U, V, 5.4, 0.9, 6.6, 2.9)
+    return s
+
+
+def _lobby_rooms(U, V):
+    """A 26 m x 16 m lobby: an 18 m x 16 m hall, a round atrium (4 m radius) bulging from its
+    right side into the annex, a 1.5 m corridor at y 12-13.5 to two 4 m x 4 m offices at the
+    right (0.9 m doors) and an 8 m x 6 m annex below it."""
+    hall = _box(U, V, 0, 0, 18, 16)
+    atrium = (U - 18.0) ** 2 + (V - 6.0) ** 2 < 4.0**2
+    corridor = _box(U, V, 18, 12, 26, 13.5)
+    offices = _box(U, V, 18.1, 13.6, 21.9, 16) | _box(U, V, 22.1, 13.6, 26, 16)
+    doors = _box(U, V, 19.5, 13.4, 20.4, 13.7) | _box(U, V, 23.5, 13.4, 24.4, 13.7)
+    annex = _box(U, V, 18, 0, 26, 6) & ~_box(U, V, 18, 0, 18.1, 6)
+    gap = _box(U, V, 17.9, 0.5, 18.2, 1.7)  # a 1.2 m door from the hall into the annex
+    return hall | atrium | corridor | offices | doors | annex | gap
+
+
+def _lobby_solid(U, V):
+    """Three sofa groups (2.2 m x 0.9 m sofas round a table), a reception desk, a round
+    planter in the atrium, desks in the offices, shelves in the annex."""
+    s = np.zeros_like(U, dtype=bool)
+    for cx, cy in ((4.0, 4.0), (10.0, 11.0), (4.0, 12.0)):
+        s |= _box(U, V, cx - 1.1, cy - 1.6, cx + 1.1, cy - 0.7)
+        s |= _box(U, V, cx - 1.1, cy + 0.7, cx + 1.1, cy + 1.6)
+        s |= (U - cx) ** 2 + (V - cy) ** 2 < 0.35**2
+    s |= _box(U, V, 11.0, 3.0, 14.0, 4.0) | ((U - 19.0) ** 2 + (V - 6.5) ** 2 < 0.8**2)
+    s |= _box(U, V, 19.0, 14.8, 20.8, 15.6) | _box(U, V, 23.0, 14.8, 24.8, 15.6)
+    for x0 in (20.0, 23.0):
+        s |= _box(U, V, x0, 1.0, x0 + 0.5, 4.5)
+    return s
+
+
+def blind(out: Path) -> None:
+    """Five more layouts (a library, a dormitory floor, a parking garage, a small flat, a lobby
+    with an atrium), made after aaca15c and run once with the shipped settings: a check on maps no
+    setting was chosen on. The dormitory and the lobby are made as a SLAM run makes them."""
+    out.mkdir(parents=True, exist_ok=True)
+    _render(out, "library16", (16, 11), _library_solid, _library_rooms, 5.0, 401, SPECKS)
+    _slam_render(out, "dorm20_slam", (20, 8), _dorm_solid, _dorm_rooms, -2.5, 402,
+                 [(1.0, 4.0), (6.0, 4.0), (6.7, 6.3), (6.0, 4.0), (13.0, 4.0), (13.4, 2.0),
+                  (13.0, 4.0), (19.2, 4.0), (19.2, 7.0)])
+    _render(out, "garage22", (22, 14), _garage_solid, _garage_rooms, 1.0, 403, 0.0)
+    _render(out, "flat9", (9, 7), _flat_solid, _flat_rooms, -8.0, 404, SPECKS)
+    _slam_render(out, "lobby26_slam", (26, 16), _lobby_solid, _lobby_rooms, 0.5, 405,
+                 [(2.0, 8.0), (15.0, 8.0), (17.0, 6.0), (15.0, 8.0), (16.0, 12.7), (25.0, 12.7),
+                  (20.0, 12.7), (20.0, 15.0)])
+    print(f"wrote {len(list(out.glob('*.yaml')))} maps to {out}")
+
+
 if __name__ == "__main__":
-    flags = ("--held-out", "--families", "--fresh", "--slam")
+    flags = ("--held-out", "--families", "--fresh", "--slam", "--blind")
+    if {"-h", "--help"} & set(sys.argv[1:]):
+        print(__doc__.split("\n\n")[0])
+        print("usage: make_unseen_maps.py OUT_DIR [" + " | ".join(flags) + "]")
+        sys.exit(0)
     args = [a for a in sys.argv[1:] if a not in flags]
     target = Path(args[0] if args else "unseen_maps")
     if "--held-out" in sys.argv[1:]:
@@ -634,5 +790,7 @@ if __name__ == "__main__":
         fresh(target)
     elif "--slam" in sys.argv[1:]:
         slam(target)
+    elif "--blind" in sys.argv[1:]:
+        blind(target)
     else:
         main(target)
