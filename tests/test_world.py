@@ -747,14 +747,15 @@ def test_the_unseen_map_generator_writes_its_documented_maps(tmp_path):
         ("held_out", ["apt12_r8", "floor16_r5", "hall28_r2", "lab10_r11", "office6_r15"]),
         ("fresh", ["clinic10", "hall25", "house14", "open12", "school18"]),
         ("slam", ["apt12_slam", "clinic10_slam", "hall25_slam", "house14_slam", "school18_slam"]),
+        ("blind", ["dorm20_slam", "flat9", "garage22", "library16", "lobby26_slam"]),
     ],
 )
 def test_the_held_out_maps_load_and_keep_their_plans_inside_the_image(tmp_path, kind, expected):
-    """`make_unseen_maps.py --held-out` writes its five rotated re-renders (`--fresh` its five
-    new layouts, `--slam` its five scanned maps), each loads as a bare map scenario, and no
-    rotated plan reaches its image's border: no free pixel lies within 2 px of it, so the 2 px
-    wall drawn round the free space is whole and no room opens onto the edge of the grid (the
-    closest, lab10_r11, has its wall 2 px inside)."""
+    """`make_unseen_maps.py --held-out` writes its five rotated re-renders (`--fresh` and
+    `--blind` their five new layouts each, `--slam` its five scanned maps), each loads as a
+    bare map scenario, and no rotated plan reaches its image's border: no free pixel lies
+    within 2 px of it, so the 2 px wall drawn round the free space is whole and no room opens
+    onto the edge of the grid (the closest, lab10_r11, has its wall 2 px inside)."""
     from PIL import Image
 
     mod = _unseen_maps_module()
@@ -770,6 +771,29 @@ def test_the_held_out_maps_load_and_keep_their_plans_inside_the_image(tmp_path, 
         assert free.any() and not (free & border).any(), name
         sc = load_scenario(tmp_path / f"{name}.yaml")
         assert sc.robot.kind == "car" and len(sc.walls) > 4, name
+
+
+def test_the_blind_flats_bedroom_is_free_but_out_of_the_cars_reach(tmp_path):
+    """`make_unseen_maps.py --blind`'s flat9 says its bedroom's door opens onto the side of a bed
+    that no car passes: the bedroom is part of the reachable free area (free cells 4-connected
+    to the start, as the targets count it), yet a robot that knows the map, its body needing
+    only the car's radius from the walls (`bench.oracle`), sees at most 85% of that area; the
+    bedroom's middle lies beyond its routes."""
+    from carexplore.bench.oracle import oracle_tour
+    from carexplore.mapping.frame import GridFrame
+
+    mod = _unseen_maps_module()
+    mod.blind(tmp_path)
+    sc = load_scenario(tmp_path / "flat9.yaml")
+    tour = oracle_tour(sc)
+    assert 0.7 < tour.covered < 0.85
+    res = sc.map.resolution_m
+    reach = World(sc).truth_free_mask(sc.bounds_m, res)  # 4-connected to the start
+    frame = GridFrame.of(reach, sc.bounds_m[:2], res)
+    c = math.radians(-8.0)  # the plan's point (6.0, 3.2), above the bed, turned about (4.5, 3.5)
+    x = 4.5 + 1.5 * math.cos(c) + 0.3 * math.sin(c)
+    y = 3.5 + 1.5 * math.sin(c) - 0.3 * math.cos(c)
+    assert reach[frame.clip(*frame.world_to_cell(x, y))]
 
 
 def test_a_scanned_map_is_what_its_scans_saw_of_the_true_plan(tmp_path):
