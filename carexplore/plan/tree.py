@@ -51,7 +51,9 @@ def cusp_cost_m(max_speed_mps: float, max_reverse_mps: float, max_accel_mps2: fl
     """[m] what a gear change costs a car that brakes and accelerates at `max_accel_mps2`,
     as distance at cruise speed: stopping from v takes v/a instead of the v/(2a) that its
     braking distance v^2/(2a) takes at v, so each of the stop and the restart loses v/(2a).
-    1 m for the car's 1 m/s and 1 m/s^2."""
+    1 m for the car's 1 m/s and 1 m/s^2. That is a real car's loss: the simulated one brakes
+    at a (`sim.vehicle.PathFollower`) but restarts at once (`sim.world.World.step` takes the
+    speed it is given), so in simulation a cusp loses about half of it."""
     return max_speed_mps * (max_speed_mps + max_reverse_mps) / (2.0 * max_accel_mps2)
 
 
