@@ -91,7 +91,7 @@ thick as the drift smears them; free pixels may meet unknown ones with no wall p
 |  | 1.2 m opening, a bedroom through a 0.8 m door whose bed stands 0.35 m inside it (no car |
 |  | passes: the bedroom and its bathroom are seen only through the door); specks |
 | lobby26_slam | a 26 m x 16 m lobby rotated 0.5 deg, scanned: a hall with sofa groups, a round |
-|  | atrium, an annex through a 1.2 m door, a corridor to two offices |
+|  | atrium that opens into an annex (also a 1.2 m door from the hall), two offices |
 """
 
 import sys
@@ -665,7 +665,7 @@ def _library_solid(U, V):
 
 
 def _dorm_rooms(U, V):
-    """A 20 m x 8 m floor: a 1.8 m corridor (y 3.1-4.9), five 4 m x 3 m rooms each side through
+    """A 20 m x 8 m floor: a 1.8 m corridor (y 3.1-4.9), five 3.7 m x 3 m rooms each side through
     0.9 m doors, a 1.5 m x 8 m stair hall at the right end."""
     outline = _box(U, V, 0, 0, 20, 8)
     r = outline & ~_box(U, V, 0, 3.0, 18.5, 3.1) & ~_box(U, V, 0, 4.9, 18.5, 5.0)
@@ -730,15 +730,16 @@ def _flat_solid(U, V):
 
 def _lobby_rooms(U, V):
     """A 26 m x 16 m lobby: an 18 m x 16 m hall, a round atrium (4 m radius) bulging from its
-    right side into the annex, a 1.5 m corridor at y 12-13.5 to two 4 m x 4 m offices at the
-    right (0.9 m doors) and an 8 m x 6 m annex below it."""
+    right side, a 1.5 m corridor at y 12-13.5 to two offices about 3.8 m x 2.4 m at the right
+    (0.9 m doors), and an 8 m x 6 m annex below it. The atrium cuts the annex's wall with the
+    hall open between y = 2 and 6 m; a 1.2 m door joins them lower down too."""
     hall = _box(U, V, 0, 0, 18, 16)
     atrium = (U - 18.0) ** 2 + (V - 6.0) ** 2 < 4.0**2
     corridor = _box(U, V, 18, 12, 26, 13.5)
     offices = _box(U, V, 18.1, 13.6, 21.9, 16) | _box(U, V, 22.1, 13.6, 26, 16)
     doors = _box(U, V, 19.5, 13.4, 20.4, 13.7) | _box(U, V, 23.5, 13.4, 24.4, 13.7)
     annex = _box(U, V, 18, 0, 26, 6) & ~_box(U, V, 18, 0, 18.1, 6)
-    gap = _box(U, V, 17.9, 0.5, 18.2, 1.7)  # a 1.2 m door from the hall into the annex
+    gap = _box(U, V, 17.9, 0.5, 18.2, 1.7)  # a 1.2 m door from the hall, below the atrium
     return hall | atrium | corridor | offices | doors | annex | gap
 
 
