@@ -57,7 +57,9 @@ def test_bad_options_are_one_line_and_exit_2(capsys, argv, needle):
         (["--worlds", "lab,lab"], "--worlds names lab twice"),
         (["--worlds", f"lab,{ROOT / 'worlds' / 'lab.toml'}"], "--worlds names one world twice"),
         (["--seeds", "0,0"], "--seeds names 0 twice"),
-        (["--seeds", "0,x"], "--seeds must be integers"),
+        (["--seeds", "0,x"], "--seeds must be a comma list of integers"),
+        (["--seeds", "0,00"], "--seeds names 0 twice"),
+        (["--seeds", ","], "--seeds is empty"),
         (["--workers", "0"], "--workers must be >= 1"),
     ],
 )

@@ -80,13 +80,21 @@ def wrote_line(written: list[Path]) -> str:
     return "wrote " + ", ".join(str(p) for p in written)
 
 
-def parse_list(prog: str, text: str, kind, what: str) -> list:
+_KIND_NAMES = {int: "integers", float: "numbers", str: "names"}
+
+
+def parse_list(prog: str, text: str, kind, what: str, *, unique: bool = False) -> list:
+    """A comma list option as values of `kind`; with `unique`, a value given twice is refused
+    (it would run, and be tabled, twice). Bad input: one line, exit 2."""
     try:
-        values = [kind(v) for v in text.split(",") if v.strip()]
+        values = [kind(v.strip()) for v in text.split(",") if v.strip()]
     except ValueError:
-        fail(prog, f"{what} must be a comma list, got {text!r}")
+        fail(prog, f"{what} must be a comma list of {_KIND_NAMES.get(kind, kind.__name__)}, "
+                   f"got {text!r}")
     if not values:
         fail(prog, f"{what} is empty")
+    if unique:
+        refuse_repeats(prog, values, what)
     return values
 
 

@@ -23,7 +23,7 @@ from typing import Any
 
 from carexplore.app.pool import run_local
 from carexplore.app.runner import TrialSpec
-from carexplore.bench.common import fail, refuse_repeats, world_list
+from carexplore.bench.common import fail, parse_list, world_list
 from carexplore.errors import UserError
 from carexplore.methods import validate_methods
 from carexplore.sim import scenario as scenario_mod
@@ -108,21 +108,10 @@ def table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(out)
 
 
-def _list(text: str, what: str) -> list[str]:
-    items = [t.strip() for t in text.split(",") if t.strip()]
-    if not items:
-        fail("bench worlds", f"{what} must be a non-empty comma list")
-    refuse_repeats("bench worlds", items, what)
-    return items
-
-
 def run(args: argparse.Namespace) -> int:
     worlds = world_list("bench worlds", args.worlds)
-    methods = _list(args.methods, "--methods")
-    try:
-        seeds = [int(s) for s in _list(args.seeds, "--seeds")]
-    except ValueError:
-        fail("bench worlds", f"--seeds must be integers, got {args.seeds!r}")
+    methods = parse_list("bench worlds", args.methods, str, "--methods", unique=True)
+    seeds = parse_list("bench worlds", args.seeds, int, "--seeds", unique=True)
     if args.workers < 1:
         fail("bench worlds", f"--workers must be >= 1, got {args.workers}")
     try:  # every world and method checked before the output folder exists

@@ -380,6 +380,19 @@ class GlobalReach:
                 rate = self._route_rates(ex, routes, flat, poses, dist, rate)
         else:
             rate = -dist
+        return self._take(ex, flat, poses, dist, rate, track)
+
+    def _take(
+        self,
+        ex: Any,
+        flat: NDArray[np.int64],
+        poses: NDArray[np.float64],
+        dist: NDArray[np.float64],
+        rate: NDArray[np.float64],
+        track: bool = True,
+    ) -> Goal | None:
+        """The viewpoint of highest `rate` (the current goal where the best is not `_better`),
+        pursued if `track` (`choose`)."""
         best = int(np.argmax(rate))
         if self.goal is not None:
             keep = np.flatnonzero(flat == self.goal.flat)
@@ -416,11 +429,12 @@ class GlobalReach:
         flat, poses, dist = self._viewpoints(ex, routes)
         if flat.size == 0:
             return None
-        poses, gain = _scan_gains(ex, poses, dist)
+        at, gain = _scan_gains(ex, poses, dist)
         rate = gain / np.maximum(dist, sc.planner.min_path_m)
         cand = np.flatnonzero(rate > MIN_INFO_PER_M)
-        if cand.size == 0:
-            return self.choose(ex, routes, False)
+        if cand.size == 0:  # the nearest viewpoint, as `choose(ex, routes, False)` takes it
+            return self._take(ex, flat, poses, dist, -dist)
+        poses = at
         region = self._region_ids(ex, flat)
         # within each region, the most gain first, then the nearest; the first of each stands
         by = cand[np.lexsort((dist[cand], -gain[cand], region[cand]))]
