@@ -185,7 +185,7 @@ class RobotConfig:
     # followed by the kinematic model from its start: at 0.05 m the car ended 0.40 / 0.15 /
     # 0.14 m off its path; at 0.01 m, 2 mm in each (the car creeps there at >= 0.1 m/s). Other
     # paths' cusps keep goal_tolerance_m: at 0.01 m everywhere, the 48-run bench shifted on
-    # every map (README, "After 242e629").
+    # every map (docs/exploration-log.md, "After 242e629").
     cusp_tolerance_m: float = _f(
         0.01, "the follower starts the next leg of a multi-point turn within this of each cusp "
         "(or once past it); other paths' cusps use goal_tolerance_m", _gt(0.0),
@@ -292,8 +292,9 @@ class PlannerConfig:
         _ge(1),
         "cells",
     )
-    # Measured (README, "This round: frontier clusters through grazed cells"): at 0.2 m the
-    # frontier baseline lost coverage over seeds on the specked office floor and ring30.
+    # Measured (docs/exploration-log.md, "This round: frontier clusters through grazed
+    # cells"): at 0.2 m the frontier baseline lost coverage over seeds on the specked office
+    # floor and ring30.
     frontier_bridge_m: float = _f(
         0.0, "frontier cells this close belong to one cluster, whatever lies between them; 0: "
         "8-connected cells (and frontier_link_grazed) only", _ge(0.0),
@@ -317,7 +318,7 @@ class PlannerConfig:
     )
     # Opt-in. Measured on, seed 0, every shipped car world and unseen map: frontier
     # floor16_specks 90.5 -> 97.8%, ring30 86.5 -> 93.0%, but floor16 100 -> 89.4%, and
-    # approx-fsmi floor16_specks 98.2 -> 88.4% (README "This round").
+    # approx-fsmi floor16_specks 98.2 -> 88.4% (docs/exploration-log.md, "This round").
     viewpoint_fits: bool = _f(
         False, "opt-in: a car's viewpoint counts only where its footprint, facing the frontier, "
         "passes the planner's validity rule on the known-free cells (off: where a disk fits)",
@@ -329,7 +330,7 @@ class PlannerConfig:
     # to. Opt-in: at 70 deg those two runs rose 93.4 -> 99.7% and 59.6 -> 91.6%, but over the
     # 48-run bench (seed 0) the mean known fell 98.00 -> 97.07% (approx-fsmi) and 97.52 ->
     # 95.99% (frontier), at 35 deg to 97.25% and 97.33%; maze20 approx-fsmi 83.9 -> 57.2% (35)
-    # / 67.5% (70) (README "After dfaf1d0").
+    # / 67.5% (70) (docs/exploration-log.md, "After dfaf1d0").
     viewpoint_turn_rad: float = _f(
         0.0, "a car's global-goal viewpoint heads along its route's last leg (the way the car "
         "arrives), turned toward its nearest frontier cell only as far as keeps that cell "
@@ -337,7 +338,8 @@ class PlannerConfig:
         _between(0.0, math.pi),
     )
     # Opt-in. Measured at 8, seed 0, approx-fsmi: hall28 d90 110.9 -> 96.9 m, but warehouse
-    # 28.9 -> 50.7 m and apt12 45.3 -> 52.2 m, farther than frontier (README "After 155b051").
+    # 28.9 -> 50.7 m and apt12 45.3 -> 52.2 m, farther than frontier (docs/exploration-log.md,
+    # "After 155b051").
     goal_headings: int = _f(
         1, "MI methods on the car score a scan at each global-goal viewpoint at this many "
         "lidar headings, evenly spread from the one facing its nearest frontier cell, and keep "
@@ -347,7 +349,8 @@ class PlannerConfig:
     # viewpoint inside an unseen room, 2.6 m away (2.2 nats, 0.87 nats/m), lost to 1.5 m
     # corridor paths for the whole run; the route into the room passes its door. Opt-in:
     # measured at 8, seed 0, approx-fsmi drove farther than frontier to 90% in 11 of 24 worlds
-    # (7 at 0), ring30 81.2 -> 76.7%, hall20 100 -> 96.3% (README "After 63e5290").
+    # (7 at 0), ring30 81.2 -> 76.7%, hall20 100 -> 96.3% (docs/exploration-log.md, "After
+    # 63e5290").
     goal_route_scans: int = _f(
         0, "MI methods on the car score again the goals this many best by one scan's MI per "
         "route metre, with a scan every mi.pose_spacing_m along the string-pulled route "
@@ -360,7 +363,7 @@ class PlannerConfig:
     # approx-fsmi on the 23 car worlds of the bench, mean known 98.07 -> 98.55%, d90 geometric-
     # mean ratio 0.924, maze20 83.0 -> 91.9%, ring30 81.2 -> 86.2%, but approx-fsmi drives
     # farther than frontier to 90% on warehouse, floor16 and lab10 instead of fan8, maze20w
-    # and floor16_specks (README "After cc331aa").
+    # and floor16_specks (docs/exploration-log.md, "After cc331aa").
     tour: bool = _f(
         False, "MI methods on the car visit the regions that hold global-goal viewpoints (squares "
         "of tour_bin_m) in the order of the shortest open tour over them by route (at most 10, "
@@ -381,8 +384,8 @@ class PlannerConfig:
     # explore.strategies `GlobalReach.waited`. On after 908a066: seeds 0-2 on the 24 bench
     # worlds, 144 runs, 118 identical, the same runs >= 95% and the same d90 pairs won,
     # recoveries 98 -> 80, frontier mean 96.32 -> 96.46%, approx-fsmi 98.30 -> 98.29%; the
-    # held-out maps and lab seeds 0-9 the same but for one frontier run's recoveries (README
-    # "After dfaf1d0: a goal the car stands on").
+    # held-out maps and lab seeds 0-9 the same but for one frontier run's recoveries
+    # (docs/exploration-log.md, "After dfaf1d0: a goal the car stands on").
     goal_reached_give_up: bool = _f(
         True, "a global goal the car stands on (within 0.2 m by route) that no hop or turn "
         "gets it to is given up at the first wait, not after five over stuck_s",
@@ -407,9 +410,10 @@ class PlannerConfig:
     # where no tree leaves it: on the unseen fan room (approx-fsmi, seed 0) the car drove back
     # to one 0.3 m away after each of four recoveries, 18 s standing, before the patience rule
     # gave it up; by the pillar junction of the unseen grid (frontier, seed 0) 40 s went on
-    # recoveries among neighbouring viewpoints. Measured with trap_cost (README "After
-    # 8163fbb"): it acted in 6 of 72 runs; frontier on maze20, seeds 0-4, 66.9 -> 71.2% mean
-    # known (seed 0 84.6 -> 68.7%), recoveries 44 -> 24; fan8 changed only after 95% known.
+    # recoveries among neighbouring viewpoints. Measured with trap_cost
+    # (docs/exploration-log.md, "After 8163fbb"): it acted in 6 of 72 runs; frontier on
+    # maze20, seeds 0-4, 66.9 -> 71.2% mean known (seed 0 84.6 -> 68.7%), recoveries 44 -> 24;
+    # fan8 changed only after 95% known.
     goal_recoveries: int = _f(
         2, "a global goal within a route hop (3 m) is given up at this many recoveries "
         "begun while the car headed for it (0: off)", _ge(0), "recoveries",
@@ -422,7 +426,8 @@ class PlannerConfig:
     # explore.loop `Explorer._plan_ahead`; off, the car brakes to a stop at every path's end and
     # plans there. Off by default: it lifts coverage on large maps, but with it approx-fsmi
     # drives farther than frontier to 90% on hall, slam_room and warehouse (seed 0; without
-    # it, on hall only). The measured trade-off is in the README.
+    # it, on hall only). The measured trade-off: docs/exploration-log.md, "Every world, MI
+    # against nearest-frontier".
     plan_ahead: bool = _f(
         False, "plan the next path from a path's end while the car brakes toward it; one that "
         "starts in the same gear is driven on without a stop",
@@ -430,7 +435,7 @@ class PlannerConfig:
     # Off by default: alone it changed nothing on the unseen 16 m office floor and 28 m hall
     # (frontier, seeds 0-4); with plan_ahead frontier reached 95% in 12 of 15 runs on three
     # unseen maps (5 without either; the office floor 3 of 5, 0 with plan_ahead alone). The
-    # README has the table.
+    # table: docs/exploration-log.md, "Every world, MI against nearest-frontier".
     frontier_cusp_scale: float = _f(
         0.0, "the frontier baseline ranks tree vertices by path length plus this x "
         "plan.tree.cusp_cost_m per cusp (0: by length; 1: by travel time, a stop and restart "

@@ -281,9 +281,9 @@ def _scan_gains(
     The headings are spread evenly round the circle from the one facing the viewpoint's nearest
     frontier cell (the first, kept on ties); the body centre stays on the viewpoint cell. Opt-in
     (default 1, that heading alone): measured with 8, seed 0, approx-fsmi drove farther to 90%
-    than frontier on warehouse and apt12 (README "After 155b051"), though a lidar narrower than a
-    full turn sees what it faces (on ring30 at 13.8 s the viewpoint beside the start room's
-    unseen pocket faced a fragment of the scan's edge)."""
+    than frontier on warehouse and apt12 (docs/exploration-log.md, "After 155b051"), though a
+    lidar narrower than a full turn sees what it faces (on ring30 at 13.8 s the viewpoint beside
+    the start room's unseen pocket faced a fragment of the scan's edge)."""
     sc = ex.scenario
     k = sc.planner.goal_headings
     if sc.robot.kind == "ground" or sc.sensor.fov_rad >= 2 * math.pi:
@@ -445,7 +445,7 @@ class GlobalReach:
         # beyond it (ring30, seed 0, at 76 s: the corridor on and then back to an unseen room's
         # door was the shorter tour, the ring's far side 34 m round the known half). Through
         # unseen cells (`tour_unknown_cost`) an unseen room looks like a passage instead:
-        # measured worse at 1 and 2 (README "After cc331aa").
+        # measured worse at 1 and 2 (docs/exploration-log.md, "After cc331aa").
         g = ex.grid
         between = open_distances(
             g.free_mask(), g.unknown_mask(), ex.frame,
@@ -797,8 +797,8 @@ def end_variants(ex: Any, ends: NDArray[np.float64]) -> list[tuple[NDArray, NDAr
     rule favours short paths (a scan's new cells per metre fall off with length), so the car
     drove one 1-1.5 m path after another and each ended at a random heading: on the unseen
     ring hall, seed 0, the long corridor legs were 1.10-1.53 x their straight length (both
-    methods), at 0.80-0.86 of the car's top speed. Measured neutral over 36 runs (README,
-    "After e4fe402"): the car still brakes at every path's end."""
+    methods), at 0.80-0.86 of the car's top speed. Measured neutral over 36 runs
+    (docs/exploration-log.md, "After e4fe402"): the car still brakes at every path's end."""
     start = np.asarray(ex.plan_pose(), dtype=np.float64)
     g = ex.grid
     free = ex.planner_free()  # both masks once for every end: each is a pass over the grid

@@ -1,6 +1,7 @@
-"""Writes the test maps that are *not* shipped worlds (the README's "Maps not in the repository"
-table): `uv run python worlds/maps/make_unseen_maps.py OUT_DIR`, then e.g.
-`uv run run.py OUT_DIR/hall28.yaml --method approx-fsmi,frontier --no-record`.
+"""Writes the test maps that are *not* shipped worlds (the README's "Maps not in the repository";
+their per-map tables are in docs/exploration-log.md): `uv run python
+worlds/maps/make_unseen_maps.py OUT_DIR`, then e.g. `uv run run.py OUT_DIR/hall28.yaml --method
+approx-fsmi,frontier --no-record`.
 With `--held-out` it writes five other maps instead (`held_out`: five of these layouts at other
 rotations and noise seeds), for checks on maps that no setting was chosen on; with `--families`,
 five maps of layout families the others do not have (`families`, the second table); with
@@ -318,8 +319,9 @@ def main(out: Path) -> None:
 
 def held_out(out: Path) -> None:
     """Five of the layouts above at other rotations and noise seeds, never used to choose a
-    setting (the README's held-out table): new staircases, jitter, rim gaps and specks on
-    known plans. Each rotation keeps the rotated plan, walls included, inside its image."""
+    setting (the held-out table of docs/exploration-log.md): new staircases, jitter, rim gaps
+    and specks on known plans. Each rotation keeps the rotated plan, walls included, inside its
+    image."""
     out.mkdir(parents=True, exist_ok=True)
     _render(out, "apt12_r8", (12, 9), _apt_solid, _apt_rooms, -8.0, 101, SPECKS)
     _render(out, "hall28_r2", (28, 14), _hall_solid, _hall_rooms, -2.0, 102, 0.0)

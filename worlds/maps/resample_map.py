@@ -7,8 +7,8 @@ closes, as a coarser SLAM map would draw it.
 
 Reads the map as carexplore does (`sim.rosmap.load_ros_map`: cropped to its floor, specks of
 unobserved floor kept unknown) and writes map_server's trinary convention
-(`sim.rosmap.trinary_image`, `sim.rosmap.write_ros_map`). The README's "Other pixel sizes"
-rows were made with it."""
+(`sim.rosmap.trinary_image`, `sim.rosmap.write_ros_map`). The "Other pixel sizes" rows
+of docs/exploration-log.md were made with it."""
 
 from __future__ import annotations
 
