@@ -39,6 +39,9 @@ def test_each_subcommand_lists_only_its_own_options(capsys):
         (["beam", "--trials", "0"], "--trials"),
         (["location", "--methods", "nope"], "unknown method 'nope'"),
         (["replan", "--node-limits", "a,b"], "--node-limits must be a comma list"),
+        (["beam", "--cells", "50,x"], "--cells must be a comma list of integers"),
+        (["beam", "--cells", ","], "--cells is empty"),
+        (["beam", "--cells", "50,0"], "--cells must list positive integers"),
     ],
 )
 def test_bad_options_are_one_line_and_exit_2(capsys, argv, needle):
@@ -56,6 +59,7 @@ def test_bad_options_are_one_line_and_exit_2(capsys, argv, needle):
         (["--methods", "nope"], "unknown method 'nope'"),
         (["--worlds", "lab,lab"], "--worlds names lab twice"),
         (["--worlds", f"lab,{ROOT / 'worlds' / 'lab.toml'}"], "--worlds names one world twice"),
+        (["--worlds", ","], "--worlds is empty"),
         (["--seeds", "0,0"], "--seeds names 0 twice"),
         (["--seeds", "0,x"], "--seeds must be a comma list of integers"),
         (["--seeds", "0,00"], "--seeds names 0 twice"),

@@ -34,7 +34,7 @@ from carexplore.bench.beam_refs import (  # noqa: F401  (re-exported for the tes
     julian_naive,
     paper_beams,
 )
-from carexplore.bench.common import cpu_name, fail, wrote_line
+from carexplore.bench.common import cpu_name, fail, parse_list, wrote_line
 
 PROG = "python -m carexplore.bench beam"
 
@@ -423,11 +423,8 @@ def run(args: argparse.Namespace) -> int:
     numba.set_num_threads(1)  # the kernels have no prange; this keeps it that way if one is added
     if args.trials < 1 or args.julian_trials < 1 or args.repeats < 1:
         fail(PROG, "--trials, --julian-trials and --repeats must be >= 1")
-    try:
-        cell_counts = [int(c) for c in args.cells.split(",") if c.strip()]
-    except ValueError:
-        fail(PROG, f"--cells must be a comma list of integers, got {args.cells!r}")
-    if not cell_counts or min(cell_counts) < 1:
+    cell_counts = parse_list(PROG, args.cells, int, "--cells")
+    if min(cell_counts) < 1:
         fail(PROG, f"--cells must list positive integers, got {args.cells!r}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

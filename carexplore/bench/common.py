@@ -104,12 +104,10 @@ def world_list(prog: str, text: str) -> list[str]:
     standing for its world files (`sim.scenario.expand_worlds`). Each world once."""
     if text == "all":
         return list_scenarios()
-    try:
-        items = expand_worlds([t.strip() for t in text.split(",") if t.strip()], "--worlds")
+    try:  # a folder never expands to nothing (expand_worlds refuses it), so items is not empty
+        items = expand_worlds(parse_list(prog, text, str, "--worlds"), "--worlds")
     except UserError as e:
         fail(prog, str(e))
-    if not items:
-        fail(prog, "--worlds must be a non-empty comma list")
     refuse_repeats(prog, items, "--worlds")
     return items
 
