@@ -269,6 +269,18 @@ class PlannerConfig:
         20000, "RRT* iterations (samples drawn) per tree growth: the deterministic cap", _ge(1),
         "iterations",
     )
+    # plan.rrt: RRT* draws each sample uniformly in its state space's bounds, and a vertex can
+    # only land on known-free cells. On a large map that is mostly unknown most samples are
+    # wasted: maze20 (seed 0, whole map) added a vertex in about 1% of iterations, and 8 of the
+    # first 29 trees ended on max_iterations with 43-187 of their 200 vertices. OMPL's Python
+    # bindings cannot install a custom state sampler (no setStateSamplerAllocator), so "known"
+    # narrows the space's bounds instead. Opt-in until it has the full bench (it changes every
+    # tree): docs/exploration-log.md, "After 35e9fb8".
+    sample_region: str = _f(
+        "map", "where RRT* draws its samples: map (the whole grid) or known (the bounding box of "
+        "the known-free cells, grown by range_m and clipped to the grid)",
+        _one_of(("map", "known")),
+    )
     # MI per metre favours short paths; at 0.4 m the car replanned every ~1.8 s (104 replans in
     # 180 s), at 1.0 m about every 3 s, exploring as well.
     min_path_m: float = _f(1.0, "shortest path worth following", _ge(0.0))

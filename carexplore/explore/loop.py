@@ -203,6 +203,10 @@ class Explorer:
         self.path_aborts = 0  # paths left: beyond max_path_error_m, or the margin rule (_off_path)
         self.turns = 0  # multi-point turns taken (`explore.strategies.turn_toward`)
         self.planner_time_caps = 0
+        self.trees = 0  # RRT* growths, and their vertices, iterations and wall time [s]
+        self.tree_vertices = 0
+        self.tree_iterations = 0
+        self.tree_growth_s = 0.0
         self.done = False
         self.stop_reason = ""
         self.entropy_initial = self.grid.entropy()
@@ -412,8 +416,12 @@ class Explorer:
             occupied_mask=g.occupied_mask(),
         )
         stats = self.planner.last_stats
-        if stats is not None and stats.hit_time_cap:
-            self.planner_time_caps += 1
+        if stats is not None:
+            self.trees += 1
+            self.tree_vertices += stats.vertices
+            self.tree_iterations += stats.iterations
+            self.tree_growth_s += stats.solve_s + stats.extract_s
+            self.planner_time_caps += int(stats.hit_time_cap)
         self.sink.log_tree(self.t_s, tree_strips(tree))
         self._boxed = len(tree.poses) <= 1
         return tree
@@ -999,6 +1007,10 @@ class Explorer:
             "turns": self.turns,
             "planner_time_caps": self.planner_time_caps,
             "shortcut_caps": 0 if self.planner is None else self.planner.rope_caps,
+            "trees": self.trees,
+            "tree_vertices_mean": self.tree_vertices / self.trees if self.trees else None,
+            "tree_iterations_mean": self.tree_iterations / self.trees if self.trees else None,
+            "tree_growth_s": round(self.tree_growth_s, 3),
             "mi_us_per_location": per_loc,
             "mi_us_per_beam": per_beam,
             "mi_only_us_per_beam": self.mi_only_means(),

@@ -7,6 +7,11 @@ net, counted when it ends a growth), then the whole tree is extracted and every 
 path is a candidate that the MI scorer rates at `MIConfig.pose_spacing_m` intervals along its arc
 length.
 
+Sampling. RRT* draws its samples uniformly in the state space's bounds: the whole grid, or
+with `PlannerConfig.sample_region = "known"` the known-free cells' bounding box grown by
+`range_m` (OMPL's bindings expose no state-sampler allocator, so the bounds are what can be
+narrowed). Either way every vertex lies on known-free cells.
+
 Validity. A pose is valid when the car's body box inflated by `PlannerConfig.margin_m` (a disk of
 `radius_m + margin_m` for the ground robot) lies on known-free cells; unknown space is not free,
 so the car never plans into a wall it has not seen. The box is covered by `_N_CIRCLES` disks along
@@ -300,11 +305,33 @@ def _get(state: object) -> tuple[float, float, float]:
 def _grid_bounds(
     free: NDArray[np.bool_], origin: NDArray[np.float64], res: float
 ) -> tuple[float, float, float, float]:
-    """The grid's (xmin, ymin, xmax, ymax) [m]: the planner's state-space bounds."""
+    """The grid's (xmin, ymin, xmax, ymax) [m]: the planner's state-space bounds (RRT* samples
+    in them unless `PlannerConfig.sample_region` is "known")."""
     ny, nx = free.shape
     return (
         float(origin[0]), float(origin[1]), float(origin[0] + nx * res),
         float(origin[1] + ny * res),
+    )
+
+
+def _sample_bounds(
+    free: NDArray[np.bool_],
+    origin: NDArray[np.float64],
+    res: float,
+    grow_m: float,
+    grid: tuple[float, float, float, float],
+) -> tuple[float, float, float, float]:
+    """The bounding box [m] of the cells of `free`, grown by `grow_m` on every side and clipped
+    to `grid` (`PlannerConfig.sample_region = "known"`); `grid` itself when no cell is free."""
+    rows = np.flatnonzero(free.any(axis=1))
+    cols = np.flatnonzero(free.any(axis=0))
+    if len(rows) == 0:
+        return grid
+    return (
+        max(grid[0], float(origin[0] + cols[0] * res) - grow_m),
+        max(grid[1], float(origin[1] + rows[0] * res) - grow_m),
+        min(grid[2], float(origin[0] + (cols[-1] + 1) * res) + grow_m),
+        min(grid[3], float(origin[1] + (rows[-1] + 1) * res) + grow_m),
     )
 
 
@@ -495,6 +522,8 @@ class Planner:
             free = _assume_free_under(free, origin, res, start, fp, sweep, blocked)
             g, g_rrt = _ok_grids(free, origin, res, fp, (0.0, sweep))
 
+        if self.cfg.sample_region == "known":  # `free` holds the start's assumed footprint
+            bounds = _sample_bounds(free, origin, res, self.cfg.range_m, bounds)
         t0 = time.perf_counter()
         if _poses_valid(start[None, :], g_rrt, fp)[0]:
             poses, parent, iterations, rounds, calls, capped, stalled = self._rrtstar(
