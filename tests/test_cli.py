@@ -138,6 +138,10 @@ def test_run_writes_its_files_and_review_reads_them(tmp_path):
                 (run_dir / "timing.csv").read_text().splitlines()[1:])]:
         assert t == round(round(t / 0.05) * 0.05, 6), t
     assert s["status"] == "completed" and s["collisions"] == 0
+    # Each RRT* iteration adds at most one vertex to the root.
+    assert s["trees"] >= 1 and s["tree_growth_s"] > 0
+    assert 1 <= s["tree_vertices_mean"] <= 200
+    assert s["tree_iterations_mean"] >= s["tree_vertices_mean"] - 1
     assert set(s["mi_us_per_location"]) == {"approx-fsmi", "uniform-fsmi"}
     timing = read_timing(run_dir / "timing.csv")
     assert set(timing) == {"approx-fsmi", "uniform-fsmi"}
