@@ -281,6 +281,21 @@ class PlannerConfig:
         "the known-free cells, grown by range_m and clipped to the grid)",
         _one_of(("map", "known")),
     )
+    # plan.rrt, explore.loop `Explorer.grow_tree`. ring30's rooms (one 0.9 m door each) stay
+    # unseen when the car passes their doors: a tree of uniform samples seldom threads a door,
+    # and a room's viewpoint, one scan per route metre, loses to the corridor's paths, a scan
+    # every 0.2 m (docs/exploration-log.md, "After f0adf93"). Probe: docs/exploration-log.md,
+    # "After 35e9fb8".
+    attractor_bias: float = _f(
+        0.0, "the fraction of RRT*'s samples drawn from the global-goal viewpoints (poses "
+        "facing a frontier, `goal_spacing_m` apart) within attractor_route_m of the car by "
+        "route, at most 128 of them (OMPL's goal bias; 0: every sample uniform)",
+        _between(0.0, 1.0, hi_open=True),
+    )
+    attractor_route_m: float = _f(
+        8.0, "the route distance within which viewpoints attract the tree (`attractor_bias`)",
+        _gt(0.0),
+    )
     # MI per metre favours short paths; at 0.4 m the car replanned every ~1.8 s (104 replans in
     # 180 s), at 1.0 m about every 3 s, exploring as well.
     min_path_m: float = _f(1.0, "shortest path worth following", _ge(0.0))

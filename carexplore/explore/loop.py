@@ -39,7 +39,13 @@ import numpy as np
 from carexplore.config import Scenario
 from carexplore.errors import UserError
 from carexplore.explore.coverage import coverage_metrics
-from carexplore.explore.strategies import Decision, Strategy, make_strategy
+from carexplore.explore.strategies import (
+    Decision,
+    Strategy,
+    make_strategy,
+    routes_for,
+    viewpoints,
+)
 from carexplore.mapping.frame import GridFrame
 from carexplore.mapping.grid import OccupancyGrid
 from carexplore.methods import validate_methods
@@ -55,6 +61,8 @@ from carexplore.sim.world import World
 
 # [m/s] speed of a blind straight back-off (a contact or a stuck start with no trajectory yet)
 _BACKOFF_SPEED_MPS = 0.3
+# `planner.attractor_bias`: RRT* measures the distance to every goal state at each new vertex
+_MAX_ATTRACTORS = 128
 # [m] how far a blind back-off reverses (the lidar does not see behind the car: keep it short)
 _BACKOFF_M = 0.3
 # [rad] the headings a recovery's look-around turn tries, relative to the car's, in order: the
@@ -414,6 +422,7 @@ class Explorer:
             seed=int(self.rng.integers(2**31 - 1)),
             spacing_m=self.scenario.mi.pose_spacing_m,
             occupied_mask=g.occupied_mask(),
+            attractors=self._attractors(),
         )
         stats = self.planner.last_stats
         if stats is not None:
@@ -425,6 +434,24 @@ class Explorer:
         self.sink.log_tree(self.t_s, tree_strips(tree))
         self._boxed = len(tree.poses) <= 1
         return tree
+
+    def _attractors(self) -> np.ndarray | None:
+        """(`planner.attractor_bias`) The global-goal viewpoints within `attractor_route_m` of
+        the car by route, nearest first, at most `_MAX_ATTRACTORS` spread evenly over that
+        order; None when the key is off."""
+        cfg = self.scenario.planner
+        if cfg.attractor_bias <= 0.0:
+            return None
+        routes = routes_for(self)
+        flat, poses = viewpoints(self, routes, cfg.goal_spacing_m)
+        dist = routes.dist_m.ravel()[flat]
+        near = np.flatnonzero(dist <= cfg.attractor_route_m)
+        near = near[np.argsort(dist[near], kind="stable")]
+        if len(near) > _MAX_ATTRACTORS:
+            near = near[np.linspace(0, len(near) - 1, _MAX_ATTRACTORS).round().astype(int)]
+        out = poses[near].copy()
+        out[:, 2] = np.remainder(out[:, 2] + math.pi, 2.0 * math.pi) - math.pi  # [-pi, pi)
+        return out
 
     def tree_path(self, tree: Tree, v: int) -> tuple[np.ndarray, np.ndarray]:
         """(poses, gears) to drive to vertex `v` of `tree` (grown this replan, on the map as

@@ -487,11 +487,14 @@ class Planner:
         seed: int,
         spacing_m: float = 0.2,
         occupied_mask: NDArray[np.bool_] | None = None,
+        attractors: NDArray[np.float64] | None = None,
     ) -> Tree:
         """Grow an RRT* tree from `start_pose` on `grid_free_mask` (unknown and occupied cells are
         blocked) to `node_limit` vertices, and return it whole with samples every `spacing_m`
         along each edge (§VI.C evaluates MI at 0.2 m intervals). Same inputs and seed, same tree.
-        `occupied_mask`: cells known occupied, never assumed free under the start."""
+        `occupied_mask`: cells known occupied, never assumed free under the start.
+        `attractors` (K, 3) poses: with `PlannerConfig.attractor_bias` > 0 that fraction of the
+        samples is drawn from them in turn (OMPL's goal bias over a never-satisfied goal)."""
         free, origin, res = _check_grid(grid_free_mask, origin_xy_m, resolution_m)
         blocked = _check_blocked(occupied_mask, free.shape)
         start = np.asarray(start_pose, dtype=np.float64).reshape(-1)
@@ -513,6 +516,11 @@ class Planner:
             raise ValueError(f"seed: expected an integer >= 0, got {seed!r}")
         if not (math.isfinite(spacing_m) and spacing_m > 0):
             raise ValueError(f"spacing_m: expected a positive spacing [m], got {spacing_m!r}")
+        pulls = np.empty((0, 3))
+        if attractors is not None:
+            pulls = np.asarray(attractors, dtype=np.float64)
+            if pulls.ndim != 2 or pulls.shape[1] != 3 or not np.all(np.isfinite(pulls)):
+                raise ValueError(f"attractors: expected finite (K, 3) poses, got {attractors!r}")
 
         fp = self.footprint
         sweep = self.sweep_allowance_m
@@ -527,7 +535,7 @@ class Planner:
         t0 = time.perf_counter()
         if _poses_valid(start[None, :], g_rrt, fp)[0]:
             poses, parent, iterations, rounds, calls, capped, stalled = self._rrtstar(
-                g_rrt, start, bounds, seed
+                g_rrt, start, bounds, seed, pulls
             )
         else:  # only at the map's edge, where the outside cannot be assumed free
             poses, parent = start[None, :].copy(), np.full(1, -1, dtype=np.int64)
@@ -898,6 +906,7 @@ class Planner:
         start: NDArray[np.float64],
         bounds: tuple[float, float, float, float],
         seed: int,
+        pulls: NDArray[np.float64],
     ) -> tuple[NDArray[np.float64], NDArray[np.int64], int, int, int, bool, bool]:
         """Run RRT* to the node limit on `g` (the grid with the sweep allowance); vertex poses and
         final parents in BFS order from the root. Every OMPL object is created here, after
@@ -916,13 +925,25 @@ class Planner:
         pdef.addStartState(root)
         # Exploration has no goal; RRT* needs one. A goal state with threshold 0 is never
         # satisfied (distance < 0 is impossible) and, with goal bias 0, never sampled.
-        goal = ob.GoalState(si)
-        goal.setState(root)
+        bias = cfg.attractor_bias if len(pulls) else 0.0
+        if bias > 0.0:
+            # The same never-satisfied goal, made of the attractor poses: RRT* draws a goal
+            # sample (GoalStates cycles through its states) with probability `bias`.
+            goal = ob.GoalStates(si)
+            held = []  # the states are copied by addState; keep ours alive until then anyway
+            for pose in pulls:
+                st = si.allocState()
+                _set(st, pose)
+                goal.addState(st)
+                held.append(st)
+        else:
+            goal = ob.GoalState(si)
+            goal.setState(root)
         goal.setThreshold(0.0)
         pdef.setGoal(goal)
         planner = og.RRTstar(si)
         planner.setRange(cfg.range_m)
-        planner.setGoalBias(0.0)
+        planner.setGoalBias(bias)
         planner.setProblemDefinition(pdef)
         planner.setup()
 
