@@ -826,3 +826,61 @@ def test_known_sampling_on_an_unknown_map_keeps_the_start_footprint() -> None:
 def test_sample_region_is_checked() -> None:
     with pytest.raises(ValueError, match="sample_region"):
         PlannerConfig(sample_region="grid")
+
+
+# -- attractors: goal-biased samples (planner.attractor_bias) ------------------------------
+
+
+def _door_planner(bias: float) -> Planner:
+    sc = scenario(node_limit=80)
+    return Planner(dataclasses.replace(sc, planner=dataclasses.replace(sc.planner,
+                                                                       attractor_bias=bias)))
+
+
+def _door_map() -> np.ndarray:
+    """8 m x 8 m, a wall along y in [3.9, 4.1) with a 0.9 m door at x in [5.5, 6.4)."""
+    free = open_grid()
+    ys = slice(int(3.9 / RES), int(4.1 / RES))
+    free[ys, :] = False
+    free[ys, int(5.5 / RES) : int(6.4 / RES)] = True
+    return free
+
+
+_BEYOND = np.array([[5.95, 5.5, math.pi / 2], [5.95, 6.5, math.pi / 2], [5.0, 6.0, 0.0],
+                    [7.0, 6.0, -math.pi]])
+
+
+def test_attractors_pull_the_tree_through_a_door_and_it_stays_valid() -> None:
+    """Poses beyond a door as attractors: over four seeds more vertices lie beyond it with the
+    bias than without; every pose of the pulled trees is on free cells; same seed, same tree."""
+    free, start = _door_map(), np.array([3.0, 2.0, 0.0])
+    beyond = {}
+    for bias in (0.0, 0.3):
+        planner = _door_planner(bias)
+        trees = [planner.grow(free, ORIGIN, RES, start, seed=s, attractors=_BEYOND)
+                 for s in range(4)]
+        beyond[bias] = sum(int((t.poses[:, 1] > 4.1).sum()) for t in trees)
+        if bias > 0:
+            for t in trees:
+                for p in all_tree_poses(planner, t):
+                    assert box_cells_free(free, p, planner.robot, planner.cfg.margin_m), p
+            again = planner.grow(free, ORIGIN, RES, start, seed=2, attractors=_BEYOND)
+            np.testing.assert_array_equal(trees[2].poses, again.poses)
+    assert beyond[0.3] > 1.5 * beyond[0.0], beyond
+
+
+def test_without_the_bias_attractors_change_nothing() -> None:
+    free, start = _door_map(), np.array([3.0, 2.0, 0.0])
+    planner = _door_planner(0.0)
+    a = planner.grow(free, ORIGIN, RES, start, seed=5, attractors=_BEYOND)
+    b = planner.grow(free, ORIGIN, RES, start, seed=5)
+    np.testing.assert_array_equal(a.poses, b.poses)
+    c = _door_planner(0.3).grow(free, ORIGIN, RES, start, seed=5, attractors=np.empty((0, 3)))
+    np.testing.assert_array_equal(a.poses, c.poses)  # no attractor: no bias
+
+
+@pytest.mark.parametrize("bad", [np.zeros((3, 2)), np.array([[1.0, np.nan, 0.0]]), np.zeros(3)])
+def test_bad_attractors_raise(bad) -> None:
+    with pytest.raises(ValueError, match="attractors"):
+        _door_planner(0.3).grow(_door_map(), ORIGIN, RES, np.array([3.0, 2.0, 0.0]), seed=0,
+                                attractors=bad)

@@ -1973,3 +1973,23 @@ def test_the_frontier_baseline_takes_no_re_headed_end_that_loses_sight_of_its_fr
         got = strategies.TreeFrontier().plan(ex)
         assert got.kind == "local"
         assert (len(got.poses) == 2) is driven
+
+
+def test_attractors_are_the_viewpoints_within_their_route_distance(tmp_path):
+    """`Explorer._attractors`: off by default; on, the viewpoints within attractor_route_m of
+    the car by route, nearest first, yaw wrapped to [-pi, pi); none beyond a short radius."""
+    sc, ex, routes = _corridor_known(tmp_path, "approx-fsmi")
+    assert ex._attractors() is None
+    flat, poses = viewpoints(ex, routes, sc.planner.goal_spacing_m)
+    dist = routes.dist_m.ravel()[flat]
+    assert flat.size > 0 and dist.min() > 5.0  # the corridor's end, at x ~ 8 m
+    for radius, expect in ((4.0, 0), (dist.max() + 1.0, min(flat.size, 128))):
+        planner = dataclasses.replace(sc.planner, attractor_bias=0.2, attractor_route_m=radius)
+        ex.scenario = dataclasses.replace(sc, planner=planner)
+        got = ex._attractors()
+        assert got is not None and len(got) == expect
+        if expect:
+            index = {tuple(np.round(p[:2], 9)): i for i, p in enumerate(poses)}
+            order = [index[tuple(np.round(p[:2], 9))] for p in got]  # each is a viewpoint
+            assert np.all(np.diff(dist[order]) >= 0)  # nearest first
+            assert np.all((-math.pi <= got[:, 2]) & (got[:, 2] < math.pi))
