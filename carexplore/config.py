@@ -269,18 +269,6 @@ class PlannerConfig:
         20000, "RRT* iterations (samples drawn) per tree growth: the deterministic cap", _ge(1),
         "iterations",
     )
-    # plan.rrt: RRT* draws each sample uniformly in its state space's bounds, and a vertex can
-    # only land on known-free cells. On a large map that is mostly unknown most samples are
-    # wasted: maze20 (seed 0, whole map) added a vertex in about 1% of iterations, and 8 of the
-    # first 29 trees ended on max_iterations with 43-187 of their 200 vertices. OMPL's Python
-    # bindings cannot install a custom state sampler (no setStateSamplerAllocator), so "known"
-    # narrows the space's bounds instead. Opt-in until it has the full bench (it changes every
-    # tree): docs/exploration-log.md, "After 35e9fb8".
-    sample_region: str = _f(
-        "map", "where RRT* draws its samples: map (the whole grid) or known (the bounding box of "
-        "the known-free cells, grown by range_m and clipped to the grid)",
-        _one_of(("map", "known")),
-    )
     # plan.rrt, explore.loop `Explorer.grow_tree`. ring30's rooms (one 0.9 m door each) stay
     # unseen when the car passes their doors: a tree of uniform samples seldom threads a door,
     # and a room's viewpoint, one scan per route metre, loses to the corridor's paths, a scan

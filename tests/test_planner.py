@@ -18,7 +18,6 @@ from carexplore.plan.rrt import (
     _make_checker,
     _ok_grid,
     _poses_valid,
-    _sample_bounds,
     footprint,
 )
 from carexplore.plan.tree import Tree, cusp_cost_m, travel_cost_m
@@ -765,69 +764,6 @@ def test_a_shortcut_past_the_check_cap_is_dropped_for_the_tree_path(
     assert planner.rope_caps == before + 1
 
 
-# -- where RRT* samples (planner.sample_region) ---------------------------------------------
-
-
-def test_sample_bounds_are_the_free_cells_box_grown_and_clipped() -> None:
-    grid = (-1.0, 2.0, 7.0, 10.0)  # 160 x 160 cells of 0.05 m from (-1, 2)
-    origin = np.array([-1.0, 2.0])
-    free = np.zeros((160, 160), dtype=bool)
-    assert _sample_bounds(free, origin, RES, 1.5, grid) == grid  # nothing known: the grid
-    free[40, 20] = free[59, 79] = True  # cells [0, 0.05) from (0, 4) and (2.95, 4.95)
-    box = _sample_bounds(free, origin, RES, 0.5, grid)
-    np.testing.assert_allclose(box, (-0.5, 3.5, 3.5, 5.5))
-    box = _sample_bounds(free, origin, RES, 1.5, grid)
-    np.testing.assert_allclose(box, (-1.0, 2.5, 4.5, 6.5))  # clipped on the left only
-    assert _sample_bounds(free, origin, RES, 100.0, grid) == grid
-
-
-def _corridor(sample_region: str) -> tuple[Planner, np.ndarray]:
-    """A 1 m x 10 m known-free corridor in a 16 m x 16 m grid that is otherwise unknown."""
-    free = np.zeros((320, 320), dtype=bool)
-    free[150:170, 60:260] = True  # y in [7.5, 8.5), x in [3, 13)
-    sc = scenario(node_limit=40, size_m=16.0)
-    cfg = dataclasses.replace(sc.planner, max_iterations=5000, sample_region=sample_region)
-    return Planner(dataclasses.replace(sc, planner=cfg)), free
-
-
-def test_sampling_the_known_box_fills_a_tree_the_whole_map_leaves_short() -> None:
-    """Sampling the whole grid, most samples pull no vertex into the corridor and growth ends on
-    the iteration cap short of node_limit; sampling the corridor's box grown by range_m reaches
-    node_limit within the cap. The tree stays on the known-free cells, reproducibly."""
-    start = np.array([8.0, 8.0, 0.0])
-    planner, free = _corridor("map")
-    planner.grow(free, ORIGIN, RES, start, seed=1)
-    whole = planner.last_stats
-    assert whole is not None and whole.iterations >= 5000 and whole.vertices < 40
-
-    planner, free = _corridor("known")
-    tree = planner.grow(free, ORIGIN, RES, start, seed=1)
-    known = planner.last_stats
-    assert known is not None and known.vertices == 40 and known.iterations < 5000
-    assert not known.hit_time_cap
-    for p in all_tree_poses(planner, tree):
-        assert box_cells_free(free, p, planner.robot, planner.cfg.margin_m), p
-    again = planner.grow(free, ORIGIN, RES, start, seed=1)
-    np.testing.assert_array_equal(tree.poses, again.poses)
-    np.testing.assert_array_equal(tree.parent, again.parent)
-
-
-def test_known_sampling_on_an_unknown_map_keeps_the_start_footprint() -> None:
-    """Nothing known but the start's assumed footprint: the box is that footprint grown by
-    range_m, and the tree is the root alone or stays on the assumed cells."""
-    planner, _ = _corridor("known")
-    free = np.zeros((320, 320), dtype=bool)
-    tree = planner.grow(free, ORIGIN, RES, np.array([8.0, 8.0, 0.0]), seed=2)
-    stats = planner.last_stats
-    assert stats is not None and stats.start_assumed_free and len(tree.poses) >= 1
-    assert np.all(np.abs(tree.poses[:, :2] - 8.0) < 1.0)
-
-
-def test_sample_region_is_checked() -> None:
-    with pytest.raises(ValueError, match="sample_region"):
-        PlannerConfig(sample_region="grid")
-
-
 # -- attractors: goal-biased samples (planner.attractor_bias) ------------------------------
 
 
@@ -864,8 +800,13 @@ def test_attractors_pull_the_tree_through_a_door_and_it_stays_valid() -> None:
             for t in trees:
                 for p in all_tree_poses(planner, t):
                     assert box_cells_free(free, p, planner.robot, planner.cfg.margin_m), p
-            again = planner.grow(free, ORIGIN, RES, start, seed=2, attractors=_BEYOND)
-            np.testing.assert_array_equal(trees[2].poses, again.poses)
+            # Fixed attractor samples made duplicate vertices, and the same seed then grew
+            # different trees in 7 of 12 repeats: every vertex is distinct, every repeat equal.
+            for t in trees:
+                assert len(np.unique(t.poses, axis=0)) == len(t.poses)
+            for _ in range(6):
+                again = planner.grow(free, ORIGIN, RES, start, seed=2, attractors=_BEYOND)
+                np.testing.assert_array_equal(trees[2].poses, again.poses)
     assert beyond[0.3] > 1.5 * beyond[0.0], beyond
 
 

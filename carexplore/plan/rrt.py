@@ -7,10 +7,11 @@ net, counted when it ends a growth), then the whole tree is extracted and every 
 path is a candidate that the MI scorer rates at `MIConfig.pose_spacing_m` intervals along its arc
 length.
 
-Sampling. RRT* draws its samples uniformly in the state space's bounds: the whole grid, or
-with `PlannerConfig.sample_region = "known"` the known-free cells' bounding box grown by
-`range_m` (OMPL's bindings expose no state-sampler allocator, so the bounds are what can be
-narrowed). Either way every vertex lies on known-free cells.
+Sampling. RRT* draws its samples uniformly over the whole grid, unknown space included: on a
+large, mostly unknown map about 1% of them add a vertex. Sampling only the known-free cells'
+box grew the trees in fewer iterations but lost coverage (docs/exploration-log.md, "After
+35e9fb8"), so the whole grid stays. With `PlannerConfig.attractor_bias` a fraction of the
+samples is drawn from given poses instead (OMPL's goal bias).
 
 Validity. A pose is valid when the car's body box inflated by `PlannerConfig.margin_m` (a disk of
 `radius_m + margin_m` for the ground robot) lies on known-free cells; unknown space is not free,
@@ -305,33 +306,11 @@ def _get(state: object) -> tuple[float, float, float]:
 def _grid_bounds(
     free: NDArray[np.bool_], origin: NDArray[np.float64], res: float
 ) -> tuple[float, float, float, float]:
-    """The grid's (xmin, ymin, xmax, ymax) [m]: the planner's state-space bounds (RRT* samples
-    in them unless `PlannerConfig.sample_region` is "known")."""
+    """The grid's (xmin, ymin, xmax, ymax) [m]: the planner's state-space bounds."""
     ny, nx = free.shape
     return (
         float(origin[0]), float(origin[1]), float(origin[0] + nx * res),
         float(origin[1] + ny * res),
-    )
-
-
-def _sample_bounds(
-    free: NDArray[np.bool_],
-    origin: NDArray[np.float64],
-    res: float,
-    grow_m: float,
-    grid: tuple[float, float, float, float],
-) -> tuple[float, float, float, float]:
-    """The bounding box [m] of the cells of `free`, grown by `grow_m` on every side and clipped
-    to `grid` (`PlannerConfig.sample_region = "known"`); `grid` itself when no cell is free."""
-    rows = np.flatnonzero(free.any(axis=1))
-    cols = np.flatnonzero(free.any(axis=0))
-    if len(rows) == 0:
-        return grid
-    return (
-        max(grid[0], float(origin[0] + cols[0] * res) - grow_m),
-        max(grid[1], float(origin[1] + rows[0] * res) - grow_m),
-        min(grid[2], float(origin[0] + (cols[-1] + 1) * res) + grow_m),
-        min(grid[3], float(origin[1] + (rows[-1] + 1) * res) + grow_m),
     )
 
 
@@ -530,8 +509,6 @@ class Planner:
             free = _assume_free_under(free, origin, res, start, fp, sweep, blocked)
             g, g_rrt = _ok_grids(free, origin, res, fp, (0.0, sweep))
 
-        if self.cfg.sample_region == "known":  # `free` holds the start's assumed footprint
-            bounds = _sample_bounds(free, origin, res, self.cfg.range_m, bounds)
         t0 = time.perf_counter()
         if _poses_valid(start[None, :], g_rrt, fp)[0]:
             poses, parent, iterations, rounds, calls, capped, stalled = self._rrtstar(
@@ -927,15 +904,7 @@ class Planner:
         # satisfied (distance < 0 is impossible) and, with goal bias 0, never sampled.
         bias = cfg.attractor_bias if len(pulls) else 0.0
         if bias > 0.0:
-            # The same never-satisfied goal, made of the attractor poses: RRT* draws a goal
-            # sample (GoalStates cycles through its states) with probability `bias`.
-            goal = ob.GoalStates(si)
-            held = []  # the states are copied by addState; keep ours alive until then anyway
-            for pose in pulls:
-                st = si.allocState()
-                _set(st, pose)
-                goal.addState(st)
-                held.append(st)
+            goal = _Attractors(si, pulls, seed)
         else:
             goal = ob.GoalState(si)
             goal.setState(root)
@@ -1055,6 +1024,40 @@ class Planner:
         for a in arrays:
             a.setflags(write=False)
         return Tree(*arrays), pruned
+
+
+# `PlannerConfig.attractor_bias`: the spread of a goal sample about its attractor pose. OMPL's
+# GoalStates hands out the same states again and again; the same sample steered from the same
+# nearest vertex makes the same new state, and RRT* keeps such duplicates (59 distinct poses
+# among a test tree's 80 vertices). Neighbour queries then tie on distance, and the ties did not
+# fall the same way each time: the same seed grew a different tree in 7 of 12 repeats. With the
+# jitter, 80 of 80 were distinct and 12 of 12 repeats the same.
+_ATTRACT_XY_SD_M = 0.1  # [m] about half the 0.25 m viewpoint lattice
+_ATTRACT_YAW_SD_RAD = 0.2  # [rad]
+
+
+class _Attractors(ob.GoalSampleableRegion):
+    """RRT*'s never-satisfied goal (threshold 0) whose samples are the attractor poses, one
+    drawn at random per sample and jittered by `_ATTRACT_XY_SD_M`, `_ATTRACT_YAW_SD_RAD`, from
+    a generator seeded with the growth's seed (so the same seed gives the same tree)."""
+
+    def __init__(self, si: object, poses: NDArray[np.float64], seed: int):
+        super().__init__(si)
+        self.setThreshold(0.0)
+        self._poses = poses
+        self._rng = np.random.default_rng(seed)
+
+    def distanceGoal(self, state: object) -> float:  # noqa: N802 (OMPL's name)
+        return 1.0
+
+    def sampleGoal(self, state: object) -> None:  # noqa: N802 (OMPL's name)
+        x, y, yaw = self._poses[int(self._rng.integers(len(self._poses)))]
+        dx, dy, dyaw = self._rng.normal(size=3)
+        state.setXY(x + _ATTRACT_XY_SD_M * dx, y + _ATTRACT_XY_SD_M * dy)  # type: ignore[attr-defined]
+        state.setYaw(math.remainder(yaw + _ATTRACT_YAW_SD_RAD * dyaw, 2.0 * math.pi))  # type: ignore[attr-defined]
+
+    def maxSampleCount(self) -> int:  # noqa: N802 (OMPL's name)
+        return 1 << 30
 
 
 def _extract(
