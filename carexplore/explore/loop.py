@@ -61,7 +61,8 @@ from carexplore.sim.world import World
 
 # [m/s] speed of a blind straight back-off (a contact or a stuck start with no trajectory yet)
 _BACKOFF_SPEED_MPS = 0.3
-# `planner.attractor_bias`: RRT* measures the distance to every goal state at each new vertex
+# `planner.attractor_bias`: a bound on the poses handed to the planner (it draws one at random
+# per goal sample); taken evenly over the route order, so near and far keep their proportions
 _MAX_ATTRACTORS = 128
 # [m] how far a blind back-off reverses (the lidar does not see behind the car: keep it short)
 _BACKOFF_M = 0.3
