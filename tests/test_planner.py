@@ -94,12 +94,12 @@ def open_tree() -> tuple[Planner, Tree]:
     return planner, tree
 
 
-def wall_map() -> np.ndarray:
-    """8 m x 8 m, a wall along y in [3.9, 4.1) except a 1.5 m gap at x in [5.5, 7.0)."""
+def wall_map(gap_end_m: float = 7.0) -> np.ndarray:
+    """8 m x 8 m, a wall along y in [3.9, 4.1) except a gap at x in [5.5, gap_end_m)."""
     free = open_grid()
     ys = slice(int(3.9 / RES), int(4.1 / RES))
     free[ys, :] = False
-    free[ys, int(5.5 / RES) : int(7.0 / RES)] = True
+    free[ys, int(5.5 / RES) : int(round(gap_end_m / RES))] = True
     return free
 
 
@@ -774,12 +774,8 @@ def _door_planner(bias: float) -> Planner:
 
 
 def _door_map() -> np.ndarray:
-    """8 m x 8 m, a wall along y in [3.9, 4.1) with a 0.9 m door at x in [5.5, 6.4)."""
-    free = open_grid()
-    ys = slice(int(3.9 / RES), int(4.1 / RES))
-    free[ys, :] = False
-    free[ys, int(5.5 / RES) : int(6.4 / RES)] = True
-    return free
+    """`wall_map` with a 0.9 m door at x in [5.5, 6.4)."""
+    return wall_map(6.4)
 
 
 _BEYOND = np.array([[5.95, 5.5, math.pi / 2], [5.95, 6.5, math.pi / 2], [5.0, 6.0, 0.0],
