@@ -473,7 +473,8 @@ class Planner:
         along each edge (§VI.C evaluates MI at 0.2 m intervals). Same inputs and seed, same tree.
         `occupied_mask`: cells known occupied, never assumed free under the start.
         `attractors` (K, 3) poses: with `PlannerConfig.attractor_bias` > 0 that fraction of the
-        samples is drawn from them in turn (OMPL's goal bias over a never-satisfied goal)."""
+        samples is drawn about them (OMPL's goal bias over a never-satisfied goal: one pose at
+        random per sample, jittered, from a generator seeded with `seed`; `_Attractors`)."""
         free, origin, res = _check_grid(grid_free_mask, origin_xy_m, resolution_m)
         blocked = _check_blocked(occupied_mask, free.shape)
         start = np.asarray(start_pose, dtype=np.float64).reshape(-1)
