@@ -269,7 +269,7 @@ class PlannerConfig:
         20000, "RRT* iterations (samples drawn) per tree growth: the deterministic cap", _ge(1),
         "iterations",
     )
-    # plan.rrt, explore.loop `Explorer.grow_tree`. ring30's rooms (one 0.9 m door each) stay
+    # plan.rrt, explore.strategies `attractor_poses`. ring30's rooms (one 0.9 m door each) stay
     # unseen when the car passes their doors: a tree of uniform samples seldom threads a door,
     # and a room's viewpoint, one scan per route metre, loses to the corridor's paths, a scan
     # every 0.2 m (docs/exploration-log.md, "After f0adf93"). Opt-in: at 0.1, ring30 seeds 0-9

@@ -1976,20 +1976,85 @@ def test_the_frontier_baseline_takes_no_re_headed_end_that_loses_sight_of_its_fr
 
 
 def test_attractors_are_the_viewpoints_within_their_route_distance(tmp_path):
-    """`Explorer._attractors`: off by default; on, the viewpoints within attractor_route_m of
-    the car by route, nearest first, yaw wrapped to [-pi, pi); none beyond a short radius."""
+    """`strategies.attractor_poses`: off by default; on, the viewpoints within
+    attractor_route_m of the car by route, nearest first, yaw wrapped to [-pi, pi); none beyond
+    a short radius."""
     sc, ex, routes = _corridor_known(tmp_path, "approx-fsmi")
-    assert ex._attractors() is None
+    views = strategies.goal_viewpoints(ex, routes)
+    assert strategies.attractor_poses(ex, views) is None
     flat, poses = viewpoints(ex, routes, sc.planner.goal_spacing_m)
+    np.testing.assert_array_equal(views[0], flat)
     dist = routes.dist_m.ravel()[flat]
     assert flat.size > 0 and dist.min() > 5.0  # the corridor's end, at x ~ 8 m
     for radius, expect in ((4.0, 0), (dist.max() + 1.0, min(flat.size, 128))):
         planner = dataclasses.replace(sc.planner, attractor_bias=0.2, attractor_route_m=radius)
         ex.scenario = dataclasses.replace(sc, planner=planner)
-        got = ex._attractors()
+        assert strategies.attractor_poses(ex, None) is None
+        got = strategies.attractor_poses(ex, views)
         assert got is not None and len(got) == expect
         if expect:
             index = {tuple(np.round(p[:2], 9)): i for i, p in enumerate(poses)}
             order = [index[tuple(np.round(p[:2], 9))] for p in got]  # each is a viewpoint
             assert np.all(np.diff(dist[order]) >= 0)  # nearest first
             assert np.all((-math.pi <= got[:, 2]) & (got[:, 2] < math.pi))
+    np.testing.assert_array_equal(views[1], poses)  # the views were not written to
+
+
+@pytest.mark.parametrize("kind", ["mi", "frontier"])
+@pytest.mark.parametrize("bias", [0.0, 0.2])
+def test_a_replan_routes_once_and_attracts_to_its_own_viewpoints(tmp_path, monkeypatch, kind,
+                                                                  bias):
+    """One replan makes the routes and the goal viewpoints at most once, with the attractors on
+    too (they are made before the growth and reused by the goal choice after it), and the tree
+    is attracted to exactly `attractor_poses` of them."""
+    sc, ex, _ = _corridor_known(tmp_path, "approx-fsmi" if kind == "mi" else "frontier")
+    ex.scenario = dataclasses.replace(
+        sc, planner=dataclasses.replace(sc.planner, attractor_bias=bias, attractor_route_m=20.0)
+    )
+    calls = {"routes": 0, "viewpoints": 0}
+    made: list = []
+    seen: list = []
+
+    def counted_routes(e):
+        calls["routes"] += 1
+        made.append(routes_for(e))
+        return made[-1]
+
+    def counted_views(*args):
+        calls["viewpoints"] += 1
+        return viewpoints(*args)
+
+    grow = ex.grow_tree
+
+    def spy_grow(attractors=None):
+        seen.append(attractors)
+        return grow(attractors)
+
+    monkeypatch.setattr(strategies, "routes_for", counted_routes)
+    monkeypatch.setattr(strategies, "viewpoints", counted_views)
+    monkeypatch.setattr(ex, "grow_tree", spy_grow)
+    strategy = strategies.TreeMI() if kind == "mi" else strategies.TreeFrontier()
+    strategy.plan(ex)
+    assert calls["routes"] <= 1 and calls["viewpoints"] <= 1 and len(seen) == 1
+    if kind == "mi":
+        assert calls["routes"] == 1  # every branch of the MI rule weighs a global goal
+    if bias == 0.0:
+        assert seen[0] is None
+    else:
+        assert calls["routes"] == 1
+        want = strategies.attractor_poses(ex, strategies.goal_viewpoints(ex, made[0]))
+        assert want is not None and len(want) > 0
+        np.testing.assert_array_equal(seen[0], want)
+
+
+def test_a_goal_chosen_from_given_views_is_the_goal_chosen_without(tmp_path):
+    """`GlobalReach.choose` on views made beforehand chooses what it chooses making them."""
+    _, ex, routes = _corridor_known(tmp_path, "approx-fsmi")
+    for by_mi in (True, False):
+        a = GlobalReach().choose(ex, routes, by_mi, track=False)
+        b = GlobalReach().choose(
+            ex, routes, by_mi, track=False, views=strategies.goal_viewpoints(ex, routes)
+        )
+        assert a is not None and b is not None
+        assert (a.flat, a.dist_m, a.rate) == (b.flat, b.dist_m, b.rate)
+        np.testing.assert_array_equal(a.pose, b.pose)

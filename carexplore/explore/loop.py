@@ -43,8 +43,6 @@ from carexplore.explore.strategies import (
     Decision,
     Strategy,
     make_strategy,
-    routes_for,
-    viewpoints,
 )
 from carexplore.mapping.frame import GridFrame
 from carexplore.mapping.grid import OccupancyGrid
@@ -61,9 +59,6 @@ from carexplore.sim.world import World
 
 # [m/s] speed of a blind straight back-off (a contact or a stuck start with no trajectory yet)
 _BACKOFF_SPEED_MPS = 0.3
-# `planner.attractor_bias`: a bound on the poses handed to the planner (it draws one at random
-# per goal sample); taken evenly over the route order, so near and far keep their proportions
-_MAX_ATTRACTORS = 128
 # [m] how far a blind back-off reverses (the lidar does not see behind the car: keep it short)
 _BACKOFF_M = 0.3
 # [rad] the headings a recovery's look-around turn tries, relative to the car's, in order: the
@@ -411,8 +406,10 @@ class Explorer:
         (`_plan_ahead`) the end of the path it is about to finish."""
         return self.world.pose if self._plan_from is None else self._plan_from
 
-    def grow_tree(self) -> Tree:
-        """An RRT* tree from `plan_pose` on `planner_free` (seeded from the run's rng)."""
+    def grow_tree(self, attractors: np.ndarray | None = None) -> Tree:
+        """An RRT* tree from `plan_pose` on `planner_free` (seeded from the run's rng), drawing
+        `planner.attractor_bias` of its samples about `attractors` ((A,3) poses, or None; the
+        strategies pass `explore.strategies.attractor_poses`)."""
         assert self.planner is not None
         g = self.grid
         tree = self.planner.grow(
@@ -423,7 +420,7 @@ class Explorer:
             seed=int(self.rng.integers(2**31 - 1)),
             spacing_m=self.scenario.mi.pose_spacing_m,
             occupied_mask=g.occupied_mask(),
-            attractors=self._attractors(),
+            attractors=attractors,
         )
         stats = self.planner.last_stats
         if stats is not None:
@@ -435,24 +432,6 @@ class Explorer:
         self.sink.log_tree(self.t_s, tree_strips(tree))
         self._boxed = len(tree.poses) <= 1
         return tree
-
-    def _attractors(self) -> np.ndarray | None:
-        """(`planner.attractor_bias`) The global-goal viewpoints within `attractor_route_m` of
-        the car by route, nearest first, at most `_MAX_ATTRACTORS` spread evenly over that
-        order; None when the key is off."""
-        cfg = self.scenario.planner
-        if cfg.attractor_bias <= 0.0:
-            return None
-        routes = routes_for(self)
-        flat, poses = viewpoints(self, routes, cfg.goal_spacing_m)
-        dist = routes.dist_m.ravel()[flat]
-        near = np.flatnonzero(dist <= cfg.attractor_route_m)
-        near = near[np.argsort(dist[near], kind="stable")]
-        if len(near) > _MAX_ATTRACTORS:
-            near = near[np.linspace(0, len(near) - 1, _MAX_ATTRACTORS).round().astype(int)]
-        out = poses[near].copy()
-        out[:, 2] = np.remainder(out[:, 2] + math.pi, 2.0 * math.pi) - math.pi  # [-pi, pi)
-        return out
 
     def tree_path(self, tree: Tree, v: int) -> tuple[np.ndarray, np.ndarray]:
         """(poses, gears) to drive to vertex `v` of `tree` (grown this replan, on the map as

@@ -94,6 +94,9 @@ _GOAL_KINDS = ("global", "hop", "turn")
 _TOUR_NODES = 10
 # [m] the current goal's region stays first while a tour that starts there is this little longer
 _TOUR_SLACK_M = 1.0
+# `planner.attractor_bias`: a bound on the poses handed to the planner (it draws one at random
+# per goal sample); taken evenly over the route order, so near and far keep their proportions
+_MAX_ATTRACTORS = 128
 
 
 @dataclass(frozen=True)
@@ -184,6 +187,44 @@ def viewpoints(ex: Any, routes: GridRoutes, spacing_m: float) -> tuple[NDArray, 
         # this, office, frontier, seed 8 stopped as "explored" with 92.9% known).
         flat, poses = _viewpoints_of(ex, routes, spacing_m, targets)
     return flat, poses
+
+
+# goal viewpoints with their route distances: (flat (C,), poses (C,3), dist_m (C,))
+Views = tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]
+
+
+def goal_viewpoints(ex: Any, routes: GridRoutes) -> Views:
+    """`viewpoints` on the goal lattice (`planner.goal_spacing_m`) and their route distances."""
+    flat, poses = viewpoints(ex, routes, ex.scenario.planner.goal_spacing_m)
+    return flat, poses, routes.dist_m.ravel()[flat]
+
+
+def attractor_poses(ex: Any, views: Views | None) -> NDArray[np.float64] | None:
+    """(`planner.attractor_bias`) The goal viewpoints `views` within `attractor_route_m` of the
+    car by route, nearest first, at most `_MAX_ATTRACTORS` spread evenly over that order, for
+    `Explorer.grow_tree`; None when the key is off or no views are given."""
+    cfg = ex.scenario.planner
+    if cfg.attractor_bias <= 0.0 or views is None:
+        return None
+    _, poses, dist = views
+    near = np.flatnonzero(dist <= cfg.attractor_route_m)
+    near = near[np.argsort(dist[near], kind="stable")]
+    if len(near) > _MAX_ATTRACTORS:
+        near = near[np.linspace(0, len(near) - 1, _MAX_ATTRACTORS).round().astype(int)]
+    out = poses[near]  # a copy (fancy indexing)
+    out[:, 2] = np.remainder(out[:, 2] + math.pi, 2.0 * math.pi) - math.pi  # [-pi, pi)
+    return out
+
+
+def _plan_views(ex: Any, needed: bool) -> tuple[GridRoutes | None, Views | None]:
+    """This replan's routes and goal viewpoints, computed before the tree grows where the tree's
+    attractors (`planner.attractor_bias`) or the caller (`needed`) will use them, else (None,
+    None). Computed once, they serve the growth and the goal choice after it: nothing between
+    the two changes the map, the pose, the traps or the goals given up."""
+    if not (needed or ex.scenario.planner.attractor_bias > 0.0):
+        return None, None
+    routes = routes_for(ex)
+    return routes, goal_viewpoints(ex, routes)
 
 
 def _viewpoints_of(
@@ -362,13 +403,19 @@ class GlobalReach:
         self.unreachable = 0  # goals given up for lack of progress
 
     def choose(
-        self, ex: Any, routes: GridRoutes, by_mi: bool, *, track: bool = True
+        self,
+        ex: Any,
+        routes: GridRoutes,
+        by_mi: bool,
+        *,
+        track: bool = True,
+        views: Views | None = None,
     ) -> Goal | None:
         """The goal with the most MI per route metre (`by_mi`) or the nearest; None: none left.
         Without `track` it is only weighed (not made the goal, its patience not counted):
-        `pursue` it to head for it."""
+        `pursue` it to head for it. `views`: `goal_viewpoints` on `routes`, if already made."""
         sc = ex.scenario
-        flat, poses, dist = self._viewpoints(ex, routes)
+        flat, poses, dist = self._viewpoints(ex, routes, views)
         if flat.size == 0:
             return None
         if by_mi:
@@ -404,17 +451,17 @@ class GlobalReach:
         self.pursue(ex, goal)
         return self.goal  # None where its patience ran out just now
 
-    def _viewpoints(
-        self, ex: Any, routes: GridRoutes
-    ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
-        """`viewpoints` on the goal lattice and their route distances (flat, poses, dist_m);
-        where none is left, the current goal is dropped too."""
-        flat, poses = viewpoints(ex, routes, ex.scenario.planner.goal_spacing_m)
+    def _viewpoints(self, ex: Any, routes: GridRoutes, views: Views | None = None) -> Views:
+        """`goal_viewpoints` (`views` where given); where none is left, the current goal is
+        dropped too."""
+        flat, poses, dist = goal_viewpoints(ex, routes) if views is None else views
         if flat.size == 0:
             self.goal = None
-        return flat, poses, routes.dist_m.ravel()[flat]
+        return flat, poses, dist
 
-    def choose_tour(self, ex: Any, routes: GridRoutes) -> Goal | None:
+    def choose_tour(
+        self, ex: Any, routes: GridRoutes, views: Views | None = None
+    ) -> Goal | None:
         """(`planner.tour`) The goal first on the shortest open tour
         (`plan.tour.exact_open_tour`) over the regions that hold viewpoints worth a scan:
         squares of `planner.tour_bin_m` on the map's grid, each stood for by its viewpoint with
@@ -424,9 +471,9 @@ class GlobalReach:
         unseen cells at `planner.tour_unknown_cost`). The current goal's region stays first
         while a tour that starts there is no more than `_TOUR_SLACK_M` longer. Occluded
         frontiers only: the nearest viewpoint, as `choose` takes it. Pursued (`pursue`); None:
-        no viewpoint left, or its patience ran out just now."""
+        no viewpoint left, or its patience ran out just now. `views` as for `choose`."""
         sc = ex.scenario
-        flat, poses, dist = self._viewpoints(ex, routes)
+        flat, poses, dist = self._viewpoints(ex, routes, views)
         if flat.size == 0:
             return None
         at, gain = _scan_gains(ex, poses, dist)
@@ -857,9 +904,18 @@ class _TreeBase:
     def recovered(self, ex: Any) -> None:
         self.reach.recovered(ex)
 
-    def _global(self, ex: Any, tree: Tree) -> Decision:
-        routes = routes_for(ex)
-        goal = self.reach.choose(ex, routes, self.by_mi)
+    def _global(
+        self,
+        ex: Any,
+        tree: Tree,
+        routes: GridRoutes | None = None,
+        views: Views | None = None,
+    ) -> Decision:
+        """Toward the global goal (`GlobalReach.choose`); `routes`, `views` as `_plan_views`
+        made them, or None to make them now."""
+        if routes is None:
+            routes, views = routes_for(ex), None
+        goal = self.reach.choose(ex, routes, self.by_mi, views=views)
         if goal is None:
             return Decision(explored=True)
         return _head_for(ex, self.reach, routes, goal, tree)
@@ -896,14 +952,16 @@ class TreeMI(_TreeBase):
     by_mi = True
 
     def plan(self, ex: Any) -> Decision:
-        tree = ex.grow_tree()
+        # Every branch below chooses a global goal, so the routes are made before the growth.
+        routes, views = _plan_views(ex, needed=True)
+        assert routes is not None
+        tree = ex.grow_tree(attractor_poses(ex, views))
         score = ex.score(tree)
         if ex.scenario.planner.tour:
-            return self._plan_tour(ex, tree, score)
+            return self._plan_tour(ex, tree, score, routes, views)
         drive, rate = self._local(ex, tree, score)
         if drive is not None and rate > MIN_INFO_PER_M:
-            routes = routes_for(ex)
-            goal = self.reach.choose(ex, routes, True)
+            goal = self.reach.choose(ex, routes, True, views=views)
             # A map that has stopped growing: what local MI remains is noise on known cells, and
             # the goals left are where the frontier still is (`planner.stall_s`).
             if goal is None or (rate >= goal.rate and not ex.map_stalled()):
@@ -914,17 +972,23 @@ class TreeMI(_TreeBase):
             # new tree rather than drive the weaker local path (measured, hall seed 0: 88.1% vs
             # 80.3% at 279 s; the same elsewhere).
             return _head_for(ex, self.reach, routes, goal, tree)
-        return self._global(ex, tree)
+        return self._global(ex, tree, routes, views)
 
-    def _plan_tour(self, ex: Any, tree: Tree, score: NDArray[np.float64]) -> Decision:
+    def _plan_tour(
+        self,
+        ex: Any,
+        tree: Tree,
+        score: NDArray[np.float64],
+        routes: GridRoutes,
+        views: Views | None,
+    ) -> Decision:
         """(`planner.tour`) Local MI within the tour's first region: the goal is the tour's
         (`GlobalReach.choose_tour`), and a local path counts only if it ends (body centre)
         within `planner.tour_bin_m` of the goal by route, or nearer to it than the car is by
         `_PROGRESS_M`; among those §VI.C's rule chooses. Without one worth driving, the car
         heads for the goal as for any global goal (`GlobalReach.toward`, a hop, a turn)."""
         sc = ex.scenario
-        routes = routes_for(ex)
-        goal = self.reach.choose_tour(ex, routes)
+        goal = self.reach.choose_tour(ex, routes, views)
         if goal is not None:
             _, d, d_root = _vertex_routes(ex, tree, routes, goal)
             keep = np.isfinite(d) & (
@@ -985,7 +1049,9 @@ class TreeFrontier(_TreeBase):
     viewpoint by route."""
 
     def plan(self, ex: Any) -> Decision:
-        tree = ex.grow_tree()
+        # The routes only where the tree's attractors need them: most replans choose a vertex.
+        routes, views = _plan_views(ex, needed=False)
+        tree = ex.grow_tree(attractor_poses(ex, views))
         ex.time_methods_on(tree)
         sc = ex.scenario
         g = ex.grid
@@ -1019,8 +1085,9 @@ class TreeFrontier(_TreeBase):
             # far back while a frontier lies just past the tree's sparse tip (the unseen office
             # floor, seed 0, 65 s: a 14.4 m tree path to the next room, the door of an unvisited
             # one 5 m away by route). Nearest is nearest: the route's viewpoint wins then.
-            routes = routes_for(ex)
-            goal = self.reach.choose(ex, routes, False, track=False)
+            if routes is None:
+                routes = routes_for(ex)
+            goal = self.reach.choose(ex, routes, False, track=False, views=views)
             if goal is not None and _nearer_wins(sc, goal.dist_m, cost_m):
                 self.reach.pursue(ex, goal)
                 if self.reach.goal is not None:  # else given up just now: the vertex, then
@@ -1040,7 +1107,7 @@ class TreeFrontier(_TreeBase):
                     if length < best and _sees_cluster(ex, p[-1], cells):
                         poses, gears, best = p, gs, length
             return Decision(poses, gears, kind="local")
-        return self._global(ex, tree)
+        return self._global(ex, tree, routes, views)
 
 
 # -- the ground robot of §VI.B: grid routes -----------------------------------------------------
