@@ -1425,8 +1425,8 @@ def test_on_a_stalled_map_the_mi_car_heads_for_its_goal_over_a_richer_local_path
     st = strategies.TreeMI()
     real = GlobalReach.choose
 
-    def weak(self, ex_, routes_, by_mi, *, track=True):
-        g = real(self, ex_, routes_, by_mi, track=track)
+    def weak(self, ex_, routes_, by_mi, **kw):
+        g = real(self, ex_, routes_, by_mi, **kw)
         return None if g is None else dataclasses.replace(g, rate=1e-2)  # below any local path
 
     monkeypatch.setattr(GlobalReach, "choose", weak)
