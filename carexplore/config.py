@@ -272,9 +272,10 @@ class PlannerConfig:
     # plan.rrt, explore.strategies `attractor_poses`. ring30's rooms (one 0.9 m door each) stay
     # unseen when the car passes their doors: a tree of uniform samples seldom threads a door,
     # and a room's viewpoint, one scan per route metre, loses to the corridor's paths, a scan
-    # every 0.2 m (docs/exploration-log.md, "After f0adf93"). Opt-in: at 0.1, ring30 seeds 0-9
-    # 85.6 -> 87.3% mean (5 seeds up, 5 down; 95% at 3 seeds, greedy 1), maze20 seeds 0-2
-    # 82.0 -> 80.3% (docs/exploration-log.md, "After 35e9fb8").
+    # every 0.2 m (docs/exploration-log.md, "After f0adf93"). Opt-in: at 0.1, ring30 seeds 0-19
+    # 82.4 -> 86.3% mean (13 seeds up, 7 down, p 0.09; 95% at 4 seeds, greedy 1), maze20 seeds
+    # 0-12 81.9 -> 83.5% (5 up, 8 down); the 24-world seed-0 bench keeps both methods' counts
+    # at 95% and moves which worlds fail (docs/exploration-log.md, "After b1a6822").
     attractor_bias: float = _f(
         0.0, "the fraction of RRT*'s samples drawn from the global-goal viewpoints (poses "
         "facing a frontier, `goal_spacing_m` apart) within attractor_route_m of the car by "
