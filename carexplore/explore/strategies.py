@@ -216,12 +216,12 @@ def attractor_poses(ex: Any, views: Views | None) -> NDArray[np.float64] | None:
     return out
 
 
-def _plan_views(ex: Any, needed: bool) -> tuple[GridRoutes | None, Views | None]:
-    """This replan's routes and goal viewpoints, computed before the tree grows where the tree's
-    attractors (`planner.attractor_bias`) or the caller (`needed`) will use them, else (None,
-    None). Computed once, they serve the growth and the goal choice after it: nothing between
-    the two changes the map, the pose, the traps or the goals given up."""
-    if not (needed or ex.scenario.planner.attractor_bias > 0.0):
+def _attractor_views(ex: Any) -> tuple[GridRoutes | None, Views | None]:
+    """This replan's routes and goal viewpoints where the tree's attractors
+    (`planner.attractor_bias`) need them before it grows, else (None, None). Made once, they
+    serve the growth and the goal choice after it: nothing between the two changes the map, the
+    pose, the traps or the goals given up."""
+    if ex.scenario.planner.attractor_bias <= 0.0:
         return None, None
     routes = routes_for(ex)
     return routes, goal_viewpoints(ex, routes)
@@ -911,8 +911,8 @@ class _TreeBase:
         routes: GridRoutes | None = None,
         views: Views | None = None,
     ) -> Decision:
-        """Toward the global goal (`GlobalReach.choose`); `routes`, `views` as `_plan_views`
-        made them, or None to make them now."""
+        """Toward the global goal (`GlobalReach.choose`); `routes`, `views` as the plan made
+        them, or None to make them now."""
         if routes is None:
             routes, views = routes_for(ex), None
         goal = self.reach.choose(ex, routes, self.by_mi, views=views)
@@ -952,9 +952,10 @@ class TreeMI(_TreeBase):
     by_mi = True
 
     def plan(self, ex: Any) -> Decision:
-        # Every branch below chooses a global goal, so the routes are made before the growth.
-        routes, views = _plan_views(ex, needed=True)
-        assert routes is not None
+        # Every branch below weighs a global goal: its routes and viewpoints are made once, before
+        # the growth, and serve the tree's attractors too (the same state as after it).
+        routes = routes_for(ex)
+        views = goal_viewpoints(ex, routes)
         tree = ex.grow_tree(attractor_poses(ex, views))
         score = ex.score(tree)
         if ex.scenario.planner.tour:
@@ -1050,7 +1051,7 @@ class TreeFrontier(_TreeBase):
 
     def plan(self, ex: Any) -> Decision:
         # The routes only where the tree's attractors need them: most replans choose a vertex.
-        routes, views = _plan_views(ex, needed=False)
+        routes, views = _attractor_views(ex)
         tree = ex.grow_tree(attractor_poses(ex, views))
         ex.time_methods_on(tree)
         sc = ex.scenario
