@@ -11,6 +11,7 @@ never slow down or break another. A benchmark prints a table and writes CSV (and
     python -m carexplore.bench replan [--quality] [--out DIR]   # planning cost vs node limit
     python -m carexplore.bench worlds [--seeds 0,1] [--out DIR] # every world, MI vs frontier
     python -m carexplore.bench oracle [--worlds W] [--out DIR]  # the drive an oracle needs
+    python -m carexplore.bench paired BASE NEW [--out DIR]      # two benches, pair by pair
 """
 
 from __future__ import annotations
@@ -39,6 +40,10 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "oracle": (
         "carexplore.bench.oracle",
         "the drive an oracle that knew the map needs to see most of it (--cover), by the budget",
+    ),
+    "paired": (
+        "carexplore.bench.paired",
+        "two bench worlds results, run by run: paired differences, Wilcoxon p, d90 ratios",
     ),
 }
 
