@@ -203,3 +203,15 @@ def test_bad_sources_are_one_line_and_exit_2_with_nothing_written(tmp_path, make
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0] and "Traceback" not in p.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_the_frontier_target_counts_only_world_seeds_paired_for_both_methods(tmp_path):
+    # approx-fsmi is paired at lab seed 5, frontier only ran there on the BASE side
+    _write_csv(tmp_path / "b" / "worlds.csv", [
+        _r("lab", "approx-fsmi", 5, 1.0, 20.0), _r("lab", "frontier", 5, 1.0, 10.0),
+        _r("hall", "approx-fsmi", 0, 1.0, 30.0), _r("hall", "frontier", 0, 1.0, 25.0)])
+    _write_csv(tmp_path / "n" / "worlds.csv", [
+        _r("lab", "approx-fsmi", 5, 1.0, 20.0),
+        _r("hall", "approx-fsmi", 0, 1.0, 20.0), _r("hall", "frontier", 0, 1.0, 25.0)])
+    doc = compare(read_side("BASE", str(tmp_path / "b")), read_side("NEW", str(tmp_path / "n")))
+    assert doc["farther_than_frontier"]["approx-fsmi"] == {"base": ["hall/0"], "new": []}

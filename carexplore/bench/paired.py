@@ -265,13 +265,16 @@ def compare(base: dict[Key, dict[str, Any]], new: dict[Key, dict[str, Any]]) -> 
     for k in keys:
         by_group[(k[1], k[0])].append((base[k], new[k]))
         by_method[k[1]].append((base[k], new[k]))
-    world_seeds = sorted({(k[0], k[2]) for k in keys})
+    paired = set(keys)
     targets = {}
     for m in sorted(by_method):
         if m == FRONTIER or FRONTIER not in by_method:
             continue
+        # only world-seeds whose two methods are paired, so both sides count the same ones
+        ws = sorted({(w, s) for (w, mm, s) in keys
+                     if mm == m and (w, FRONTIER, s) in paired})
         targets[m] = {
-            side: farther_than_frontier(runs, world_seeds, m)
+            side: farther_than_frontier(runs, ws, m)
             for side, runs in (("base", base), ("new", new))
         }
     all_pairs = [(base[k], new[k]) for k in keys]
