@@ -17,6 +17,7 @@ from carexplore.bench.paired import (
     SourceError,
     compare,
     farther_than_frontier,
+    format_p,
     read_side,
     wilcoxon_p,
 )
@@ -215,3 +216,7 @@ def test_the_frontier_target_counts_only_world_seeds_paired_for_both_methods(tmp
         _r("hall", "approx-fsmi", 0, 1.0, 20.0), _r("hall", "frontier", 0, 1.0, 25.0)])
     doc = compare(read_side("BASE", str(tmp_path / "b")), read_side("NEW", str(tmp_path / "n")))
     assert doc["farther_than_frontier"]["approx-fsmi"] == {"base": ["hall/0"], "new": []}
+
+
+def test_small_p_values_are_printed_as_a_bound():
+    assert (format_p(None), format_p(0.0004), format_p(0.0123)) == ("—", "< 0.001", "0.012")

@@ -303,12 +303,16 @@ def _f(v: float | None, fmt: str) -> str:
     return "—" if v is None else format(v, fmt)
 
 
+def format_p(p: float | None) -> str:
+    return "—" if p is None else ("< 0.001" if p < 0.001 else f"{p:.3f}")
+
+
 def _cells(g: dict[str, Any]) -> str:
     sd = _f(g["diff_sd"], ".1f")
     return (
         f"{g['pairs']} | {g['explored_base']:.1f} / {g['explored_new']:.1f} | "
         f"{g['at95_base']} / {g['at95_new']} | {g['diff_mean']:+.1f} ({sd}) | "
-        f"{g['up']} / {g['down']} | {_f(g['wilcoxon_p'], '.3f')} | "
+        f"{g['up']} / {g['down']} | {format_p(g['wilcoxon_p'])} | "
         f"{g['d90_reached_base']} / {g['d90_reached_new']} | {_f(g['d90_ratio_gm'], '.3f')} |"
     )
 
