@@ -274,8 +274,10 @@ class PlannerConfig:
     # and a room's viewpoint, one scan per route metre, loses to the corridor's paths, a scan
     # every 0.2 m (docs/exploration-log.md, "After f0adf93"). Opt-in: at 0.1, ring30 seeds 0-19
     # 82.4 -> 86.3% mean (13 seeds up, 7 down, p 0.09; 95% at 4 seeds, greedy 1), maze20 seeds
-    # 0-12 81.9 -> 83.5% (5 up, 8 down); the 24-world seed-0 bench keeps both methods' counts
-    # at 95% and moves which worlds fail (docs/exploration-log.md, "After b1a6822").
+    # 0-12 81.9 -> 83.5% (5 up, 8 down) ("After b1a6822"). On the 24 bench worlds at seeds 0-2
+    # (144 runs) frontier gains 59 -> 63 runs at 95% and approx-fsmi none (66 -> 66), and
+    # approx-fsmi drives farther than frontier to 90% in 19 pairs, not 15
+    # (docs/exploration-log.md, "After 10437d1").
     attractor_bias: float = _f(
         0.0, "the fraction of RRT*'s samples drawn from the global-goal viewpoints (poses "
         "facing a frontier, `goal_spacing_m` apart) within attractor_route_m of the car by "
