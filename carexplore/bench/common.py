@@ -8,6 +8,7 @@ import csv
 import platform
 import sys
 from pathlib import Path
+from typing import Any
 
 from carexplore.config import Scenario
 from carexplore.errors import UserError
@@ -53,6 +54,16 @@ def grow(explorer, planner, seed: int):
         seed=seed,
         spacing_m=explorer.scenario.mi.pose_spacing_m,
     )
+
+
+def fmt_cell(v: Any, digits: int = 1) -> str:
+    """A table cell: "—" for a missing value (a level never reached), a float to `digits`
+    places, anything else as it prints."""
+    if v is None:
+        return "—"
+    if isinstance(v, float):
+        return f"{v:.{digits}f}"
+    return str(v)
 
 
 def cpu_name() -> str:

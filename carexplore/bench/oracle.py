@@ -43,7 +43,7 @@ from numpy.typing import NDArray
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from carexplore.bench.common import fail, world_list, write_csv, wrote_line
+from carexplore.bench.common import fail, fmt_cell, world_list, write_csv, wrote_line
 from carexplore.config import Scenario
 from carexplore.errors import UserError
 from carexplore.mapping import raycast
@@ -339,10 +339,6 @@ def _rounded(v: float | None) -> float | None:
     return None if v is None else round(v, 2)
 
 
-def _cell(v: float | None) -> str:
-    return "—" if v is None else f"{v:.1f}"
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--worlds", default="all",
@@ -396,8 +392,8 @@ def run(args: argparse.Namespace) -> int:
         rows.append(row)
         print(
             f"| {row['world']} | {area:.1f} | {row['budget_s']:.0f} | {row['viewpoints']} | "
-            f"{100 * t.covered:.1f}% | {t.tour_m:.1f} | {_cell(row['d90_m'])} | "
-            f"{_cell(row['d95_m'])} | {row['tour_s_at_max_speed']:.0f} |",
+            f"{100 * t.covered:.1f}% | {t.tour_m:.1f} | {fmt_cell(row['d90_m'])} | "
+            f"{fmt_cell(row['d95_m'])} | {row['tour_s_at_max_speed']:.0f} |",
             flush=True,
         )
     out = Path(args.out)

@@ -35,7 +35,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from carexplore.bench.common import fail, wrote_line
+from carexplore.bench.common import fail, fmt_cell, wrote_line
 
 Key = tuple[str, str, int]  # (world, method, seed)
 FRONTIER = "frontier"
@@ -101,9 +101,9 @@ def _table_rows(path: Path, records: Iterable[dict[str, Any]],
             key = (r["world"], r["method"], int(r["seed"]))
             rows.append(_row(*key, r["explored"], r.get("d90_m"), r.get("collisions"),
                              summaries.get(key), str(path)))
+        except SourceError:
+            raise
         except (KeyError, TypeError, ValueError) as e:
-            if isinstance(e, SourceError):
-                raise
             raise SourceError(f"{path}: row {i + 1} lacks world, method, seed or explored "
                               f"({e!r}); give a bench worlds worlds.csv or worlds.json") from None
     return rows
@@ -136,9 +136,9 @@ def read_source(text: str) -> list[dict[str, Any]]:
         else:
             with open(path, newline="") as fh:
                 records = list(csv.DictReader(fh))
+    except SourceError:
+        raise
     except (OSError, ValueError, UnicodeDecodeError) as e:
-        if isinstance(e, SourceError):
-            raise
         raise SourceError(f"{path}: cannot be read as a bench table ({e})") from None
     return _table_rows(path, records, summaries)
 
@@ -299,21 +299,17 @@ def compare(base: dict[Key, dict[str, Any]], new: dict[Key, dict[str, Any]]) -> 
 # -- report -------------------------------------------------------------------------------------
 
 
-def _f(v: float | None, fmt: str) -> str:
-    return "—" if v is None else format(v, fmt)
-
-
 def format_p(p: float | None) -> str:
     return "—" if p is None else ("< 0.001" if p < 0.001 else f"{p:.3f}")
 
 
 def _cells(g: dict[str, Any]) -> str:
-    sd = _f(g["diff_sd"], ".1f")
+    sd = fmt_cell(g["diff_sd"], 1)
     return (
         f"{g['pairs']} | {g['explored_base']:.1f} / {g['explored_new']:.1f} | "
         f"{g['at95_base']} / {g['at95_new']} | {g['diff_mean']:+.1f} ({sd}) | "
         f"{g['up']} / {g['down']} | {format_p(g['wilcoxon_p'])} | "
-        f"{g['d90_reached_base']} / {g['d90_reached_new']} | {_f(g['d90_ratio_gm'], '.3f')} |"
+        f"{g['d90_reached_base']} / {g['d90_reached_new']} | {fmt_cell(g['d90_ratio_gm'], 3)} |"
     )
 
 

@@ -23,7 +23,7 @@ from typing import Any
 
 from carexplore.app.pool import run_local
 from carexplore.app.runner import TrialSpec
-from carexplore.bench.common import fail, parse_list, world_list
+from carexplore.bench.common import fail, fmt_cell, parse_list, world_list
 from carexplore.errors import UserError
 from carexplore.methods import validate_methods
 from carexplore.sim import scenario as scenario_mod
@@ -83,14 +83,6 @@ def budget_s(area_m2: float) -> float:
     return max(scenario_mod.MIN_BUDGET_S, scenario_mod.BUDGET_S_PER_M2 * area_m2)
 
 
-def _fmt(v: Any, digits: int = 1) -> str:
-    if v is None:
-        return "—"
-    if isinstance(v, float):
-        return f"{v:.{digits}f}"
-    return str(v)
-
-
 def table(rows: list[dict[str, Any]]) -> str:
     """A markdown table of the rows (explored in %)."""
     head = (
@@ -101,8 +93,8 @@ def table(rows: list[dict[str, Any]]) -> str:
     for r in rows:
         out.append(
             f"| {r['world']} | {r['method']} | {r['seed']} | {r['budget_s']:.0f} | "
-            f"{100 * r['explored']:.1f}% | {_fmt(r['t90_s'])} / {_fmt(r['d90_m'])} | "
-            f"{_fmt(r['t95_s'])} / {_fmt(r['d95_m'])} | {r['collisions']} | "
+            f"{100 * r['explored']:.1f}% | {fmt_cell(r['t90_s'])} / {fmt_cell(r['d90_m'])} | "
+            f"{fmt_cell(r['t95_s'])} / {fmt_cell(r['d95_m'])} | {r['collisions']} | "
             f"{r['recoveries']} | {r['path_aborts']} | {r['stop_reason']} | {r['wall_s']:.0f} |"
         )
     return "\n".join(out)
