@@ -300,6 +300,19 @@ class PlannerConfig:
         "view and line of sight (frontier goals; cells still unknown after that are given up)",
         _gt(0.0),
     )
+    # Yamauchi (1997) drives to the frontier and sweeps a 360 deg sensor there; a car's lidar
+    # sees 230 deg, and the cheapest vertex in view of a cluster mostly has it at the field's
+    # edge: the car arrives seeing a sliver, then turns on the spot (fresh school18, seed 0:
+    # 32 s with 0.3 m^2 gained, in a room's corner and a 1.5 m corridor). Measured with
+    # frontier, area budget (docs/exploration-log.md, "After 22b3a8b"), 0 -> 30 deg: the 23
+    # car bench worlds at seeds 0-2, runs at 95% 57 -> 63 of 69 (24 up / 13 down, Wilcoxon p
+    # 0.001), d90 geometric-mean ratio 0.944; the 20 other unseen maps at seed 0, 16 -> 18 of 20.
+    frontier_view_margin_rad: float = _f(
+        math.radians(30.0), "the frontier baseline on the car: a tree vertex sees a frontier "
+        "cell only within the lidar's field of view less this on each side, but never less "
+        "than half the field (0, or a 360 deg lidar: the whole field)",
+        _between(0.0, 0.5 * math.pi, hi_open=True),
+    )
     # About the car's width (0.30 m) in 0.05 m cells: Yamauchi (1997) counts frontier regions
     # "larger than a certain minimum size (roughly the size of the robot)". Measured with
     # frontier on hall, seeds 0 / 1 / 2, area budget: 3 cells -> 91.4 / 97.0 / 75.5% known,

@@ -778,10 +778,13 @@ def test_a_goal_only_weighed_is_not_tracked(tmp_path):
 def test_a_small_room_stops_as_explored_with_consistent_summary(tmp_path):
     sc = _scenario(tmp_path, SMALL_ROOM, "small_room")
     rows = _Rows()
-    ex = _run(Explorer(sc, "frontier", 0, trajectory_log=rows))
+    # 150 s: the frontier car gives the last never-observed cells of the wall's faces up at
+    # 91.7 s (63.8 s with planner.frontier_view_margin_deg = 0: a vertex with a cell at the
+    # field's edge gave it up sooner), past the scenario's 90 s.
+    ex = _run(Explorer(sc, "frontier", 0, duration_s=150.0, trajectory_log=rows))
     s = ex.summary()
     assert s["stop_reason"] == "explored"
-    assert s["sim_time_s"] < sc.duration_s
+    assert s["sim_time_s"] < 150.0
     assert s["explored_fraction"] >= 0.95
     # No reachable viewpoint remains.
     assert viewpoints(ex, routes_for(ex), 0.0)[0].size == 0
@@ -1857,13 +1860,23 @@ def test_end_variants_that_cross_a_known_obstacle_are_dropped(tmp_path):
 
 def test_a_frontier_is_seen_only_within_reach_field_of_view_and_sight(tmp_path):
     """`_sees_cluster` (the frontier baseline's rule for a re-headed end): a frontier cell at
-    x = 8 m is seen from 1 m before it facing it or turned 80 deg (230 deg of view), not with
-    the lidar turned straight away from it, not from 4 m away (reach), and a room's corner is
-    not seen through the corridor's wall (sight)."""
+    x = 8 m is seen from 1 m before it facing it or turned 70 deg; turned 80 deg (the cell
+    88.6 deg off the lidar's axis) only with the whole 230 deg of view, not within the 170 deg
+    that `planner.frontier_view_margin_deg` (30) leaves; not with the lidar turned straight away
+    from it, not from 4 m away (reach), and a room's corner is not seen through the corridor's
+    wall (sight)."""
     ex = _room_known(tmp_path)
     cells = np.array([[8.0, 1.75]])
     assert strategies._sees_cluster(ex, np.array([7.0, 1.75, 0.0]), cells)
-    assert strategies._sees_cluster(ex, np.array([7.0, 1.75, math.radians(80.0)]), cells)
+    assert strategies._sees_cluster(ex, np.array([7.0, 1.75, math.radians(70.0)]), cells)
+    turned = np.array([7.0, 1.75, math.radians(80.0)])
+    assert not strategies._sees_cluster(ex, turned, cells)
+    sc = ex.scenario
+    ex.scenario = dataclasses.replace(
+        sc, planner=dataclasses.replace(sc.planner, frontier_view_margin_rad=0.0)
+    )
+    assert strategies._sees_cluster(ex, turned, cells)
+    ex.scenario = sc
     assert not strategies._sees_cluster(ex, np.array([7.0, 1.75, math.pi]), cells)
     assert not strategies._sees_cluster(ex, np.array([4.0, 1.75, 0.0]), cells)
     # the left room's corner behind the corridor wall, from the corridor 0.6 m away
@@ -1942,6 +1955,63 @@ def test_with_end_headings_the_frontier_baseline_drives_no_farther_and_still_see
         assert strategies._sees_cluster(ex, got.poses[-1], cells)
         changed += not np.allclose(got.poses[-1], base.poses[-1])
     assert checked >= 2 and changed >= 1
+
+
+def test_the_frontier_baseline_sees_a_cluster_only_inside_the_narrowed_field_of_view(
+    tmp_path, monkeypatch
+):
+    """`planner.frontier_view_margin_deg`: `TreeFrontier` asks `choose_frontier_vertex` for a
+    vertex with a frontier cell within the lidar's field of view less the margin on each side,
+    and the vertex it drives to has one there (reach, bearing and line of sight checked here
+    cell by cell); at the margin 0 the whole field of view counts."""
+    sc, ex, _ = _corridor_known(tmp_path, "frontier")
+    calls = []
+    real = strategies.choose_frontier_vertex
+
+    def spy(tree, *args, **kwargs):
+        out = real(tree, *args, **kwargs)
+        calls.append((tree, kwargs["fov_rad"], out))
+        return out
+
+    monkeypatch.setattr(strategies, "choose_frontier_vertex", spy)
+    for margin_deg in (0.0, 30.0):
+        margin = math.radians(margin_deg)
+        ex.scenario = dataclasses.replace(
+            sc, planner=dataclasses.replace(sc.planner, frontier_view_margin_rad=margin)
+        )
+        ex.rng = np.random.default_rng(0)
+        strategies.TreeFrontier().plan(ex)
+        tree, fov, (v, choice) = calls[-1]
+        assert fov == pytest.approx(sc.sensor.fov_rad - 2.0 * margin)  # 230 deg: > half
+        assert v > 0  # the corridor's frontier lies ahead, in view of some vertex
+        cells = choice.clusters[choice.cluster].cell_xy
+        pose = tree.poses[v]
+        sensor = pose[:2] + sc.sensor.mount_x_m * np.array([math.cos(pose[2]), math.sin(pose[2])])
+        d = cells - sensor
+        bearing = np.abs(np.angle(np.exp(1j * (np.arctan2(d[:, 1], d[:, 0]) - pose[2]))))
+        near = (np.hypot(d[:, 0], d[:, 1]) <= sc.planner.frontier_reach_m) & (
+            bearing <= 0.5 * sc.sensor.fov_rad - margin
+        )
+        seen = line_of_sight(ex.planner_free(), ex.frame, sensor[None, :], cells[near])
+        assert seen.any()
+
+
+def test_the_frontier_view_is_the_field_of_view_less_the_margin_but_at_least_half_of_it():
+    from carexplore.config import PlannerConfig, Scenario, SensorConfig
+
+    def view_deg(fov_deg: float, margin_deg: float) -> float:
+        sc = Scenario(
+            "m", Path("."), (0.0, 0.0, 4.0, 4.0), (), (2.0, 2.0, 0.0),
+            sensor=SensorConfig(fov_rad=math.radians(fov_deg)),
+            planner=PlannerConfig(frontier_view_margin_rad=math.radians(margin_deg)),
+        )
+        return math.degrees(strategies.frontier_view_rad(sc))
+
+    assert view_deg(230.0, 30.0) == pytest.approx(170.0)
+    assert view_deg(230.0, 0.0) == pytest.approx(230.0)
+    assert view_deg(100.0, 30.0) == pytest.approx(50.0)  # not 40: half the field stays
+    assert view_deg(360.0, 30.0) == pytest.approx(360.0)  # no edge to keep off
+    assert PlannerConfig().frontier_view_margin_rad == pytest.approx(math.radians(30.0))
 
 
 def test_the_frontier_baseline_takes_no_re_headed_end_that_loses_sight_of_its_frontier(

@@ -872,13 +872,24 @@ def end_variants(ex: Any, ends: NDArray[np.float64]) -> list[tuple[NDArray, NDAr
     return out
 
 
+def frontier_view_rad(sc: Any) -> float:
+    """[rad] the field of view in which the frontier baseline's tree vertex sees a frontier
+    cell: the lidar's, less `planner.frontier_view_margin_rad` on each side, but at least half
+    of it (a narrow lidar keeps a field to look with); a full circle has no edge to keep off."""
+    fov = sc.sensor.fov_rad
+    if fov >= 2.0 * math.pi:
+        return fov
+    return max(fov - 2.0 * sc.planner.frontier_view_margin_rad, 0.5 * fov)
+
+
 def _sees_cluster(ex: Any, pose: NDArray[np.float64], cells_xy: NDArray[np.float64]) -> bool:
     """Whether the lidar at `pose` has a cell of `cells_xy` in view, by `choose_frontier_vertex`'s
-    rule (reach, field of view, line of sight over the planner's free cells)."""
+    rule (reach, `frontier_view_rad`, line of sight over the planner's free cells)."""
     sc = ex.scenario
     h = float(pose[2])
     sensor = pose[:2] + sc.sensor.mount_x_m * np.array([math.cos(h), math.sin(h)])
-    near = cells_xy[in_view(sensor, h, cells_xy, sc.planner.frontier_reach_m, sc.sensor.fov_rad)]
+    reach = sc.planner.frontier_reach_m
+    near = cells_xy[in_view(sensor, h, cells_xy, reach, frontier_view_rad(sc))]
     if len(near) == 0:
         return False
     return bool(line_of_sight(ex.planner_free(), ex.frame, sensor[None, :], near).any())
@@ -1073,7 +1084,7 @@ class TreeFrontier(_TreeBase):
             min_cluster_cells=sc.planner.frontier_min_cluster_cells,
             bridge_cells=bridge_cells(sc),
             links=ex.frontier_links(),
-            fov_rad=sc.sensor.fov_rad,
+            fov_rad=frontier_view_rad(sc),
             sensor_offset_m=sc.sensor.mount_x_m,
             preferred_cost_m=sc.planner.min_path_m,
             sight_mask=ex.planner_free(),
