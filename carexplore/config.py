@@ -307,6 +307,8 @@ class PlannerConfig:
     # frontier, area budget (docs/exploration-log.md, "After 22b3a8b"), 0 -> 30 deg: the 23
     # car bench worlds at seeds 0-2, runs at 95% 57 -> 63 of 69 (24 up / 13 down, Wilcoxon p
     # 0.001), d90 geometric-mean ratio 0.944; the 20 other unseen maps at seed 0, 16 -> 18 of 20.
+    # A better baseline: on the 24 bench worlds at seeds 0-2 approx-fsmi drives farther to 90%
+    # in 22 of 70 world-seed pairs, not 15 of 69.
     frontier_view_margin_rad: float = _f(
         math.radians(30.0), "the frontier baseline on the car: a tree vertex sees a frontier "
         "cell only within the lidar's field of view less this on each side, but never less "
