@@ -161,10 +161,15 @@ def in_view(
     d = np.asarray(cells_xy, dtype=np.float64) - np.asarray(sensor_xy, dtype=np.float64)
     ok = np.hypot(d[:, 0], d[:, 1]) <= reach_m
     if fov_rad is not None:
-        bearing = np.arctan2(d[:, 1], d[:, 0]) - heading_rad
-        bearing = (bearing + math.pi) % (2 * math.pi) - math.pi
-        ok &= np.abs(bearing) <= 0.5 * fov_rad
+        ok &= _in_field(d, heading_rad, fov_rad)
     return ok
+
+
+def _in_field(d: NDArray[np.float64], heading_rad: float, fov_rad: float) -> NDArray[np.bool_]:
+    """(n,) bool: which offsets `d` (n, 2) from the sensor lie within +-fov/2 of its heading."""
+    bearing = np.arctan2(d[:, 1], d[:, 0]) - heading_rad
+    bearing = (bearing + math.pi) % (2 * math.pi) - math.pi
+    return np.abs(bearing) <= 0.5 * fov_rad
 
 
 def line_of_sight(
@@ -249,6 +254,7 @@ def choose_frontier_vertex(
     # cheapest first, those at least preferred_cost_m along before the others
     order = np.lexsort((cost[candidates], cost[candidates] < preferred_cost_m))
     candidates = candidates[order]
+    frame = None if sight_mask is None else GridFrame.of(sight_mask, origin_xy_m, resolution_m)
     for v in candidates:
         near = kd.query_ball_point(sensor[v], reach_m)
         if not near:
@@ -256,14 +262,11 @@ def choose_frontier_vertex(
         near = np.asarray(near)
         d = cells[near] - sensor[v]
         if fov_rad is not None:
-            bearing = np.arctan2(d[:, 1], d[:, 0]) - poses[v, 2]
-            bearing = (bearing + math.pi) % (2 * math.pi) - math.pi
-            near = near[np.abs(bearing) <= 0.5 * fov_rad]
-            d = d[np.abs(bearing) <= 0.5 * fov_rad]
+            keep = _in_field(d, poses[v, 2], fov_rad)
+            near, d = near[keep], d[keep]
             if len(near) == 0:
                 continue
         if sight_mask is not None:
-            frame = GridFrame.of(sight_mask, origin_xy_m, resolution_m)
             seen = line_of_sight(sight_mask, frame, sensor[v][None, :], cells[near])
             near, d = near[seen], d[seen]
             if len(near) == 0:
